@@ -1,0 +1,36 @@
+# stlsynth: `make test` and `make demo` work on a fresh machine (they install what is missing).
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: install test test-slow demo bench clean
+
+$(PY):
+	$(PYTHON) -m venv $(VENV)
+
+# torch first, pinned: this machine has a local CPU wheel for 2.13.0; a bare `torch`
+# requirement would otherwise pull a multi-GB CUDA build.
+$(STAMP): pyproject.toml | $(PY)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet torch==2.13.0
+	$(PY) -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+install: $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest
+
+test-slow: $(STAMP)
+	$(PY) -m pytest -m slow
+
+demo: $(STAMP)
+	bash examples/demo.sh $(VENV)
+
+bench: $(STAMP)
+	$(PY) bench/monitor.py
+	$(PY) bench/semantics.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis demo-out

@@ -1,0 +1,172 @@
+"""Arithmetic expressions over named signals, evaluated with any array library.
+
+The same expression AST is used in predicates (`x - xf >= -1`) and, later, in model
+equations.  `evaluate` is backend-agnostic: pass `MATH` for Python floats (constants,
+interval bounds), or a torch/numpy backend for batched tensors.  Nothing here imports torch.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable, Mapping
+
+from .errors import StlsynthError
+from .spec.ast import BinOp, Call, Expr, Neg, Num, Var
+
+#: function name -> (min arity, max arity or None for variadic)
+FUNCTIONS: dict[str, tuple[int, int | None]] = {
+    "abs": (1, 1), "min": (2, None), "max": (2, None), "sqrt": (1, 1), "exp": (1, 1),
+    "log": (1, 1), "sin": (1, 1), "cos": (1, 1), "tan": (1, 1), "tanh": (1, 1),
+    "floor": (1, 1), "ceil": (1, 1),
+}
+
+
+class Backend:
+    """The operations an expression needs, for one array library."""
+
+    def __init__(self, fns: Mapping[str, Callable[..., Any]], pow_: Callable[[Any, Any], Any]):
+        self.fns = dict(fns)
+        self.pow = pow_
+
+
+def _math_fn(f):
+    def wrapped(*args):
+        try:
+            return float(f(*args))
+        except (ValueError, OverflowError) as exc:
+            raise ArithmeticError(str(exc)) from None
+    return wrapped
+
+
+def _real_pow(a: float, b: float) -> float:
+    if a < 0 and not float(b).is_integer():
+        raise ArithmeticError("negative base with a fractional exponent")
+    return float(a) ** b
+
+
+MATH = Backend(
+    {"abs": abs, "min": min, "max": max, "sqrt": _math_fn(math.sqrt), "exp": _math_fn(math.exp),
+     "log": _math_fn(math.log), "sin": math.sin, "cos": math.cos, "tan": math.tan,
+     "tanh": math.tanh, "floor": lambda v: float(math.floor(v)), "ceil": lambda v: float(math.ceil(v))},
+    _math_fn(_real_pow),
+)
+
+
+def torch_backend():
+    """Backend over torch tensors (imported lazily so `stlsynth check` never loads torch)."""
+    import torch
+
+    def reduce(f):
+        def g(*args):
+            out = args[0]
+            for a in args[1:]:
+                out = f(torch.as_tensor(out), torch.as_tensor(a))
+            return out
+        return g
+
+    fns = {"abs": torch.abs, "min": reduce(torch.minimum), "max": reduce(torch.maximum),
+           "sqrt": torch.sqrt, "exp": torch.exp, "log": torch.log, "sin": torch.sin,
+           "cos": torch.cos, "tan": torch.tan, "tanh": torch.tanh, "floor": torch.floor,
+           "ceil": torch.ceil}
+    return Backend(fns, torch.pow)
+
+
+def numpy_backend():
+    import numpy as np
+
+    def reduce(f):
+        def g(*args):
+            out = args[0]
+            for a in args[1:]:
+                out = f(out, a)
+            return out
+        return g
+
+    fns = {"abs": np.abs, "min": reduce(np.minimum), "max": reduce(np.maximum), "sqrt": np.sqrt,
+           "exp": np.exp, "log": np.log, "sin": np.sin, "cos": np.cos, "tan": np.tan,
+           "tanh": np.tanh, "floor": np.floor, "ceil": np.ceil}
+    return Backend(fns, np.power)
+
+
+def evaluate(e: Expr, env: Mapping[str, Any], backend: Backend = MATH) -> Any:
+    """Value of `e` with signal values from `env`."""
+    if isinstance(e, Num):
+        return e.value
+    if isinstance(e, Var):
+        return env[e.name]
+    if isinstance(e, Neg):
+        return -evaluate(e.arg, env, backend)
+    if isinstance(e, BinOp):
+        a = evaluate(e.left, env, backend)
+        b = evaluate(e.right, env, backend)
+        if e.op == "+":
+            return a + b
+        if e.op == "-":
+            return a - b
+        if e.op == "*":
+            return a * b
+        if e.op == "/":
+            return a / b
+        return backend.pow(a, b)
+    if isinstance(e, Call):
+        return backend.fns[e.fn](*(evaluate(a, env, backend) for a in e.args))
+    raise TypeError(f"not an expression: {e!r}")
+
+
+def constant_value(e: Expr) -> float:
+    """Evaluate a constant expression with Python floats; arithmetic faults become located errors."""
+    try:
+        value = evaluate(e, {}, MATH)
+    except ZeroDivisionError:
+        raise StlsynthError("division by zero in a constant expression", span=e.span) from None
+    except (ArithmeticError, ValueError, OverflowError):
+        raise StlsynthError("invalid arithmetic in a constant expression (domain error or overflow)",
+                            span=e.span) from None
+    except KeyError as exc:
+        raise StlsynthError(f"`{exc.args[0]}` is not a constant", span=e.span) from None
+    if not math.isfinite(value):
+        raise StlsynthError("constant expression is not finite", span=e.span)
+    return float(value)
+
+
+def variables(e: Expr) -> list[str]:
+    """Signal names used in `e`, in order of first appearance."""
+    out: list[str] = []
+
+    def walk(x: Expr) -> None:
+        if isinstance(x, Var):
+            if x.name not in out:
+                out.append(x.name)
+        elif isinstance(x, Neg):
+            walk(x.arg)
+        elif isinstance(x, BinOp):
+            walk(x.left)
+            walk(x.right)
+        elif isinstance(x, Call):
+            for a in x.args:
+                walk(a)
+
+    walk(e)
+    return out
+
+
+def fold(e: Expr) -> Expr:
+    """Replace every constant sub-expression by its value (keeps the outer span)."""
+    if isinstance(e, (Num, Var)):
+        return e
+    if isinstance(e, Neg):
+        arg = fold(e.arg)
+        return Num(-arg.value, e.span) if isinstance(arg, Num) else Neg(arg, e.span)
+    if isinstance(e, BinOp):
+        left, right = fold(e.left), fold(e.right)
+        new = BinOp(e.op, left, right, e.span)
+        if isinstance(left, Num) and isinstance(right, Num):
+            return Num(constant_value(new), e.span)
+        return new
+    if isinstance(e, Call):
+        args = tuple(fold(a) for a in e.args)
+        new = Call(e.fn, args, e.span)
+        if all(isinstance(a, Num) for a in args):
+            return Num(constant_value(new), e.span)
+        return new
+    raise TypeError(e)

@@ -1,0 +1,135 @@
+"""The min/max algebras every robustness flavour plugs into the one traversal (`robustness.py`).
+
+Table 1 of the paper only ever combines robustness values with min (and, always, the inner
+part of until) and max (or, eventually), so a flavour is just a binary `meet` and `join`:
+
+* `Exact`:     meet = min, join = max.
+* `Critical`:  exact min/max that also carries, per value, the predicate id and the time it came
+               from.  Candidates are ordered by (value, then earliest time, then lowest predicate
+               id); meet/join select under that total order, so the carried value *is* a
+               predicate value, bit for bit, and ties go to the earliest time.
+* `LB4TL`:     smin(a, c) = a - softplus_b(a - c) = -log(e^{-ba} + e^{-bc}) / b
+               smax(a, c) = c + swish_b(a - c)    = (a e^{ba} + c e^{bc}) / (e^{ba} + e^{bc})
+               Both are <= their exact counterparts, and exact min/max are monotone, so any
+               tree of them is a lower bound of the exact robustness; each binary level loses at
+               most ln2/b (min) or W(1/e)/b = 0.27846/b (max).
+* `LogSumExp`: the stlcg soft min/max with temperature 1/b.  Not a bound (its max over-estimates).
+
+n-ary and windowed reductions are balanced binary trees of these (depth ceil(log2 n)), built by
+`robustness.reduce_window` / `reduce_list`; idempotent algebras (exact, critical) may use
+overlapping windows, which is cheaper and gives the same values.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import torch
+
+#: max over x > 0 of x * sigmoid(-x): the worst gap of one smooth max node at b = 1
+SWISH_GAP = 0.2784645427610738  # = LambertW(1/e)
+SOFTPLUS_GAP = math.log(2.0)
+
+
+class Tracked(NamedTuple):
+    """A robustness signal with its provenance: all tensors [batch, time]."""
+
+    value: torch.Tensor
+    pred: torch.Tensor  # int64 predicate id (index in CompiledSpec.predicates); -1 for true/false
+    time: torch.Tensor  # int64 absolute time step of that predicate value
+
+
+class Exact:
+    name = "exact"
+    idempotent = True
+
+    def leaf(self, values: torch.Tensor, pred_id: int, start: int = 0):
+        return values
+
+    def const(self, value: float, like: torch.Tensor):
+        return torch.full_like(like, value)
+
+    def value(self, sig) -> torch.Tensor:
+        return sig
+
+    def meet(self, a, c):
+        return torch.minimum(a, c)
+
+    def join(self, a, c):
+        return torch.maximum(a, c)
+
+
+class Critical(Exact):
+    name = "critical"
+
+    def leaf(self, values, pred_id, start=0):
+        batch, length = values.shape
+        time = torch.arange(start, start + length, device=values.device).expand(batch, length)
+        return Tracked(values, torch.full((batch, length), pred_id, dtype=torch.long,
+                                          device=values.device), time)
+
+    def const(self, value, like):
+        return self.leaf(torch.full_like(like, value), -1)
+
+    def value(self, sig):
+        return sig.value
+
+    @staticmethod
+    def _select(first: torch.Tensor, a: Tracked, c: Tracked) -> Tracked:
+        return Tracked(torch.where(first, a.value, c.value), torch.where(first, a.pred, c.pred),
+                       torch.where(first, a.time, c.time))
+
+    @staticmethod
+    def _tie(a: Tracked, c: Tracked) -> torch.Tensor:
+        # Among equal values: earliest time, then lowest predicate id.
+        return (a.value == c.value) & ((a.time < c.time) | ((a.time == c.time) & (a.pred <= c.pred)))
+
+    def meet(self, a, c):
+        return self._select((a.value < c.value) | self._tie(a, c), a, c)
+
+    def join(self, a, c):
+        return self._select((a.value > c.value) | self._tie(a, c), a, c)
+
+
+class LB4TL(Exact):
+    """Smooth lower bound (STL2NN/LB4TL) with sharpness b."""
+
+    name = "lb4tl"
+    idempotent = False
+
+    def __init__(self, b: float = 15.0):
+        if not b > 0 or not math.isfinite(b):
+            raise ValueError("b must be a positive finite number")
+        self.b = float(b)
+
+    def meet(self, a, c):
+        # a - softplus_b(a - c) written as a log-sum-exp: stable for any magnitude, and its
+        # gradient (a softmax) is exact everywhere, including a == c.
+        return -torch.logaddexp(-self.b * a, -self.b * c) / self.b
+
+    def join(self, a, c):
+        d = a - c
+        return c + d * torch.sigmoid(self.b * d)
+
+
+class LogSumExp(LB4TL):
+    """stlcg's soft min/max: -T log sum e^{-x/T} and T log sum e^{x/T}, T = 1/b (not a bound)."""
+
+    name = "logsumexp"
+
+    def join(self, a, c):
+        return torch.logaddexp(self.b * a, self.b * c) / self.b
+
+
+def algebra(semantics: str, b: float = 15.0):
+    """The algebra for a semantics name (`exact`, `critical`, `lb4tl`, `logsumexp`)."""
+    if semantics == "exact":
+        return Exact()
+    if semantics == "critical":
+        return Critical()
+    if semantics == "lb4tl":
+        return LB4TL(b)
+    if semantics == "logsumexp":
+        return LogSumExp(b)
+    raise ValueError(f"unknown semantics {semantics!r} (exact, lb4tl, logsumexp)")

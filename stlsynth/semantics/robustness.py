@@ -1,0 +1,218 @@
+"""DT-STL robustness over batched traces: one traversal, any min/max algebra.
+
+Conventions (see README, "Semantics"):
+
+* traces are `[batch, time, signal]`; the robustness *signal* of a sub-formula of horizon h on a
+  trace of T steps is `[batch, T - h]`: it is defined at every k whose window lies inside the trace.
+  Nothing is padded: a trace shorter than horizon + 1 steps is an error.
+* intervals are in steps, both ends inclusive.
+* `p until[a,b] q` at k = max_{k' in [k+a, k+b]} min(q(k'), min_{k'' in [k, k')} p(k'')), the empty
+  min being +inf (k'' < k', so p need not hold at k').  Release is its dual.
+
+Windowed reductions are balanced binary trees over the window, computed for all k at once by
+halving (O(T log w) time, O(T) memory per level, no loop over time).  Timed until is
+`G[0,a-1] p and shift_a(U_w)` where `U_w(j) = max_{k' in [j, j+w)} min(q(k'), min p[j, k'))` is
+the composition of the clamp maps `u -> max(q_j, min(p_j, u))` over a window, again a balanced
+tree (composition is associative), so until costs O(T log w) too.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import torch
+
+from ..errors import StlsynthError
+from ..expr import evaluate as eval_expr, torch_backend
+from ..spec import ast as A
+from ..spec.parser import Spec
+from ..spec.printer import formula as formula_text
+from ..spec.rewrite import horizon, nnf, predicates, signals, simplify
+from .algebra import Tracked, algebra as make_algebra
+
+
+# ------------------------------------------------------------------ signal helpers
+
+def tslice(sig, start: int, length: int):
+    """`sig[:, start:start+length]` for a tensor or any (nested) tuple of tensors."""
+    if isinstance(sig, torch.Tensor):
+        return sig[:, start:start + length]
+    items = [tslice(s, start, length) for s in sig]
+    return type(sig)(*items) if isinstance(sig, Tracked) else tuple(items)
+
+
+def tlen(sig) -> int:
+    return sig.shape[1] if isinstance(sig, torch.Tensor) else tlen(sig[0])
+
+
+def reduce_list(items: Sequence, op: Callable) -> object:
+    """Balanced binary tree of `op` over same-time operands, truncated to the shortest."""
+    length = min(tlen(s) for s in items)
+    items = [tslice(s, 0, length) for s in items]
+    while len(items) > 1:
+        nxt = [op(items[i], items[i + 1]) for i in range(0, len(items) - 1, 2)]
+        if len(items) % 2:
+            nxt.append(items[-1])
+        items = nxt
+    return items[0]
+
+
+def reduce_window(sig, n: int, op: Callable, idempotent: bool = False):
+    """out[k] = op-reduction of sig[k .. k+n-1], for k = 0 .. len-n, as a balanced tree.
+
+    Non-idempotent ops get the halving tree W_n[k] = op(W_ceil(n/2)[k], W_floor(n/2)[k+ceil(n/2)]),
+    the same depth-ceil(log2 n) tree at every k.  Idempotent ops (exact min/max) may overlap two
+    power-of-two windows instead, which needs half the operations.
+    """
+    length = tlen(sig)
+    out_len = length - n + 1
+    if n == 1:
+        return sig
+    if idempotent:
+        width, cur = 1, sig
+        while 2 * width <= n:
+            cur = op(tslice(cur, 0, tlen(cur) - width), tslice(cur, width, tlen(cur) - width))
+            width *= 2
+        if width == n:
+            return tslice(cur, 0, out_len)
+        return op(tslice(cur, 0, out_len), tslice(cur, n - width, out_len))
+    memo = {1: sig}
+
+    def window(m: int):
+        if m not in memo:
+            left, right = m - m // 2, m // 2
+            wl, wr = window(left), window(right)
+            memo[m] = op(tslice(wl, 0, length - m + 1), tslice(wr, left, length - m + 1))
+        return memo[m]
+
+    return window(n)
+
+
+# ------------------------------------------------------------------------- compile
+
+@dataclass(frozen=True)
+class CompiledSpec:
+    """A formula ready to evaluate: positive normal form, constants folded, predicates numbered.
+
+    `source` is the formula as written (its horizon decides the required trace length);
+    `formula` is what the traversal evaluates; `predicates[i]` is the predicate with id i.
+    """
+
+    source: A.Formula
+    formula: A.Formula
+    predicates: tuple[A.Pred, ...]
+    horizon: int
+    signals: tuple[str, ...]
+
+    def predicate_text(self, pred_id: int) -> str:
+        """`x < 3 (line 4)`: the predicate in the user's terms, with the line it came from."""
+        if pred_id < 0:
+            return "true" if self.formula == A.Const(True) else "false"
+        p = self.predicates[pred_id]
+        text = formula_text(p)
+        return f"{text} (line {p.span.line})" if p.span is not None else text
+
+    def predicate_value(self, pred_id: int, env: dict) -> torch.Tensor:
+        """Robustness of predicate `pred_id` on signal values `env` (differentiable)."""
+        return _pred_value(self.predicates[pred_id], env)
+
+
+def compile_spec(spec: Spec | A.Formula) -> CompiledSpec:
+    source = spec.formula if isinstance(spec, Spec) else spec
+    f = simplify(nnf(source))
+    return CompiledSpec(source, f, tuple(predicates(f)), horizon(source), tuple(signals(source)))
+
+
+def _pred_value(p: A.Pred, env: dict) -> torch.Tensor:
+    backend = torch_backend()
+    lhs, rhs = eval_expr(p.lhs, env, backend), eval_expr(p.rhs, env, backend)
+    value = lhs - rhs if p.op in (">=", ">") else rhs - lhs
+    like = next(iter(env.values()))
+    return torch.as_tensor(value, dtype=like.dtype, device=like.device).expand(like.shape)
+
+
+# ----------------------------------------------------------------------- traversal
+
+def _evaluate(f: A.Formula, env: dict, alg, counter: list[int]):
+    if isinstance(f, A.Pred):
+        pid = counter[0]
+        counter[0] += 1
+        return alg.leaf(_pred_value(f, env), pid)
+    if isinstance(f, A.Const):  # only reached when the whole formula folded to a constant
+        like = next(iter(env.values()))
+        return alg.const(float("inf") if f.value else float("-inf"), like)
+    if isinstance(f, (A.And, A.Or)):
+        op = alg.meet if isinstance(f, A.And) else alg.join
+        return reduce_list([_evaluate(a, env, alg, counter) for a in f.args], op)
+    if isinstance(f, (A.Always, A.Eventually)):
+        op = alg.meet if isinstance(f, A.Always) else alg.join
+        x = _evaluate(f.arg, env, alg, counter)
+        w = reduce_window(x, f.b - f.a + 1, op, alg.idempotent)
+        return tslice(w, f.a, tlen(x) - f.b)
+    if isinstance(f, (A.Until, A.Release)):
+        p = _evaluate(f.left, env, alg, counter)
+        q = _evaluate(f.right, env, alg, counter)
+        # until: inner = meet, outer = join; release: the dual.
+        inner, outer = (alg.meet, alg.join) if isinstance(f, A.Until) else (alg.join, alg.meet)
+        length = min(tlen(p), tlen(q))
+        pairs = (tslice(q, 0, length), tslice(p, 0, length))
+
+        def compose(x, y):  # (f_x o f_y) for clamp maps f(u) = outer(alpha, inner(beta, u))
+            return outer(x[0], inner(x[1], y[0])), inner(x[1], y[1])
+
+        u = reduce_window(pairs, f.b - f.a + 1, compose)[0]
+        out_len = length - f.b
+        u = tslice(u, f.a, out_len)
+        if f.a == 0:
+            return u
+        prefix = reduce_window(p, f.a, inner, alg.idempotent)
+        return inner(tslice(prefix, 0, out_len), u)
+    raise TypeError(f"unexpected node in positive normal form: {type(f).__name__}")
+
+
+def _env(cs: CompiledSpec, traces: torch.Tensor, names: Sequence[str] | None) -> dict:
+    if traces.ndim != 3:
+        raise StlsynthError(f"traces must be [batch, time, signal], got shape {tuple(traces.shape)}")
+    names = list(names) if names is not None else list(cs.signals)
+    if len(names) != traces.shape[2]:
+        raise StlsynthError(f"{traces.shape[2]} trace columns but {len(names)} signal names")
+    missing = [s for s in cs.signals if s not in names]
+    if missing:
+        raise StlsynthError(f"the trace has no signal `{missing[0]}` (it has: {', '.join(names)})")
+    steps = traces.shape[1]
+    if steps < cs.horizon + 1:
+        raise StlsynthError(f"the trace has {steps} steps but the spec's horizon is {cs.horizon}: "
+                            f"at least {cs.horizon + 1} steps are needed")
+    env = {n: traces[:, :, names.index(n)] for n in cs.signals}
+    return env or {"_": traces[:, :, 0] if traces.shape[2] else traces.new_zeros(traces.shape[:2])}
+
+
+def robustness_signal(cs: CompiledSpec, traces: torch.Tensor, names: Sequence[str] | None = None,
+                      semantics: str = "exact", b: float = 15.0) -> torch.Tensor:
+    """Robustness at every defined time step, `[batch, T - horizon]` (or longer if folded)."""
+    alg = make_algebra(semantics, b)
+    return alg.value(_evaluate(cs.formula, _env(cs, traces, names), alg, [0]))
+
+
+def robustness(cs: CompiledSpec, traces: torch.Tensor, names: Sequence[str] | None = None,
+               semantics: str = "exact", b: float = 15.0) -> torch.Tensor:
+    """Robustness at time 0 of each trace, `[batch]`."""
+    return robustness_signal(cs, traces, names, semantics, b)[:, 0]
+
+
+@dataclass(frozen=True)
+class CriticalResult:
+    """Per trace: robustness, and the predicate id and time whose value it is (bit for bit)."""
+
+    value: torch.Tensor
+    pred: torch.Tensor
+    time: torch.Tensor
+
+
+def critical(cs: CompiledSpec, traces: torch.Tensor,
+             names: Sequence[str] | None = None) -> CriticalResult:
+    """Exact robustness at time 0 with its critical predicate and critical time."""
+    alg = make_algebra("critical")
+    sig = _evaluate(cs.formula, _env(cs, traces, names), alg, [0])
+    return CriticalResult(sig.value[:, 0], sig.pred[:, 0], sig.time[:, 0])

@@ -1,0 +1,423 @@
+"""Spec text -> resolved `Spec`: parse with Lark, then resolve names, params and `let`s.
+
+Parsing (grammar.lark) yields a syntax tree in which formulas and expressions are one kind of
+term.  The resolver walks it once, in file order:
+
+* `param NAME = const` binds a number (a caller's override wins);
+* `let NAME = term` / `NAME := term` binds a formula or an expression, inlined at each use
+  (inlined nodes keep the spans of the definition, so explanations point at it);
+* `signal a, b` declares signals; once any are declared, other free names are errors;
+* the final term must be a formula.  Interval bounds are constant integer expressions.
+
+Every problem is a `StlsynthError` located at FILE:LINE:COL.
+"""
+
+from __future__ import annotations
+
+import difflib
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+from typing import Mapping
+
+import lark
+from lark import Token, Tree
+
+from ..errors import Span, StlsynthError, Warning_
+from ..expr import FUNCTIONS, constant_value, fold
+from . import ast as A
+
+GRAMMAR = Path(__file__).with_name("grammar.lark")
+RESERVED = {"param", "let", "signal", "signals", "and", "or", "not", "implies", "in", "true",
+            "false", "always", "eventually", "until", "release"}
+
+
+@lru_cache(maxsize=1)
+def _parser() -> lark.Lark:
+    return lark.Lark(GRAMMAR.read_text(), parser="lalr", propagate_positions=True,
+                     maybe_placeholders=False)
+
+
+@dataclass(frozen=True)
+class Definition:
+    """One `param`, `let` or `signal` statement, as resolved."""
+
+    name: str
+    kind: str  # "param" | "formula" | "expression" | "signal"
+    value: object  # float for params, AST for lets, None for signals
+    line: int
+
+
+@dataclass(frozen=True)
+class Spec:
+    """A resolved specification: self-contained formula plus what the file defined."""
+
+    formula: A.Formula
+    params: Mapping[str, float]
+    definitions: tuple[Definition, ...]
+    declared_signals: tuple[str, ...] | None
+    file: str | None = None
+    text: str = ""
+    warnings: tuple[Warning_, ...] = field(default=())
+
+    @property
+    def horizon(self) -> int:
+        from .rewrite import horizon
+        return horizon(self.formula)
+
+    @property
+    def signals(self) -> list[str]:
+        """Signals the formula reads, in order of first appearance."""
+        from .rewrite import signals
+        return signals(self.formula)
+
+    @property
+    def nnf(self) -> A.Formula:
+        from .rewrite import nnf
+        return nnf(self.formula)
+
+
+# ------------------------------------------------------------------ entry points
+
+def parse_spec(text: str, file: str | None = None, params: Mapping[str, float] | None = None,
+               signals: list[str] | None = None) -> Spec:
+    """Parse and resolve a spec file's text; `params` override `param` values by name."""
+    try:
+        tree = _parser().parse(text)
+    except lark.exceptions.UnexpectedInput as exc:
+        raise _syntax_error(exc, text, file) from None
+    try:
+        return _Resolver(text, file, dict(params or {}), signals).resolve(tree)
+    except StlsynthError as exc:
+        raise exc.located(file, text) from None
+
+
+def load_spec(path: str | Path, params: Mapping[str, float] | None = None,
+              signals: list[str] | None = None) -> Spec:
+    """Read and resolve a `.stl` file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise StlsynthError("no such file", file=str(path)) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise StlsynthError(f"cannot read spec: {exc}", file=str(path)) from None
+    return parse_spec(text, str(path), params, signals)
+
+
+def parse_formula(text: str) -> A.Formula:
+    """Parse a bare formula (no definitions; every free name is a signal)."""
+    return parse_spec(text).formula
+
+
+def parse_expression(text: str, file: str | None = None, constants: Mapping[str, float] | None = None,
+                     names: set[str] | None = None) -> A.Expr:
+    """Parse an arithmetic expression (used by model files); `names` restricts free names."""
+    try:
+        tree = _parser().parse(text)
+    except lark.exceptions.UnexpectedInput as exc:
+        raise _syntax_error(exc, text, file) from None
+    try:
+        if len(tree.children) != 1:
+            raise StlsynthError("expected a single expression", span=_span(tree))
+        r = _Resolver(text, file, {}, sorted(names) if names is not None else None)
+        r.params = dict(constants or {})
+        return r.expr(tree.children[0])
+    except StlsynthError as exc:
+        raise exc.located(file, text) from None
+
+
+# ---------------------------------------------------------------- syntax errors
+
+_TOKEN_NAMES = {"NAME": "a name", "NUMBER": "a number", "ALWAYS": "`always[a,b]`",
+                "EVENTUALLY": "`eventually[a,b]`", "UNTIL": "`until[a,b]`", "RELEASE": "`release[a,b]`",
+                "$END": "end of input"}
+
+
+def _describe(term: str) -> str:
+    if term in _TOKEN_NAMES:
+        return _TOKEN_NAMES[term]
+    try:
+        pattern = _parser().get_terminal(term).pattern
+    except KeyError:
+        return term
+    if isinstance(pattern, lark.lexer.PatternStr):
+        return f"`{pattern.value}`"
+    return term.lower()
+
+
+def _syntax_error(exc: lark.exceptions.UnexpectedInput, text: str, file: str | None) -> StlsynthError:
+    line, col = getattr(exc, "line", 1) or 1, getattr(exc, "column", 1) or 1
+    hint = None
+    if isinstance(exc, lark.exceptions.UnexpectedCharacters):
+        msg = f"unexpected character `{text[exc.pos_in_stream]}`"
+    elif isinstance(exc, lark.exceptions.UnexpectedEOF) or (
+            isinstance(exc, lark.exceptions.UnexpectedToken) and exc.token.type == "$END"):
+        msg = "unexpected end of input"
+        lines = text.splitlines() or [""]
+        line, col = len(lines), len(lines[-1]) + 1
+        expected = sorted({_describe(t) for t in getattr(exc, "expected", ())})
+        if expected:
+            msg += "; expected " + ", ".join(expected[:6])
+    else:
+        tok = exc.token
+        msg = f"unexpected `{tok.value}`"
+        expected = sorted({_describe(t) for t in exc.expected})
+        if "`[`" in expected and len(expected) <= 2:
+            msg += "; expected an interval `[a, b]`"
+        elif 0 < len(expected) <= 6:
+            msg += "; expected " + ", ".join(expected)
+        if tok.value == "=":
+            hint = "`=` only defines (param/let); for comparisons use >=, <=, > or <"
+    return StlsynthError(f"syntax error: {msg}", file=file, span=Span(line, col), source=text, hint=hint)
+
+
+# --------------------------------------------------------------------- resolver
+
+def _span(node: Tree | Token) -> Span | None:
+    if isinstance(node, Token):
+        return Span(node.line, node.column) if node.line is not None else None
+    meta = node.meta
+    return Span(meta.line, meta.column) if not meta.empty else None
+
+
+_FORMULA_TREES = {"compare", "within", "not_", "always", "eventually", "until", "release", "conj",
+                  "disj", "implies", "true", "false"}
+_BINOPS = {"add": "+", "sub": "-", "mul": "*", "div": "/", "pow": "^"}
+
+
+class _Resolver:
+    def __init__(self, text: str, file: str | None, overrides: dict[str, float],
+                 signals: list[str] | None):
+        self.text, self.file = text, file
+        self.overrides = overrides
+        self.params: dict[str, float] = {}
+        self.lets: dict[str, tuple[str, object]] = {}
+        self.lines: dict[str, int] = {}
+        self.declared: set[str] | None = set(signals) if signals else None
+        self.definitions: list[Definition] = []
+        self.warnings: list[Warning_] = []
+        self.defining: str | None = None
+        self.later: dict[str, int] = {}  # names defined further down the file
+
+    # -- statements
+    def resolve(self, tree: Tree) -> Spec:
+        items, final = tree.children[:-1], tree.children[-1]
+        for item in items:
+            if item.data == "signal_decl":
+                self.declared = self.declared or set()
+                for tok in item.children:
+                    self._check_name(tok)
+                    self.declared.add(str(tok))
+                    self.definitions.append(Definition(str(tok), "signal", None, tok.line))
+            else:
+                tok = item.children[0]
+                self.later.setdefault(str(tok), tok.line)
+        for item in items:
+            if item.data == "param_def":
+                self._param(item)
+            elif item.data == "let_def":
+                self._let(item)
+        unknown = sorted(set(self.overrides) - set(self.params))
+        if unknown:
+            known = ", ".join(sorted(self.params)) or "none"
+            raise StlsynthError(f"unknown parameter `{unknown[0]}` (the spec defines: {known})")
+        self._collect_warnings(final)
+        formula = self.formula(final)
+        declared = tuple(sorted(self.declared)) if self.declared is not None else None
+        return Spec(formula, dict(self.params), tuple(self.definitions), declared, self.file,
+                    self.text, tuple(self.warnings))
+
+    def _check_name(self, tok: Token) -> None:
+        name = str(tok)
+        if name in RESERVED or name in FUNCTIONS:
+            raise StlsynthError(f"`{name}` is reserved and cannot be defined", span=_span(tok))
+        if name in self.lines or name in self.params or name in self.lets:
+            raise StlsynthError(f"`{name}` is already defined on line {self.lines[name]}", span=_span(tok))
+        self.lines[name] = tok.line
+
+    def _param(self, item: Tree) -> None:
+        tok, body = item.children
+        self.later.pop(str(tok), None)
+        self._check_name(tok)
+        name = str(tok)
+        if self.declared is not None and name in self.declared:
+            raise StlsynthError(f"`{name}` is declared as a signal", span=_span(tok))
+        if name in self.overrides:
+            value = float(self.overrides[name])
+        else:
+            e = fold(self.expr(body))
+            if not isinstance(e, A.Num):
+                raise StlsynthError(f"param `{name}` must be a constant (signals are not allowed)",
+                                    span=_span(body))
+            value = e.value
+        self.params[name] = value
+        self.definitions.append(Definition(name, "param", value, tok.line))
+
+    def _let(self, item: Tree) -> None:
+        tok, body = item.children
+        self.later.pop(str(tok), None)
+        self._check_name(tok)
+        name = str(tok)
+        if self.declared is not None and name in self.declared:
+            raise StlsynthError(f"`{name}` is declared as a signal", span=_span(tok))
+        self.defining = name
+        self._collect_warnings(body)
+        node = self.any(body)
+        self.defining = None
+        kind = "expression" if isinstance(node, (A.Num, A.Var, A.Neg, A.BinOp, A.Call)) else "formula"
+        self.lets[name] = (kind, node)
+        self.definitions.append(Definition(name, kind, node, tok.line))
+
+    # -- terms
+    def any(self, t: Tree | Token) -> A.Formula | A.Expr:
+        if isinstance(t, Tree) and t.data == "paren":
+            return self.any(t.children[0])
+        if isinstance(t, Tree) and t.data == "name":
+            return self._name(t.children[0], want=None)
+        if isinstance(t, Tree) and t.data in _FORMULA_TREES:
+            return self.formula(t)
+        return fold(self.expr(t))
+
+    def formula(self, t: Tree) -> A.Formula:
+        d, c, sp = t.data, t.children, _span(t)
+        if d == "paren":
+            return self.formula(c[0])
+        if d == "name":
+            return self._name(c[0], want="formula")
+        if d == "true":
+            return A.Const(True, sp)
+        if d == "false":
+            return A.Const(False, sp)
+        if d == "compare":
+            lhs, op_tree, rhs = c
+            op = str(op_tree.children[0])
+            if op in ("==", "!="):
+                raise StlsynthError(f"`{op}` is not supported: robustness of (in)equality is degenerate",
+                                    span=_span(op_tree.children[0]),
+                                    hint="use an interval, e.g. `abs(x - 3) <= 0.01` or `x in [2.99, 3.01]`")
+            return A.Pred(fold(self.expr(lhs)), op, fold(self.expr(rhs)), sp)
+        if d == "within":
+            x, lo, hi = (fold(self.expr(e)) for e in c)
+            if isinstance(lo, A.Num) and isinstance(hi, A.Num) and lo.value > hi.value:
+                raise StlsynthError(f"empty interval [{lo.value:g}, {hi.value:g}]", span=sp)
+            return A.And((A.Pred(x, ">=", lo, sp), A.Pred(x, "<=", hi, sp)), sp)
+        if d == "not_":
+            return A.Not(self.formula(c[0]), sp)
+        if d in ("always", "eventually"):
+            a, b = self._interval(c[1])
+            cls = A.Always if d == "always" else A.Eventually
+            return cls(a, b, self.formula(c[2]), sp)
+        if d in ("until", "release"):
+            a, b = self._interval(c[2])
+            cls = A.Until if d == "until" else A.Release
+            return cls(a, b, self.formula(c[0]), self.formula(c[3]), sp)
+        if d == "conj":
+            return A.And(tuple(self.formula(x) for x in c), sp)
+        if d == "disj":
+            return A.Or(tuple(self.formula(x) for x in c), sp)
+        if d == "implies":
+            return A.Implies(self.formula(c[0]), self.formula(c[1]), sp)
+        raise StlsynthError("expected a formula, found an arithmetic expression", span=sp,
+                            hint="compare it with something, e.g. `... > 0`")
+
+    def expr(self, t: Tree) -> A.Expr:
+        d, c, sp = t.data, t.children, _span(t)
+        if d == "paren":
+            return self.expr(c[0])
+        if d == "number":
+            return A.Num(float(c[0]), sp)
+        if d == "name":
+            return self._name(c[0], want="expression")
+        if d == "negate":
+            return A.Neg(self.expr(c[0]), sp)
+        if d in _BINOPS:
+            return A.BinOp(_BINOPS[d], self.expr(c[0]), self.expr(c[1]), sp)
+        if d == "call":
+            fn = str(c[0])
+            if fn not in FUNCTIONS:
+                close = difflib.get_close_matches(fn, FUNCTIONS, n=1)
+                raise StlsynthError(f"unknown function `{fn}`", span=_span(c[0]),
+                                    hint=f"did you mean `{close[0]}`?" if close else
+                                    "available: " + ", ".join(sorted(FUNCTIONS)))
+            lo, hi = FUNCTIONS[fn]
+            n = len(c) - 1
+            if n < lo or (hi is not None and n > hi):
+                want = f"{lo}" if lo == hi else f"at least {lo}"
+                raise StlsynthError(f"`{fn}` takes {want} argument(s), got {n}", span=_span(c[0]))
+            return A.Call(fn, tuple(self.expr(x) for x in c[1:]), sp)
+        raise StlsynthError("expected an arithmetic expression, found a formula", span=sp)
+
+    def _name(self, tok: Token, want: str | None):
+        name, sp = str(tok), _span(tok)
+        if name == self.defining:
+            raise StlsynthError(f"recursive definition: `{name}` refers to itself", span=sp)
+        if name in self.params:
+            node = A.Num(self.params[name], sp)
+        elif name in self.lets:
+            kind, node = self.lets[name]
+            if want == "formula" and kind == "expression":
+                raise StlsynthError(f"`{name}` is an expression, not a formula", span=sp,
+                                    hint=f"compare it, e.g. `{name} > 0`")
+            if want == "expression" and kind == "formula":
+                raise StlsynthError(f"`{name}` is a formula, not an expression", span=sp)
+            return node
+        elif name in self.later:
+            raise StlsynthError(f"`{name}` is used before its definition on line {self.later[name]}",
+                                span=sp)
+        else:
+            if self.declared is not None and name not in self.declared:
+                pool = list(self.declared) + list(self.params) + list(self.lets)
+                close = difflib.get_close_matches(name, pool, n=1)
+                raise StlsynthError(f"unknown name `{name}`", span=sp,
+                                    hint=f"did you mean `{close[0]}`?" if close else
+                                    "declare it with `signal " + name + "`")
+            node = A.Var(name, sp)
+        if want == "formula":
+            what = "a parameter" if isinstance(node, A.Num) else "a signal"
+            raise StlsynthError(f"`{name}` is {what}, not a formula", span=sp,
+                                hint=f"compare it, e.g. `{name} > 0`, or define it with `let`")
+        return node
+
+    def _interval(self, t: Tree) -> tuple[int, int]:
+        bounds = []
+        for e in t.children:
+            node = fold(self.expr(e))
+            sp = _span(e)
+            if not isinstance(node, A.Num):
+                raise StlsynthError("interval bound must be a constant (numbers and params only)", span=sp)
+            v = constant_value(node)
+            if not float(v).is_integer():
+                raise StlsynthError(f"interval bound {v:g} is not an integer number of steps", span=sp,
+                                    hint="wrap it in floor(...) or ceil(...)")
+            if v < 0:
+                raise StlsynthError(f"interval bound {v:g} is negative", span=sp)
+            bounds.append(int(v))
+        a, b = bounds
+        if a > b:
+            raise StlsynthError(f"empty interval [{a}, {b}]: the lower bound exceeds the upper",
+                                span=_span(t))
+        return a, b
+
+    # -- diagnostics
+    def _collect_warnings(self, t: Tree | Token) -> None:
+        """Warn where a prefix temporal operator's unparenthesised operand meets and/or."""
+        if not isinstance(t, Tree):
+            return
+        if t.data in ("conj", "disj", "implies", "until", "release"):
+            operands = t.children[:-1] if t.data in ("conj", "disj", "implies") else t.children[:1]
+            for x in operands:
+                node, temporal = x, None
+                while isinstance(node, Tree) and node.data in ("always", "eventually", "not_"):
+                    if node.data != "not_":
+                        temporal = temporal or node
+                    node = node.children[-1]
+                if temporal is not None and not (isinstance(node, Tree) and node.data == "paren"):
+                    op = {"conj": "and", "disj": "or", "implies": "implies"}.get(t.data, t.data)
+                    word = str(temporal.children[0]).rstrip("_")
+                    self.warnings.append(Warning_(
+                        f"the operand of `{word}[...]` is not parenthesised and is followed by `{op}`: "
+                        f"it is read as `({word}[...] ...) {op} ...`; other tools may differ, "
+                        "add parentheses to make the scope explicit", _span(temporal)))
+        for ch in t.children:
+            self._collect_warnings(ch)

@@ -1,0 +1,110 @@
+"""Pure AST rewrites and queries: positive normal form, constant folding, horizon, signals, predicates.
+
+* `nnf` pushes negations down to predicates (`not (x >= 3)` becomes `x < 3`, whose robustness
+  `3 - x` is exactly the negation), eliminates `implies`, and swaps always/eventually and
+  until/release (`not (p U q) = (not p) R (not q)`).  Robustness is unchanged, bit for bit.
+* `simplify` removes `true`/`false` operands (so smooth semantics never see infinities).
+* `horizon(f)` is the number of steps after k that f at k reads: pred 0, G/F[a,b] p = b + hor(p),
+  p U[a,b] q = b + max(hor p, hor q).  A trace must have horizon + 1 steps.
+"""
+
+from __future__ import annotations
+
+from .ast import (NEGATED_OP, Always, And, Const, Eventually, Formula, Implies, Not, Or, Pred,
+                  Release, Until, children)
+from ..expr import variables
+
+
+def nnf(f: Formula, negate: bool = False) -> Formula:
+    """Positive normal form of `f` (of `not f` when `negate`)."""
+    if isinstance(f, Pred):
+        return Pred(f.lhs, NEGATED_OP[f.op], f.rhs, f.span) if negate else f
+    if isinstance(f, Const):
+        return Const(f.value != negate, f.span)
+    if isinstance(f, Not):
+        return nnf(f.arg, not negate)
+    if isinstance(f, (And, Or)):
+        cls = (Or if isinstance(f, And) else And) if negate else type(f)
+        return cls(tuple(nnf(a, negate) for a in f.args), f.span)
+    if isinstance(f, Implies):
+        return nnf(Or((Not(f.left, f.span), f.right), f.span), negate)
+    if isinstance(f, (Always, Eventually)):
+        cls = (Eventually if isinstance(f, Always) else Always) if negate else type(f)
+        return cls(f.a, f.b, nnf(f.arg, negate), f.span)
+    if isinstance(f, (Until, Release)):
+        cls = (Release if isinstance(f, Until) else Until) if negate else type(f)
+        return cls(f.a, f.b, nnf(f.left, negate), nnf(f.right, negate), f.span)
+    raise TypeError(f)
+
+
+def simplify(f: Formula) -> Formula:
+    """Fold `true`/`false` away; the result is a `Const` or contains none (semantics unchanged)."""
+    if isinstance(f, (Pred, Const)):
+        return f
+    if isinstance(f, Not):
+        arg = simplify(f.arg)
+        return Const(not arg.value, f.span) if isinstance(arg, Const) else Not(arg, f.span)
+    if isinstance(f, (And, Or)):
+        unit = isinstance(f, And)  # the neutral element: true for and, false for or
+        args = []
+        for a in map(simplify, f.args):
+            if isinstance(a, Const):
+                if a.value != unit:
+                    return Const(not unit, f.span)
+                continue
+            args.append(a)
+        if not args:
+            return Const(unit, f.span)
+        return args[0] if len(args) == 1 else type(f)(tuple(args), f.span)
+    if isinstance(f, Implies):
+        return simplify(Or((Not(f.left, f.span), f.right), f.span))
+    if isinstance(f, (Always, Eventually)):
+        arg = simplify(f.arg)
+        return arg if isinstance(arg, Const) else type(f)(f.a, f.b, arg, f.span)
+    if isinstance(f, (Until, Release)):
+        left, right = simplify(f.left), simplify(f.right)
+        until = isinstance(f, Until)
+        # `until` is an or of ands, `release` an and of ors: fold with that polarity.
+        strong = until  # the value of `right` that settles the formula at k' = k + a
+        if isinstance(right, Const):
+            if right.value != strong:
+                return Const(not strong, f.span)
+            if f.a == 0:
+                return Const(strong, f.span)
+            cls = Always if until else Eventually
+            return simplify(cls(0, f.a - 1, left, f.span))
+        if isinstance(left, Const):
+            if left.value == strong:
+                return (Eventually if until else Always)(f.a, f.b, right, f.span)
+            return right if f.a == 0 else Const(not strong, f.span)
+        return type(f)(f.a, f.b, left, right, f.span)
+    raise TypeError(f)
+
+
+def horizon(f: Formula) -> int:
+    """Steps beyond k read by f at k."""
+    if isinstance(f, (Pred, Const)):
+        return 0
+    if isinstance(f, (Always, Eventually, Until, Release)):
+        return f.b + max(horizon(c) for c in children(f))
+    return max(horizon(c) for c in children(f))
+
+
+def predicates(f: Formula) -> list[Pred]:
+    """Predicate leaves in traversal order (their index is the predicate id)."""
+    if isinstance(f, Pred):
+        return [f]
+    out: list[Pred] = []
+    for c in children(f):
+        out.extend(predicates(c))
+    return out
+
+
+def signals(f: Formula) -> list[str]:
+    """Signal names read by f, in order of first appearance."""
+    out: list[str] = []
+    for p in predicates(f):
+        for name in variables(p.lhs) + variables(p.rhs):
+            if name not in out:
+                out.append(name)
+    return out
