@@ -28,7 +28,7 @@ from ..expr import evaluate as eval_expr, torch_backend
 from ..spec import ast as A
 from ..spec.parser import Spec
 from ..spec.printer import formula as formula_text
-from ..spec.rewrite import horizon, nnf, predicates, signals, simplify
+from ..spec.rewrite import evaluation_form, horizon, predicates, signals
 from .algebra import Tracked, algebra as make_algebra
 
 
@@ -106,12 +106,16 @@ class CompiledSpec:
     signals: tuple[str, ...]
 
     def predicate_text(self, pred_id: int) -> str:
-        """`x < 3 (line 4)`: the predicate in the user's terms, with the line it came from."""
+        """The predicate in the user's terms: `not (x in [3, 7])` is reported as `x < 3` or `x > 7`."""
         if pred_id < 0:
             return "true" if self.formula == A.Const(True) else "false"
-        p = self.predicates[pred_id]
-        text = formula_text(p)
-        return f"{text} (line {p.span.line})" if p.span is not None else text
+        return formula_text(self.predicates[pred_id])
+
+    def predicate_line(self, pred_id: int) -> int | None:
+        """The source line the predicate came from (its `let` definition when inlined)."""
+        if pred_id < 0 or self.predicates[pred_id].span is None:
+            return None
+        return self.predicates[pred_id].span.line
 
     def predicate_value(self, pred_id: int, env: dict) -> torch.Tensor:
         """Robustness of predicate `pred_id` on signal values `env` (differentiable)."""
@@ -120,7 +124,7 @@ class CompiledSpec:
 
 def compile_spec(spec: Spec | A.Formula) -> CompiledSpec:
     source = spec.formula if isinstance(spec, Spec) else spec
-    f = simplify(nnf(source))
+    f = evaluation_form(source)
     return CompiledSpec(source, f, tuple(predicates(f)), horizon(source), tuple(signals(source)))
 
 

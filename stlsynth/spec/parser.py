@@ -401,7 +401,7 @@ class _Resolver:
 
     # -- diagnostics
     def _collect_warnings(self, t: Tree | Token) -> None:
-        """Warn where a prefix temporal operator's unparenthesised operand meets and/or."""
+        """Warn where a prefix temporal operator's unparenthesised comparison is followed by and/or."""
         if not isinstance(t, Tree):
             return
         if t.data in ("conj", "disj", "implies", "until", "release"):
@@ -412,7 +412,7 @@ class _Resolver:
                     if node.data != "not_":
                         temporal = temporal or node
                     node = node.children[-1]
-                if temporal is not None and not (isinstance(node, Tree) and node.data == "paren"):
+                if temporal is not None and isinstance(node, Tree) and node.data in ("compare", "within"):
                     op = {"conj": "and", "disj": "or", "implies": "implies"}.get(t.data, t.data)
                     word = str(temporal.children[0]).rstrip("_")
                     self.warnings.append(Warning_(

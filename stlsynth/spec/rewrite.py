@@ -108,3 +108,11 @@ def signals(f: Formula) -> list[str]:
             if name not in out:
                 out.append(name)
     return out
+
+
+def evaluation_form(f: Formula) -> Formula:
+    """What the robustness traversal evaluates: positive normal form with constants folded.
+
+    Predicate ids everywhere (monitor, check, training) index `predicates(evaluation_form(f))`.
+    """
+    return simplify(nnf(f))

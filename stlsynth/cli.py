@@ -1,0 +1,207 @@
+"""The `stlsynth` command line: check, monitor (and, as they land, simulate, train, verify, export).
+
+Each command is a thin shell over library calls.  User errors are `StlsynthError`s, printed as one
+located line (plus the offending source line) with exit code 1; no traceback reaches the user.
+Heavy imports (torch) happen inside the commands that need them, so `check` stays fast.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from . import __version__
+from .errors import StlsynthError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  help="Synthesize neural-network feedback controllers for DT-STL tasks.")
+
+
+def _fail(message: str) -> None:
+    print(message, file=sys.stderr)
+    raise typer.Exit(1)
+
+
+def user_errors(fn):
+    """Turn user errors (and Ctrl-C) into a one-line message and a non-zero exit."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except StlsynthError as exc:
+            _fail(str(exc))
+        except KeyboardInterrupt:
+            _fail("interrupted")
+    return wrapper
+
+
+def parse_params(items: list[str] | None) -> dict[str, float]:
+    """`["K=500", "r=0.5"]` -> {"K": 500.0, "r": 0.5}."""
+    out: dict[str, float] = {}
+    for item in items or []:
+        name, sep, value = item.partition("=")
+        try:
+            if not sep or not name.strip():
+                raise ValueError
+            out[name.strip()] = float(value)
+        except ValueError:
+            raise StlsynthError(f"--param expects NAME=NUMBER, got `{item}`") from None
+    return out
+
+
+def _version(value: bool) -> None:
+    if value:
+        print(f"stlsynth {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                       help="Print the version and exit.")) -> None:
+    pass
+
+
+# --------------------------------------------------------------------------- check
+
+@app.command()
+@user_errors
+def check(spec: Path = typer.Argument(..., help="The .stl spec file."),
+          signals: Optional[str] = typer.Option(None, help="Comma-separated signal names; "
+                                                "any other free name is then an error."),
+          param: Optional[list[str]] = typer.Option(None, "--param", help="Override a param: NAME=VALUE."),
+          as_json: bool = typer.Option(False, "--json", help="Print one JSON object.")) -> None:
+    """Parse and validate a spec; print its definitions, positive normal form, horizon, predicates."""
+    from .spec import load_spec
+    from .spec.printer import formula as ftext, number
+    from .spec.rewrite import evaluation_form, predicates
+
+    sig = [s.strip() for s in signals.split(",") if s.strip()] if signals else None
+    s = load_spec(spec, parse_params(param), sig)
+    nnf = evaluation_form(s.formula)
+    preds = [{"id": i, "text": ftext(p), "line": p.span.line if p.span else None}
+             for i, p in enumerate(predicates(nnf))]
+    defs = []
+    for d in s.definitions:
+        text = (number(d.value) if d.kind == "param" else
+                "" if d.kind == "signal" else
+                ftext(d.value) if d.kind == "formula" else _expr_text(d.value))
+        defs.append({"name": d.name, "kind": d.kind, "line": d.line, "text": text})
+    warnings = [w.render(str(spec)) for w in s.warnings]
+    if as_json:
+        print(json.dumps({"file": str(spec), "params": s.params, "definitions": defs,
+                          "formula": ftext(s.formula), "nnf": ftext(nnf), "horizon": s.horizon,
+                          "signals": s.signals, "predicates": preds, "warnings": warnings}))
+        return
+    for w in warnings:
+        print(w, file=sys.stderr)
+    from rich.console import Console
+    from rich.table import Table
+    con = Console(highlight=False)
+    con.print(f"[bold]{spec}[/bold]: ok")
+    if defs:
+        t = Table("name", "kind", "line", "definition", box=None, pad_edge=False)
+        for d in defs:
+            t.add_row(d["name"], d["kind"], str(d["line"]), d["text"])
+        con.print(t)
+    con.print(f"[bold]formula (positive normal form):[/bold] {ftext(nnf)}", soft_wrap=True)
+    con.print(f"[bold]horizon:[/bold] {s.horizon} steps (traces need at least {s.horizon + 1})")
+    con.print(f"[bold]signals:[/bold] {', '.join(s.signals) or '(none)'}")
+    t = Table("id", "predicate", "line", box=None, pad_edge=False, title_justify="left",
+              title="[bold]predicates[/bold]")
+    for p in preds:
+        t.add_row(str(p["id"]), p["text"], str(p["line"]))
+    con.print(t)
+
+
+def _expr_text(e) -> str:
+    from .spec.printer import expr
+    return expr(e)
+
+
+# ------------------------------------------------------------------------- monitor
+
+@app.command()
+@user_errors
+def monitor(spec: Path = typer.Argument(..., help="The .stl spec file."),
+            trace: Path = typer.Argument(..., help="A CSV trace, a directory of CSVs, or an .npz batch."),
+            as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+            dtype: str = typer.Option("float64", help="float32 or float64."),
+            param: Optional[list[str]] = typer.Option(None, "--param", help="Override a param: NAME=VALUE."),
+            semantics: str = typer.Option("exact", help="exact, lb4tl (smooth lower bound) or "
+                                          "logsumexp (stlcg soft min/max, not a bound)."),
+            b: float = typer.Option(15.0, "--b", help="Sharpness of the smooth semantics."),
+            show_critical: bool = typer.Option(False, "--critical",
+                                               help="Explain: the predicate and step that decide it.")) -> None:
+    """Robustness of traces at time 0, and whether they satisfy the spec."""
+    if dtype not in ("float32", "float64"):
+        raise StlsynthError(f"--dtype must be float32 or float64, got `{dtype}`")
+    if semantics not in ("exact", "lb4tl", "logsumexp"):
+        raise StlsynthError(f"--semantics must be exact, lb4tl or logsumexp, got `{semantics}`")
+    if not b > 0:
+        raise StlsynthError("--b must be positive")
+    from .spec import load_spec
+    from .traces import load_traces
+    s = load_spec(spec, parse_params(param))
+    ts = load_traces(trace)
+
+    import torch
+    from .semantics import compile_spec, critical, robustness
+    cs = compile_spec(s)
+    data = torch.as_tensor(ts.data, dtype=getattr(torch, dtype))
+    try:
+        crit = critical(cs, data, ts.signals)
+    except StlsynthError as exc:
+        raise exc.located(str(trace)) from None
+    exact = crit.value
+    rob = exact if semantics == "exact" else robustness(cs, data, ts.signals, semantics, b)
+    results = []
+    for i, name in enumerate(ts.names):
+        r = {"robustness": float(rob[i]), "satisfied": bool(exact[i] > 0), "horizon": cs.horizon,
+             "semantics": semantics}
+        if semantics != "exact":
+            r["b"] = b
+        if show_critical:
+            pid = int(crit.pred[i])
+            r["critical"] = {"time": int(crit.time[i]), "value": float(crit.value[i]),
+                             "predicate": cs.predicate_text(pid), "line": cs.predicate_line(pid)}
+        results.append((name, r))
+    if as_json:
+        if len(results) == 1:
+            print(json.dumps(results[0][1]))
+        else:
+            rows = [{"trace": n, **{k: v for k, v in r.items() if k not in ("horizon", "semantics", "b")}}
+                    for n, r in results]
+            out = {"semantics": semantics, "horizon": cs.horizon, "results": rows,
+                   "min_robustness": min(r["robustness"] for _, r in results),
+                   "satisfied": sum(r["satisfied"] for _, r in results)}
+            if semantics != "exact":
+                out["b"] = b
+            print(json.dumps(out))
+        return
+    for name, r in results:
+        prefix = f"{name}: " if len(results) > 1 else ""
+        verdict = "satisfied" if r["satisfied"] else "violated"
+        print(f"{prefix}robustness {r['robustness']:.6g} ({semantics}) -> {verdict}")
+        if show_critical:
+            c = r["critical"]
+            word = "violated" if not r["satisfied"] else "closest to violation"
+            line = f"line {c['line']}, " if c["line"] else ""
+            print(f"{prefix}  {word} at step {c['time']} by `{c['predicate']}` ({line}value {c['value']:.6g})")
+    if len(results) > 1:
+        n_ok = sum(r["satisfied"] for _, r in results)
+        print(f"{n_ok}/{len(results)} traces satisfy the spec; "
+              f"min robustness {min(r['robustness'] for _, r in results):.6g}")
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

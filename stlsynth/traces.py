@@ -1,0 +1,113 @@
+"""Reading traces for `monitor`: CSV files, directories of CSVs, and `.npz` batches.
+
+A CSV has a header of signal names (any order, extra columns ignored) and one row per step; an
+optional `time` or `k` column must read 0, 1, 2, ...  An `.npz` holds `traces` of shape
+`[batch, time, signal]` and `signals` (the column names), optionally `names` (one per trace).
+Every problem is a one-line `StlsynthError` naming the file and line.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import Span, StlsynthError
+
+
+@dataclass(frozen=True)
+class TraceSet:
+    """Traces sharing one column layout: `data` is `[batch, time, signal]` float64."""
+
+    names: list[str]  # one per trace (file name or index)
+    signals: list[str]
+    data: np.ndarray
+
+
+def read_csv(path: Path) -> tuple[list[str], np.ndarray]:
+    try:
+        with open(path, newline="") as fh:
+            rows = list(csv.reader(fh))
+    except FileNotFoundError:
+        raise StlsynthError("no such file", file=str(path)) from None
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise StlsynthError(f"cannot read CSV: {exc}", file=str(path)) from None
+    rows = [(i + 1, r) for i, r in enumerate(rows) if r and any(c.strip() for c in r)]
+    if not rows:
+        raise StlsynthError("empty CSV: expected a header of signal names", file=str(path))
+    _, header = rows[0]
+    header = [h.strip() for h in header]
+    if len(set(header)) != len(header):
+        dup = next(h for h in header if header.count(h) > 1)
+        raise StlsynthError(f"duplicate column `{dup}` in the header", file=str(path), span=Span(1, 1))
+    values = np.empty((len(rows) - 1, len(header)))
+    for r, (line, row) in enumerate(rows[1:]):
+        if len(row) != len(header):
+            raise StlsynthError(f"expected {len(header)} values, found {len(row)}", file=str(path),
+                                span=Span(line, 1))
+        for c, cell in enumerate(row):
+            try:
+                v = float(cell)
+            except ValueError:
+                raise StlsynthError(f"non-numeric value `{cell.strip()}` in column `{header[c]}`",
+                                    file=str(path), span=Span(line, 1)) from None
+            if not math.isfinite(v):
+                raise StlsynthError(f"{cell.strip()} in column `{header[c]}`: traces must be finite",
+                                    file=str(path), span=Span(line, 1))
+            values[r, c] = v
+    for tcol in ("time", "k"):
+        if tcol in header:
+            col = values[:, header.index(tcol)]
+            bad = np.nonzero(col != np.arange(len(col)))[0]
+            if bad.size:
+                i = int(bad[0])
+                raise StlsynthError(f"column `{tcol}` must read 0, 1, 2, ...; found {col[i]:g} at step {i}",
+                                    file=str(path), span=Span(rows[i + 1][0], 1))
+    return header, values
+
+
+def load_traces(path: str | Path) -> TraceSet:
+    """Load a CSV file, a directory of CSV files (sorted by name) or an `.npz` batch."""
+    path = Path(path)
+    if path.is_dir():
+        files = sorted(path.glob("*.csv"))
+        if not files:
+            raise StlsynthError("directory holds no .csv traces", file=str(path))
+        loaded = [read_csv(f) for f in files]
+        signals = loaded[0][0]
+        steps = loaded[0][1].shape[0]
+        for f, (hdr, vals) in zip(files, loaded):
+            if sorted(hdr) != sorted(signals) or vals.shape[0] != steps:
+                raise StlsynthError(f"all traces in a directory need the same columns and length "
+                                    f"(first: {len(signals)} columns, {steps} steps)", file=str(f))
+        data = np.stack([vals[:, [hdr.index(s) for s in signals]] for hdr, vals in loaded])
+        return TraceSet([f.name for f in files], signals, data)
+    if path.suffix == ".npz":
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                if "traces" not in z or "signals" not in z:
+                    raise StlsynthError("an .npz trace batch needs arrays `traces` [batch, time, signal] "
+                                        "and `signals` (column names)", file=str(path))
+                data = np.asarray(z["traces"], dtype=np.float64)
+                signals = [str(s) for s in z["signals"]]
+                names = [str(n) for n in z["names"]] if "names" in z else None
+        except FileNotFoundError:
+            raise StlsynthError("no such file", file=str(path)) from None
+        except (OSError, ValueError) as exc:
+            raise StlsynthError(f"cannot read .npz: {exc}", file=str(path)) from None
+        if data.ndim != 3 or data.shape[2] != len(signals):
+            raise StlsynthError(f"`traces` must be [batch, time, {len(signals)}], got {data.shape}",
+                                file=str(path))
+        if not np.isfinite(data).all():
+            b, t, s = (int(i[0]) for i in np.nonzero(~np.isfinite(data)))
+            raise StlsynthError(f"non-finite value in trace {b} at step {t}, signal `{signals[s]}`",
+                                file=str(path))
+        names = names or [f"{path.name}[{i}]" for i in range(data.shape[0])]
+        return TraceSet(names, signals, data)
+    if not path.exists():
+        raise StlsynthError("no such file", file=str(path))
+    header, values = read_csv(path)
+    return TraceSet([path.name], header, values[None])
