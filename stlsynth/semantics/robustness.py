@@ -24,7 +24,7 @@ from typing import Callable, Sequence
 import torch
 
 from ..errors import StlsynthError
-from ..expr import evaluate as eval_expr, torch_backend
+from ..spec.expr import evaluate as eval_expr, torch_backend
 from ..spec import ast as A
 from ..spec.parser import Spec
 from ..spec.printer import formula as formula_text

@@ -24,7 +24,7 @@ import lark
 from lark import Token, Tree
 
 from ..errors import Span, StlsynthError, Warning_
-from ..expr import FUNCTIONS, constant_value, fold
+from .expr import FUNCTIONS, constant_value, fold
 from . import ast as A
 
 GRAMMAR = Path(__file__).with_name("grammar.lark")
@@ -34,8 +34,9 @@ RESERVED = {"param", "let", "signal", "signals", "and", "or", "not", "implies", 
 
 @lru_cache(maxsize=1)
 def _parser() -> lark.Lark:
+    # cache=True keeps the LALR tables in a temp file, so later processes start faster.
     return lark.Lark(GRAMMAR.read_text(), parser="lalr", propagate_positions=True,
-                     maybe_placeholders=False)
+                     maybe_placeholders=False, cache=True)
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from .ast import (NEGATED_OP, Always, And, Const, Eventually, Formula, Implies, Not, Or, Pred,
                   Release, Until, children)
-from ..expr import variables
+from .expr import variables
 
 
 def nnf(f: Formula, negate: bool = False) -> Formula:

@@ -10,8 +10,8 @@ from __future__ import annotations
 import math
 from typing import Any, Callable, Mapping
 
-from .errors import StlsynthError
-from .spec.ast import BinOp, Call, Expr, Neg, Num, Var
+from ..errors import StlsynthError
+from .ast import BinOp, Call, Expr, Neg, Num, Var
 
 #: function name -> (min arity, max arity or None for variadic)
 FUNCTIONS: dict[str, tuple[int, int | None]] = {
