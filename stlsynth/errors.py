@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class Span:
-    """1-based line and column of a construct in its source text."""
+    """1-based line and column of a construct in its source text (col 0: the whole line)."""
 
     line: int
     col: int
@@ -37,11 +37,11 @@ class StlsynthError(Exception):
     def render(self) -> str:
         where = self.file or "<input>"
         if self.span is not None:
-            where += f":{self.span.line}:{self.span.col}"
+            where += f":{self.span.line}" + (f":{self.span.col}" if self.span.col else "")
         text = f"{where}: error: {self.message}"
         if self.hint:
             text += f" (hint: {self.hint})"
-        if self.span is not None and self.source is not None:
+        if self.span is not None and self.span.col and self.source is not None:
             lines = self.source.splitlines()
             if 1 <= self.span.line <= len(lines):
                 line = lines[self.span.line - 1]

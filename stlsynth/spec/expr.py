@@ -170,3 +170,38 @@ def fold(e: Expr) -> Expr:
             return Num(constant_value(new), e.span)
         return new
     raise TypeError(e)
+
+
+def compile_expr(e: Expr, backend: Backend) -> Callable[[Mapping[str, Any]], Any]:
+    """`e` as a tree of closures: evaluating it in a hot loop skips the AST dispatch."""
+    if isinstance(e, Num):
+        v = e.value
+        return lambda env: v
+    if isinstance(e, Var):
+        name = e.name
+        return lambda env: env[name]
+    if isinstance(e, Neg):
+        f = compile_expr(e.arg, backend)
+        return lambda env: -f(env)
+    if isinstance(e, BinOp):
+        lf, rf = compile_expr(e.left, backend), compile_expr(e.right, backend)
+        if e.op == "+":
+            return lambda env: lf(env) + rf(env)
+        if e.op == "-":
+            return lambda env: lf(env) - rf(env)
+        if e.op == "*":
+            return lambda env: lf(env) * rf(env)
+        if e.op == "/":
+            return lambda env: lf(env) / rf(env)
+        pw = backend.pow
+        if isinstance(e.right, Num) and e.right.value == 2.0:
+            return lambda env: (lambda x: x * x)(lf(env))
+        return lambda env: pw(lf(env), rf(env))
+    if isinstance(e, Call):
+        fn = backend.fns[e.fn]
+        args = [compile_expr(a, backend) for a in e.args]
+        if len(args) == 1:
+            a0 = args[0]
+            return lambda env: fn(a0(env))
+        return lambda env: fn(*(a(env) for a in args))
+    raise TypeError(f"not an expression: {e!r}")

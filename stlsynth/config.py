@@ -1,0 +1,232 @@
+"""Model and task files (TOML) loaded into immutable pydantic configs.
+
+A *model* file describes a plant: states, raw controller actions, derived inputs (saturations),
+and either continuous-time `[derivatives]` (integrated with Euler or RK4, optionally sub-stepped)
+or a discrete `[update]`.  A *task* file joins a model, a spec and a controller, and holds the
+training settings.  Paths inside a task are relative to the task file.
+
+Errors are `FILE:LINE: message` (the line of the offending key when it can be found), never a
+pydantic dump or a traceback.
+"""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from pathlib import Path
+from typing import Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from .errors import Span, StlsynthError
+
+
+class _Frozen(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+# --------------------------------------------------------------------------- model
+
+class Integrator(_Frozen):
+    method: Literal["euler", "rk4"] = "euler"
+    substeps: int = Field(1, ge=1)
+
+
+class ModelConfig(_Frozen):
+    """A plant `s[k+1] = f(s[k], a[k])`; every equation is a string in the spec expression language."""
+
+    name: str
+    dt: float = Field(gt=0)
+    states: list[str] = Field(min_length=1)
+    actions: list[str] = Field(min_length=1)
+    inputs: dict[str, str] = {}
+    derivatives: dict[str, str] | None = None
+    update: dict[str, str] | None = None
+    integrator: Integrator = Integrator()
+    parameters: dict[str, float] = {}
+
+    @model_validator(mode="after")
+    def _equations(self) -> "ModelConfig":
+        if (self.derivatives is None) == (self.update is None):
+            raise ValueError("give exactly one of [derivatives] (continuous time) or [update] (discrete)")
+        eqs = self.derivatives if self.derivatives is not None else self.update
+        section = "derivatives" if self.derivatives is not None else "update"
+        for s in self.states:
+            if s not in eqs:
+                raise ValueError(f"[{section}] has no equation for state `{s}`")
+        for k in eqs:
+            if k not in self.states:
+                raise ValueError(f"[{section}] defines `{k}`, which is not a state")
+        names = self.states + self.actions + list(self.inputs) + list(self.parameters)
+        dup = next((n for n in names if names.count(n) > 1), None)
+        if dup:
+            raise ValueError(f"`{dup}` is defined twice (states, actions, inputs and parameters share one namespace)")
+        return self
+
+
+# ---------------------------------------------------------------------------- task
+
+Point = dict[str, float]
+
+
+class InitialSet(_Frozen):
+    """A box over the states (a point where low == high); unnamed states are 0."""
+
+    low: Point
+    high: Point
+    train_samples: Union[Literal["corners+center", "corners", "center"], int, list[Point]] = "corners+center"
+    distribution: Literal["uniform"] = "uniform"
+
+    @model_validator(mode="after")
+    def _box(self) -> "InitialSet":
+        if set(self.low) != set(self.high):
+            raise ValueError("[initial] low and high must name the same states")
+        for k in self.low:
+            if self.low[k] > self.high[k]:
+                raise ValueError(f"[initial] low.{k} = {self.low[k]} exceeds high.{k} = {self.high[k]}")
+        if isinstance(self.train_samples, int) and self.train_samples < 1:
+            raise ValueError("[initial] train_samples must be >= 1")
+        return self
+
+
+class Noise(_Frozen):
+    """Gaussian noise: `process` std per state added after every step, `initial` std per state."""
+
+    process: Point = {}
+    initial: Point = {}
+    enabled: bool = True
+
+
+class ControllerConfig(_Frozen):
+    kind: Literal["mlp", "open_loop"] = "mlp"
+    hidden: list[int] = [20]
+    activation: Literal["tanh"] = "tanh"
+    time_input: Literal["raw", "normalized", "none"] = "normalized"
+    init_std: float = Field(0.5, gt=0)  # std of N(0, std^2) initial weights (seeded)
+    weights: str | None = None  # optional initial weights (export JSON or reference JSON), relative path
+
+    @field_validator("hidden")
+    @classmethod
+    def _widths(cls, v: list[int]) -> list[int]:
+        if any(w < 1 for w in v):
+            raise ValueError("hidden layer widths must be >= 1")
+        return v
+
+
+class Waypoints(_Frozen):
+    """J^wp = sum_i exp(-||p(s) - w_i||^2 / scale^2) over the listed coordinates."""
+
+    enabled: bool = True
+    coordinates: list[str] = []
+    points: list[list[float]] = []
+    scale: float = Field(1.0, gt=0)
+
+
+class TrainConfig(_Frozen):
+    """Algorithm settings (read by the trainer); names follow the paper."""
+
+    algorithm: Literal["dropout", "standard"] = "dropout"
+    M: int | None = Field(None, ge=1)      # number of disjoint subsets for the smooth gradient
+    N: int = Field(5, ge=1)                 # critical-predicate samples
+    N1: int = Field(30, ge=1)               # inner steps per candidate
+    N2: int = Field(3, ge=1)                # smooth (re-smoothing) steps
+    epsilon: float = Field(1e-5, gt=0)      # back-off threshold
+    b: float = Field(15.0, gt=0)            # LB4TL sharpness
+    lr: float = Field(1e-3, gt=0)
+    max_iterations: int = Field(5000, ge=1)
+    target: float = 0.0
+    initial_state: Literal["worst", "random"] = "worst"
+    critical: bool = True
+    time_sampling: bool = True
+    seed: int = 0
+    waypoints: Waypoints = Waypoints(enabled=False)
+
+
+class PlotConfig(_Frozen):
+    x: str
+    y: str
+
+
+class TaskConfig(_Frozen):
+    model: str
+    spec: str
+    params: dict[str, float] = {}
+    steps: int | None = Field(None, ge=1)  # rollout length K; default: the spec's horizon
+    initial: InitialSet
+    noise: Noise | None = None
+    controller: ControllerConfig = ControllerConfig()
+    train: TrainConfig = TrainConfig()
+    plot: PlotConfig | None = None
+
+
+# ------------------------------------------------------------------------- loading
+
+def _read_toml(path: Path) -> tuple[str, dict]:
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise StlsynthError("no such file", file=str(path)) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise StlsynthError(f"cannot read: {exc}", file=str(path)) from None
+    try:
+        return text, tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        m = re.search(r"\(at line (\d+), column (\d+)\)", str(exc))
+        msg = re.sub(r"\s*\(at line \d+, column \d+\)", "", str(exc))
+        span = Span(int(m.group(1)), int(m.group(2))) if m else None
+        raise StlsynthError(f"invalid TOML: {msg}", file=str(path), span=span, source=text) from None
+
+
+def key_line(text: str, loc: tuple) -> int | None:
+    """Best-effort line of the TOML key at `loc` (e.g. ("derivatives", "x")), for error messages."""
+    keys = [str(k) for k in loc if not isinstance(k, int)]
+    table: list[str] = []
+    best = None
+    for i, raw in enumerate(text.splitlines(), 1):
+        line = raw.split("#", 1)[0].strip()
+        m = re.match(r"^\[+\s*([^\]]+?)\s*\]+$", line)
+        if m:
+            table = [p.strip().strip('"') for p in m.group(1).split(".")]
+            if table == keys[:len(table)] and len(table) == len(keys):
+                best = best or i
+            continue
+        m = re.match(r'^"?([A-Za-z0-9_.\-]+)"?\s*=', line)
+        if not m:
+            continue
+        path = table + [p.strip().strip('"') for p in m.group(1).split(".")]
+        if path == keys[:len(path)]:
+            if len(path) == len(keys):
+                return i
+            best = i  # an inline table or array holding the key
+    return best
+
+
+def _validate(cls, data: dict, path: Path, text: str):
+    try:
+        return cls.model_validate(data)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = tuple(err["loc"])
+        where = ".".join(str(x) for x in loc)
+        msg = err["msg"].removeprefix("Value error, ")
+        if err["type"] == "extra_forbidden":
+            msg = f"unknown key `{where}`"
+        elif err["type"] == "missing":
+            msg = f"missing key `{where}`"
+        elif where:
+            msg = f"`{where}`: {msg}"
+        line = key_line(text, loc) if loc else None
+        raise StlsynthError(msg, file=str(path), span=Span(line, 0) if line else None) from None
+
+
+def load_model(path: str | Path) -> ModelConfig:
+    path = Path(path)
+    text, data = _read_toml(path)
+    return _validate(ModelConfig, data, path, text)
+
+
+def load_task_config(path: str | Path) -> tuple[TaskConfig, str]:
+    """The task config and the task file's text."""
+    path = Path(path)
+    text, data = _read_toml(path)
+    return _validate(TaskConfig, data, path, text), text

@@ -1,0 +1,116 @@
+"""Controllers: the MLP feedback policy pi_theta(s, k) and an open-loop action sequence.
+
+The MLP is `[state (+ time), hidden..., actions]`, tanh on hidden layers, linear output (the
+plant applies its own saturations).  Its time input is the raw step k, k/K ("normalized") or
+nothing.  Parameters flatten layer by layer as weight (row-major) then bias, the layout of the
+reference MATLAB code, so its saved weights load unchanged.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from ..errors import StlsynthError
+
+
+class MLPController(nn.Module):
+    def __init__(self, n_state: int, n_action: int, hidden: list[int], time_input: str, horizon: int):
+        super().__init__()
+        self.n_state, self.n_action = n_state, n_action
+        self.time_input, self.horizon = time_input, horizon
+        n_in = n_state + (0 if time_input == "none" else 1)
+        widths = [n_in, *hidden, n_action]
+        self.layers = nn.ModuleList(nn.Linear(i, o) for i, o in zip(widths[:-1], widths[1:]))
+
+    @property
+    def architecture(self) -> list[int]:
+        return [self.layers[0].in_features] + [l.out_features for l in self.layers]
+
+    def time_feature(self, k: int) -> float:
+        return float(k) if self.time_input == "raw" else float(k) / self.horizon
+
+    def forward(self, s: torch.Tensor, k: int) -> torch.Tensor:
+        first = self.layers[0]
+        if self.time_input == "none":
+            h = first(s)
+        else:  # W [s; t] + b without concatenating: W_s s + (b + t W_t)
+            w = first.weight
+            h = torch.addmm(first.bias + self.time_feature(k) * w[:, -1], s, w[:, :-1].T)
+        for layer in self.layers[1:]:
+            h = layer(torch.tanh(h))
+        return h
+
+
+class OpenLoopController(nn.Module):
+    """A learnable action per step, ignoring the state (the open-loop baseline)."""
+
+    def __init__(self, n_action: int, horizon: int, init: float = 0.0):
+        super().__init__()
+        self.actions = nn.Parameter(torch.full((horizon, n_action), float(init)))
+        self.horizon = horizon
+
+    def forward(self, s: torch.Tensor, k: int) -> torch.Tensor:
+        return self.actions[k].expand(s.shape[0], -1)
+
+
+def build_controller(cfg, n_state: int, n_action: int, horizon: int, seed: int = 0,
+                     dtype=torch.float64) -> nn.Module:
+    """A controller from a task's [controller] section, initialised from `seed` (N(0, init_std^2))."""
+    gen = torch.Generator().manual_seed(seed)
+    if cfg.kind == "open_loop":
+        ctrl = OpenLoopController(n_action, horizon)
+        with torch.no_grad():
+            ctrl.actions.normal_(0.0, cfg.init_std, generator=gen)
+        return ctrl.to(dtype)
+    ctrl = MLPController(n_state, n_action, list(cfg.hidden), cfg.time_input, horizon)
+    with torch.no_grad():
+        for p in ctrl.parameters():
+            p.normal_(0.0, cfg.init_std, generator=gen)
+    return ctrl.to(dtype)
+
+
+def load_weights_json(path: str | Path, n_state: int, n_action: int, horizon: int,
+                      dtype=torch.float64) -> MLPController:
+    """An MLP from a weights JSON: stlsynth's export format or the reference code's format.
+
+    Export: {"inputs", "time_input": raw|normalized|none, "outputs", "layers": [{"weight",
+    "bias", "activation"}]}.  Reference: {"architecture", "time_input": "raw step k", "layers":
+    [{"weight", "bias"}]} (tanh hidden, linear output, raw k).
+    """
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+        layers = data["layers"]
+        weights = [torch.tensor(l["weight"], dtype=dtype) for l in layers]
+        biases = [torch.tensor(l["bias"], dtype=dtype) for l in layers]
+    except FileNotFoundError:
+        raise StlsynthError("no such file", file=str(path)) from None
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise StlsynthError(f"not a controller weights file ({type(exc).__name__}: {exc})",
+                            file=str(path)) from None
+    tin = str(data.get("time_input", "raw"))
+    time_input = "raw" if tin.startswith("raw") else tin
+    if time_input not in ("raw", "normalized", "none"):
+        raise StlsynthError(f"unknown time_input `{tin}`", file=str(path))
+    for l in layers:
+        if l.get("activation", None) not in (None, "tanh", "linear"):
+            raise StlsynthError(f"unsupported activation `{l['activation']}`", file=str(path))
+    n_in = n_state + (0 if time_input == "none" else 1)
+    if weights[0].ndim != 2 or weights[0].shape[1] != n_in or weights[-1].shape[0] != n_action:
+        raise StlsynthError(f"weights expect {weights[0].shape[1] if weights[0].ndim == 2 else '?'} inputs "
+                            f"and {weights[-1].shape[0]} outputs; the model needs {n_in} inputs "
+                            f"({n_state} states{'' if time_input == 'none' else ' + time'}) and {n_action} outputs",
+                            file=str(path))
+    hidden = [w.shape[0] for w in weights[:-1]]
+    ctrl = MLPController(n_state, n_action, hidden, time_input, horizon).to(dtype)
+    with torch.no_grad():
+        for layer, w, b in zip(ctrl.layers, weights, biases):
+            if layer.weight.shape != w.shape or layer.bias.shape != b.shape:
+                raise StlsynthError("inconsistent layer shapes in the weights file", file=str(path))
+            layer.weight.copy_(w)
+            layer.bias.copy_(b)
+    return ctrl

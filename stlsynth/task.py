@@ -1,0 +1,149 @@
+"""A task: model + spec + controller + settings, loaded from a task TOML and checked together.
+
+Paths in the task file are relative to it.  The spec's signals must be model states (the
+trajectory `s_0 .. s_K` is the trace); the rollout length K defaults to the spec's horizon.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from .config import ModelConfig, TaskConfig, _read_toml, _validate, key_line, load_task_config
+from .errors import Span, StlsynthError
+from .spec import Spec, parse_spec
+
+
+@dataclass(frozen=True)
+class Task:
+    path: Path
+    config: TaskConfig
+    text: str
+    model: ModelConfig
+    model_path: Path
+    model_text: str
+    spec: Spec
+    spec_path: Path
+    spec_text: str
+    steps: int
+
+    @property
+    def states(self) -> list[str]:
+        return list(self.model.states)
+
+    def dynamics(self):
+        from .dynamics import Dynamics
+        return Dynamics(self.model, str(self.model_path), self.model_text)
+
+    def compiled_spec(self):
+        from .semantics import compile_spec
+        return compile_spec(self.spec)
+
+    # -- initial states
+    def _box(self, dtype=torch.float64) -> tuple[torch.Tensor, torch.Tensor]:
+        ini = self.config.initial
+        low = torch.tensor([float(ini.low.get(s, 0.0)) for s in self.states], dtype=dtype)
+        high = torch.tensor([float(ini.high.get(s, 0.0)) for s in self.states], dtype=dtype)
+        return low, high
+
+    def train_states(self, seed: int = 0, dtype=torch.float64) -> torch.Tensor:
+        """The training initial states [N, n]: box corners and/or centre, N uniform, or a list."""
+        ini = self.config.initial
+        low, high = self._box(dtype)
+        mode = ini.train_samples
+        if isinstance(mode, list):
+            return torch.tensor([[float(p.get(s, 0.0)) for s in self.states] for p in mode], dtype=dtype)
+        if isinstance(mode, int):
+            return self.sample_initial(mode, seed, dtype)
+        out = []
+        if mode in ("corners", "corners+center"):
+            free = [i for i in range(len(self.states)) if high[i] > low[i]]
+            for signs in itertools.product((1, 0), repeat=len(free)):
+                s = low.clone()
+                for i, up in zip(free, signs):
+                    s[i] = high[i] if up else low[i]
+                out.append(s)
+        if mode in ("center", "corners+center"):
+            centre = (low + high) / 2
+            if not any(torch.equal(centre, s) for s in out):
+                out.append(centre)
+        return torch.stack(out)
+
+    def sample_initial(self, n: int, seed: int = 0, dtype=torch.float64) -> torch.Tensor:
+        """`n` i.i.d. initial states, uniform in the initial box."""
+        low, high = self._box(dtype)
+        gen = torch.Generator().manual_seed(seed)
+        return low + (high - low) * torch.rand((n, len(self.states)), generator=gen, dtype=dtype)
+
+    def process_std(self, dtype=torch.float64) -> torch.Tensor | None:
+        noise = self.config.noise
+        if noise is None or not noise.enabled or not noise.process:
+            return None
+        return torch.tensor([float(noise.process.get(s, 0.0)) for s in self.states], dtype=dtype)
+
+    def initial_std(self, dtype=torch.float64) -> torch.Tensor | None:
+        noise = self.config.noise
+        if noise is None or not noise.enabled or not noise.initial:
+            return None
+        return torch.tensor([float(noise.initial.get(s, 0.0)) for s in self.states], dtype=dtype)
+
+
+def _check_names(path: Path, text: str, section: tuple, names, allowed: list[str], what: str) -> None:
+    for n in names:
+        if n not in allowed:
+            line = key_line(text, section)
+            raise StlsynthError(f"{what}: `{n}` is not a state of the model (states: {', '.join(allowed)})",
+                                file=str(path), span=Span(line, 0) if line else None)
+
+
+def load_task(path: str | Path, params: dict[str, float] | None = None,
+              overrides: dict | None = None) -> Task:
+    """Load and cross-check a task file; `params` override spec params (after the task's own)."""
+    path = Path(path)
+    cfg, text = load_task_config(path)
+    if overrides:
+        cfg = _validate(TaskConfig, _deep_merge(cfg.model_dump(), overrides), path, text)
+    base = path.parent
+    model_path = (base / cfg.model).resolve()
+    model_text, model_data = _read_toml(model_path)
+    model = _validate(ModelConfig, model_data, model_path, model_text)
+    spec_path = (base / cfg.spec).resolve()
+    try:
+        spec_text = spec_path.read_text()
+    except OSError:
+        line = key_line(text, ("spec",))
+        raise StlsynthError(f"spec file not found: {spec_path}", file=str(path),
+                            span=Span(line, 0) if line else None) from None
+    merged = {**cfg.params, **(params or {})}
+    spec = parse_spec(spec_text, str(spec_path), merged, signals=list(model.states))
+    states = list(model.states)
+    _check_names(path, text, ("initial", "low"), cfg.initial.low, states, "[initial] low")
+    _check_names(path, text, ("initial", "high"), cfg.initial.high, states, "[initial] high")
+    if cfg.noise is not None:
+        _check_names(path, text, ("noise", "process"), cfg.noise.process, states, "[noise] process")
+        _check_names(path, text, ("noise", "initial"), cfg.noise.initial, states, "[noise] initial")
+    if cfg.plot is not None:
+        _check_names(path, text, ("plot",), [cfg.plot.x, cfg.plot.y], states, "[plot]")
+    wp = cfg.train.waypoints
+    _check_names(path, text, ("train", "waypoints"), wp.coordinates, states, "[train.waypoints] coordinates")
+    for p in wp.points:
+        if len(p) != len(wp.coordinates):
+            line = key_line(text, ("train", "waypoints", "points"))
+            raise StlsynthError(f"a waypoint has {len(p)} values but there are {len(wp.coordinates)} coordinates",
+                                file=str(path), span=Span(line, 0) if line else None)
+    steps = cfg.steps if cfg.steps is not None else spec.horizon
+    if steps < spec.horizon:
+        line = key_line(text, ("steps",))
+        raise StlsynthError(f"steps = {steps} is shorter than the spec's horizon {spec.horizon}",
+                            file=str(path), span=Span(line, 0) if line else None)
+    return Task(path, cfg, text, model, model_path, model_text, spec, spec_path, spec_text, steps)
+
+
+def _deep_merge(a: dict, b: dict) -> dict:
+    out = dict(a)
+    for k, v in b.items():
+        out[k] = _deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
