@@ -149,6 +149,7 @@ def monitor(spec: Path = typer.Argument(..., help="The .stl spec file."),
     from .traces import load_traces
     s = load_spec(spec, parse_params(param))
     ts = load_traces(trace)
+    ts.require_finite(s.signals)
 
     import torch
     from .semantics import compile_spec, critical, robustness
@@ -197,6 +198,120 @@ def monitor(spec: Path = typer.Argument(..., help="The .stl spec file."),
         n_ok = sum(r["satisfied"] for _, r in results)
         print(f"{n_ok}/{len(results)} traces satisfy the spec; "
               f"min robustness {min(r['robustness'] for _, r in results):.6g}")
+
+
+# ------------------------------------------------------------------------ simulate
+
+def torch_device(name: str):
+    import torch
+    if name not in ("cpu", "cuda") and not name.startswith("cuda:"):
+        raise StlsynthError(f"--device must be cpu or cuda, got `{name}`")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise StlsynthError("--device cuda: CUDA is not available on this machine")
+    return torch.device(name)
+
+
+@app.command()
+@user_errors
+def simulate(target: Path = typer.Argument(..., help="A task .toml (random initial weights from --seed) "
+                                           "or a trained controller .pt."),
+             samples: Optional[int] = typer.Option(None, help="Simulate N uniform initial states "
+                                                   "instead of the training states."),
+             seed: int = typer.Option(0, help="Seed for initial weights and sampled states."),
+             csv: Optional[Path] = typer.Option(None, "--csv", help="Write one CSV per trajectory here."),
+             plot: Optional[Path] = typer.Option(None, "--plot", help="Write a PNG of the trajectories."),
+             as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+             device: str = typer.Option("cpu", help="cpu or cuda."),
+             dtype: str = typer.Option("float64", help="float32 or float64."),
+             weights: Optional[Path] = typer.Option(None, "--weights", help="Controller weights JSON "
+                                                    "(export format or the reference code's format)."),
+             param: Optional[list[str]] = typer.Option(None, "--param", help="Override a spec param."),
+             force: bool = typer.Option(False, "--force", help="Overwrite existing output files.")) -> None:
+    """Roll the closed loop out and report the robustness per initial state."""
+    if dtype not in ("float32", "float64"):
+        raise StlsynthError(f"--dtype must be float32 or float64, got `{dtype}`")
+    if samples is not None and samples < 1:
+        raise StlsynthError("--samples must be >= 1")
+    for out in (plot,):
+        if out is not None and out.exists() and not force:
+            raise StlsynthError(f"{out} exists; pass --force to overwrite it")
+    if target.suffix == ".pt":
+        raise StlsynthError("simulating a checkpoint needs a trained controller from `stlsynth train`, "
+                            "which this version does not have yet; simulate the task .toml instead",
+                            file=str(target))
+    import torch
+    from .dynamics import build_controller, load_weights_json, rollout
+    from .semantics import critical
+    from .task import load_task
+
+    task = load_task(target, parse_params(param))
+    dev = torch_device(device)
+    dt = getattr(torch, dtype)
+    n, m = len(task.model.states), len(task.model.actions)
+    if weights is not None:
+        ctrl = load_weights_json(weights, n, m, task.steps, dtype=dt)
+    else:
+        ctrl = build_controller(task.config.controller, n, m, task.steps, seed, dt)
+    ctrl = ctrl.to(dev)
+    s0 = task.sample_initial(samples, seed, dt) if samples else task.train_states(seed, dt)
+    ini_std = task.initial_std(dt)
+    gen = torch.Generator(device=dev).manual_seed(seed)
+    if ini_std is not None:
+        s0 = s0 + ini_std * torch.randn(s0.shape, dtype=dt, generator=torch.Generator().manual_seed(seed + 1))
+    s0 = s0.to(dev)
+    std = task.process_std(dt)
+    with torch.no_grad():
+        states, actions = rollout(task.dynamics(), ctrl, s0, task.steps,
+                                  process_std=None if std is None else std.to(dev), generator=gen)
+        cs = task.compiled_spec()
+        crit = critical(cs, states, task.states)
+    rob = crit.value.cpu()
+    states_np, actions_np = states.cpu().numpy(), actions.cpu().numpy()
+    if csv is not None:
+        _write_csvs(csv, task, states_np, actions_np, force)
+    if plot is not None and task.config.plot is not None:
+        from .plot import plot_trajectories
+        plot_trajectories(plot, states_np, task.states, task.spec.formula, task.config.plot.x,
+                          task.config.plot.y, f"{task.path.parent.name}: {len(rob)} trajectories", rob)
+    elif plot is not None:
+        raise StlsynthError("the task has no [plot] section (x = ..., y = ...)", file=str(task.path))
+    if as_json:
+        print(json.dumps({"robustness": [float(r) for r in rob], "min_robustness": float(rob.min()),
+                          "initial_states": s0.cpu().tolist()}))
+        return
+    from rich.console import Console
+    from rich.table import Table
+    con = Console(highlight=False)
+    t = Table("#", "initial state", "robustness", "", "critical predicate (step)",
+              title=f"{task.path} ({len(rob)} initial states, K = {task.steps})")
+    for i in range(len(rob)):
+        init = ", ".join(f"{v:.4g}" for v in s0[i].cpu().tolist())
+        r = float(rob[i])
+        pid = int(crit.pred[i])
+        t.add_row(str(i), init, f"{r:.6g}", "[green]ok[/green]" if r > 0 else "[red]violated[/red]",
+                  f"{cs.predicate_text(pid)} ({int(crit.time[i])})")
+    con.print(t)
+    con.print(f"min robustness {float(rob.min()):.6g}; {int((rob > 0).sum())}/{len(rob)} satisfy the spec")
+    if plot is not None:
+        con.print(f"plot: {plot}")
+    if csv is not None:
+        con.print(f"CSV traces: {csv}/")
+
+
+def _write_csvs(folder: Path, task, states, actions, force: bool) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    header = ["k", *task.states, *task.model.actions]
+    for b in range(states.shape[0]):
+        path = folder / f"trajectory_{b:04d}.csv"
+        if path.exists() and not force:
+            raise StlsynthError(f"{path} exists; pass --force to overwrite it")
+        rows = [",".join(header)]
+        for k in range(states.shape[1]):
+            acts = [repr(float(a)) for a in actions[b, k]] if k < actions.shape[1] else [""] * actions.shape[2]
+            rows.append(",".join([str(k), *(repr(float(v)) for v in states[b, k]), *acts]))
+        tmp = path.with_suffix(".csv.tmp")
+        tmp.write_text("\n".join(rows) + "\n")
+        tmp.replace(path)
 
 
 def main() -> None:

@@ -25,9 +25,26 @@ class TraceSet:
     names: list[str]  # one per trace (file name or index)
     signals: list[str]
     data: np.ndarray
+    lines: list[list[int]] | None = None  # CSV line of each step, per trace (for messages)
+    files: list[str] | None = None
+
+    def require_finite(self, used: list[str]) -> None:
+        """Missing, NaN or infinite values in the columns a spec reads are errors."""
+        for name in used:
+            if name not in self.signals:
+                raise StlsynthError(f"the trace has no column `{name}` (it has: {', '.join(self.signals)})",
+                                    file=self.files[0] if self.files else None)
+            col = self.data[:, :, self.signals.index(name)]
+            bad = np.argwhere(~np.isfinite(col))
+            if bad.size:
+                b, t = (int(v) for v in bad[0])
+                file = self.files[b] if self.files else self.names[b]
+                span = Span(self.lines[b][t], 0) if self.lines else None
+                raise StlsynthError(f"missing or non-finite value in column `{name}` at step {t}",
+                                    file=file, span=span)
 
 
-def read_csv(path: Path) -> tuple[list[str], np.ndarray]:
+def read_csv(path: Path) -> tuple[list[str], np.ndarray, list[int]]:
     try:
         with open(path, newline="") as fh:
             rows = list(csv.reader(fh))
@@ -42,21 +59,18 @@ def read_csv(path: Path) -> tuple[list[str], np.ndarray]:
     header = [h.strip() for h in header]
     if len(set(header)) != len(header):
         dup = next(h for h in header if header.count(h) > 1)
-        raise StlsynthError(f"duplicate column `{dup}` in the header", file=str(path), span=Span(1, 1))
+        raise StlsynthError(f"duplicate column `{dup}` in the header", file=str(path), span=Span(1, 0))
     values = np.empty((len(rows) - 1, len(header)))
     for r, (line, row) in enumerate(rows[1:]):
         if len(row) != len(header):
             raise StlsynthError(f"expected {len(header)} values, found {len(row)}", file=str(path),
-                                span=Span(line, 1))
+                                span=Span(line, 0))
         for c, cell in enumerate(row):
-            try:
-                v = float(cell)
+            try:  # an empty cell is a missing value: an error only if the spec reads that column
+                v = float(cell) if cell.strip() else math.nan
             except ValueError:
                 raise StlsynthError(f"non-numeric value `{cell.strip()}` in column `{header[c]}`",
-                                    file=str(path), span=Span(line, 1)) from None
-            if not math.isfinite(v):
-                raise StlsynthError(f"{cell.strip()} in column `{header[c]}`: traces must be finite",
-                                    file=str(path), span=Span(line, 1))
+                                    file=str(path), span=Span(line, 0)) from None
             values[r, c] = v
     for tcol in ("time", "k"):
         if tcol in header:
@@ -65,8 +79,8 @@ def read_csv(path: Path) -> tuple[list[str], np.ndarray]:
             if bad.size:
                 i = int(bad[0])
                 raise StlsynthError(f"column `{tcol}` must read 0, 1, 2, ...; found {col[i]:g} at step {i}",
-                                    file=str(path), span=Span(rows[i + 1][0], 1))
-    return header, values
+                                    file=str(path), span=Span(rows[i + 1][0], 0))
+    return header, values, [line for line, _ in rows[1:]]
 
 
 def load_traces(path: str | Path) -> TraceSet:
@@ -79,12 +93,13 @@ def load_traces(path: str | Path) -> TraceSet:
         loaded = [read_csv(f) for f in files]
         signals = loaded[0][0]
         steps = loaded[0][1].shape[0]
-        for f, (hdr, vals) in zip(files, loaded):
+        for f, (hdr, vals, _) in zip(files, loaded):
             if sorted(hdr) != sorted(signals) or vals.shape[0] != steps:
                 raise StlsynthError(f"all traces in a directory need the same columns and length "
                                     f"(first: {len(signals)} columns, {steps} steps)", file=str(f))
-        data = np.stack([vals[:, [hdr.index(s) for s in signals]] for hdr, vals in loaded])
-        return TraceSet([f.name for f in files], signals, data)
+        data = np.stack([vals[:, [hdr.index(s) for s in signals]] for hdr, vals, _ in loaded])
+        return TraceSet([f.name for f in files], signals, data, [l for *_, l in loaded],
+                        [str(f) for f in files])
     if path.suffix == ".npz":
         try:
             with np.load(path, allow_pickle=False) as z:
@@ -101,13 +116,9 @@ def load_traces(path: str | Path) -> TraceSet:
         if data.ndim != 3 or data.shape[2] != len(signals):
             raise StlsynthError(f"`traces` must be [batch, time, {len(signals)}], got {data.shape}",
                                 file=str(path))
-        if not np.isfinite(data).all():
-            b, t, s = (int(i[0]) for i in np.nonzero(~np.isfinite(data)))
-            raise StlsynthError(f"non-finite value in trace {b} at step {t}, signal `{signals[s]}`",
-                                file=str(path))
         names = names or [f"{path.name}[{i}]" for i in range(data.shape[0])]
-        return TraceSet(names, signals, data)
+        return TraceSet(names, signals, data, None, [f"{path}[{i}]" for i in range(data.shape[0])])
     if not path.exists():
         raise StlsynthError("no such file", file=str(path))
-    header, values = read_csv(path)
-    return TraceSet([path.name], header, values[None])
+    header, values, lines = read_csv(path)
+    return TraceSet([path.name], header, values[None], [lines], [str(path)])
