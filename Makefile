@@ -31,6 +31,7 @@ demo: $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/monitor.py
 	$(PY) bench/semantics.py
+	$(PY) bench/rollout.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis demo-out

@@ -84,13 +84,13 @@ def check(spec: Path = typer.Argument(..., help="The .stl spec file."),
     sig = [s.strip() for s in signals.split(",") if s.strip()] if signals else None
     s = load_spec(spec, parse_params(param), sig)
     nnf = evaluation_form(s.formula)
-    preds = [{"id": i, "text": ftext(p), "line": p.span.line if p.span else None}
+    preds = [{"id": i, "text": ftext(p, digits=12), "line": p.span.line if p.span else None}
              for i, p in enumerate(predicates(nnf))]
     defs = []
     for d in s.definitions:
         text = (number(d.value) if d.kind == "param" else
                 "" if d.kind == "signal" else
-                ftext(d.value) if d.kind == "formula" else _expr_text(d.value))
+                ftext(d.value, digits=12) if d.kind == "formula" else _expr_text(d.value))
         defs.append({"name": d.name, "kind": d.kind, "line": d.line, "text": text})
     warnings = [w.render(str(spec)) for w in s.warnings]
     if as_json:
@@ -109,7 +109,7 @@ def check(spec: Path = typer.Argument(..., help="The .stl spec file."),
         for d in defs:
             t.add_row(d["name"], d["kind"], str(d["line"]), d["text"])
         con.print(t)
-    con.print(f"[bold]formula (positive normal form):[/bold] {ftext(nnf)}", soft_wrap=True)
+    con.print(f"[bold]formula (positive normal form):[/bold] {ftext(nnf, digits=12)}", soft_wrap=True)
     con.print(f"[bold]horizon:[/bold] {s.horizon} steps (traces need at least {s.horizon + 1})")
     con.print(f"[bold]signals:[/bold] {', '.join(s.signals) or '(none)'}")
     t = Table("id", "predicate", "line", box=None, pad_edge=False, title_justify="left",
@@ -121,7 +121,7 @@ def check(spec: Path = typer.Argument(..., help="The .stl spec file."),
 
 def _expr_text(e) -> str:
     from .spec.printer import expr
-    return expr(e)
+    return expr(e, digits=12)
 
 
 # ------------------------------------------------------------------------- monitor
@@ -188,7 +188,8 @@ def monitor(spec: Path = typer.Argument(..., help="The .stl spec file."),
     for name, r in results:
         prefix = f"{name}: " if len(results) > 1 else ""
         verdict = "satisfied" if r["satisfied"] else "violated"
-        print(f"{prefix}robustness {r['robustness']:.6g} ({semantics}) -> {verdict}")
+        also = "" if semantics == "exact" else f", exact {float(exact[results.index((name, r))]):.6g}"
+        print(f"{prefix}robustness {r['robustness']:.6g} ({semantics}{also}) -> {verdict}")
         if show_critical:
             c = r["critical"]
             word = "violated" if not r["satisfied"] else "closest to violation"

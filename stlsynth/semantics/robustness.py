@@ -109,7 +109,7 @@ class CompiledSpec:
         """The predicate in the user's terms: `not (x in [3, 7])` is reported as `x < 3` or `x > 7`."""
         if pred_id < 0:
             return "true" if self.formula == A.Const(True) else "false"
-        return formula_text(self.predicates[pred_id])
+        return formula_text(self.predicates[pred_id], digits=12)
 
     def predicate_line(self, pred_id: int) -> int | None:
         """The source line the predicate came from (its `let` definition when inlined)."""

@@ -58,9 +58,11 @@ def torch_backend():
 
     def reduce(f):
         def g(*args):
+            like = next(a for a in args if isinstance(a, torch.Tensor))  # constants are folded
+            args = [torch.as_tensor(a, dtype=like.dtype, device=like.device) for a in args]
             out = args[0]
             for a in args[1:]:
-                out = f(torch.as_tensor(out), torch.as_tensor(a))
+                out = f(out, a)
             return out
         return g
 

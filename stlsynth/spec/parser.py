@@ -204,13 +204,10 @@ class _Resolver:
     # -- statements
     def resolve(self, tree: Tree) -> Spec:
         items, final = tree.children[:-1], tree.children[-1]
-        for item in items:
+        for item in items:  # declarations apply to the whole file
             if item.data == "signal_decl":
                 self.declared = self.declared or set()
-                for tok in item.children:
-                    self._check_name(tok)
-                    self.declared.add(str(tok))
-                    self.definitions.append(Definition(str(tok), "signal", None, tok.line))
+                self.declared.update(str(tok) for tok in item.children)
             else:
                 tok = item.children[0]
                 self.later.setdefault(str(tok), tok.line)
@@ -219,6 +216,10 @@ class _Resolver:
                 self._param(item)
             elif item.data == "let_def":
                 self._let(item)
+            else:
+                for tok in item.children:
+                    self._check_name(tok)
+                    self.definitions.append(Definition(str(tok), "signal", None, tok.line))
         unknown = sorted(set(self.overrides) - set(self.params))
         if unknown:
             known = ", ".join(sorted(self.params)) or "none"
@@ -233,7 +234,7 @@ class _Resolver:
         name = str(tok)
         if name in RESERVED or name in FUNCTIONS:
             raise StlsynthError(f"`{name}` is reserved and cannot be defined", span=_span(tok))
-        if name in self.lines or name in self.params or name in self.lets:
+        if name in self.lines:
             raise StlsynthError(f"`{name}` is already defined on line {self.lines[name]}", span=_span(tok))
         self.lines[name] = tok.line
 
@@ -243,7 +244,7 @@ class _Resolver:
         self._check_name(tok)
         name = str(tok)
         if self.declared is not None and name in self.declared:
-            raise StlsynthError(f"`{name}` is declared as a signal", span=_span(tok))
+            raise StlsynthError(f"`{name}` is also declared as a signal", span=_span(tok))
         if name in self.overrides:
             value = float(self.overrides[name])
         else:
@@ -261,7 +262,7 @@ class _Resolver:
         self._check_name(tok)
         name = str(tok)
         if self.declared is not None and name in self.declared:
-            raise StlsynthError(f"`{name}` is declared as a signal", span=_span(tok))
+            raise StlsynthError(f"`{name}` is also declared as a signal", span=_span(tok))
         self.defining = name
         self._collect_warnings(body)
         node = self.any(body)
@@ -327,7 +328,10 @@ class _Resolver:
         if d == "paren":
             return self.expr(c[0])
         if d == "number":
-            return A.Num(float(c[0]), sp)
+            v = float(c[0])
+            if v == float("inf"):
+                raise StlsynthError(f"number `{c[0]}` is too large (not a finite float64)", span=sp)
+            return A.Num(v, sp)
         if d == "name":
             return self._name(c[0], want="expression")
         if d == "negate":
@@ -407,14 +411,20 @@ class _Resolver:
             return
         if t.data in ("conj", "disj", "implies", "until", "release"):
             operands = t.children[:-1] if t.data in ("conj", "disj", "implies") else t.children[:1]
+            op = {"conj": "and", "disj": "or", "implies": "implies"}.get(t.data, str(t.children[1]))
             for x in operands:
+                # The text right before `op` ends with x's rightmost descendant: find whether it
+                # is a comparison under a prefix temporal operator, with no parentheses between.
                 node, temporal = x, None
-                while isinstance(node, Tree) and node.data in ("always", "eventually", "not_"):
-                    if node.data != "not_":
-                        temporal = temporal or node
+                while isinstance(node, Tree):
+                    if node.data in ("always", "eventually"):
+                        temporal = node
+                    elif node.data in ("conj", "disj", "implies", "until", "release"):
+                        temporal = None
+                    elif node.data != "not_":
+                        break
                     node = node.children[-1]
                 if temporal is not None and isinstance(node, Tree) and node.data in ("compare", "within"):
-                    op = {"conj": "and", "disj": "or", "implies": "implies"}.get(t.data, t.data)
                     word = str(temporal.children[0]).rstrip("_")
                     self.warnings.append(Warning_(
                         f"the operand of `{word}[...]` is not parenthesised and is followed by `{op}`: "

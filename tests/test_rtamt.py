@@ -1,0 +1,97 @@
+"""Exact robustness at time 0 against rtamt's discrete-time offline monitor on random formulas.
+
+rtamt has no `release` and no `true`/`false` literals: release is given to rtamt through its
+definition `not ((not p) until[a,b] (not q))`, and constants are not generated.  rtamt has no
+unary minus on signals either, so `-e` is written `(0 - e)`.  Traces are at least horizon + 1
+steps long, so rtamt's padding at the end of the trace never reaches the value at time 0.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import given, settings
+
+from stlsynth.spec import ast as A
+from stlsynth.spec.printer import formula as to_text
+from stlsynth.semantics import compile_spec, robustness
+
+from . import reference as ref
+from . import strategies as S
+
+rtamt = pytest.importorskip("rtamt")
+
+NAMES = list(S.SIGNALS)
+
+
+def rt_expr(e) -> str:
+    if isinstance(e, A.Num):
+        v = float(e.value)
+        return repr(v) if v >= 0 else f"(0 - {repr(-v)})"
+    if isinstance(e, A.Var):
+        return e.name
+    if isinstance(e, A.Neg):
+        return f"(0 - {rt_expr(e.arg)})"
+    if isinstance(e, A.BinOp):
+        if e.op == "^":
+            return f"pow({rt_expr(e.left)}, {rt_expr(e.right)})"
+        return f"({rt_expr(e.left)} {e.op} {rt_expr(e.right)})"
+    if isinstance(e, A.Call) and e.fn == "abs":
+        return f"abs({rt_expr(e.args[0])})"
+    raise NotImplementedError(e)
+
+
+def rt_formula(f) -> str:
+    if isinstance(f, A.Pred):
+        return f"({rt_expr(f.lhs)} {f.op} {rt_expr(f.rhs)})"
+    if isinstance(f, A.Not):
+        return f"(not {rt_formula(f.arg)})"
+    if isinstance(f, (A.And, A.Or)):
+        word = " and " if isinstance(f, A.And) else " or "
+        out = rt_formula(f.args[0])
+        for g in f.args[1:]:
+            out = f"({out}{word}{rt_formula(g)})"
+        return out
+    if isinstance(f, A.Implies):
+        return f"({rt_formula(f.left)} implies {rt_formula(f.right)})"
+    if isinstance(f, A.Always):
+        return f"(always[{f.a},{f.b}] {rt_formula(f.arg)})"
+    if isinstance(f, A.Eventually):
+        return f"(eventually[{f.a},{f.b}] {rt_formula(f.arg)})"
+    if isinstance(f, A.Until):
+        return f"({rt_formula(f.left)} until[{f.a},{f.b}] {rt_formula(f.right)})"
+    if isinstance(f, A.Release):
+        return (f"(not ((not {rt_formula(f.left)}) until[{f.a},{f.b}] "
+                f"(not {rt_formula(f.right)})))")
+    raise NotImplementedError(f)
+
+
+def rtamt_rob0(f, tr) -> float:
+    spec = rtamt.StlDiscreteTimeOfflineSpecification()
+    spec.declare_var("x", "float")
+    spec.declare_var("y", "float")
+    spec.spec = rt_formula(f)
+    spec.parse()
+    xs, ys = list(tr["x"]), list(tr["y"])
+    if len(xs) < 2:  # rtamt needs two samples to infer the period; step 1 is beyond the horizon
+        xs, ys = xs + xs[-1:], ys + ys[-1:]
+    out = spec.evaluate({"time": list(range(len(xs))), "x": xs, "y": ys})
+    assert out[0][0] == 0
+    return float(out[0][1])
+
+
+def test_rtamt_agrees_on_the_paper_until_example():
+    f = A.Until(1, 2, A.Pred(A.Var("x"), ">=", A.Num(0.0)), A.Pred(A.Var("y"), ">=", A.Num(0.0)))
+    tr = {"x": [1.0, -3.0, 1.0], "y": [0.0, 2.0, -5.0]}
+    assert rtamt_rob0(f, tr) == 1.0
+
+
+@settings(max_examples=60)
+@given(S.formula_and_trace(discrete=None, constants=False, max_leaves=6))
+def test_exact_robustness_matches_rtamt(ft):
+    f, (tr,) = ft
+    assert len(tr["x"]) >= ref.horizon(f) + 1
+    ours = robustness(compile_spec(f), S.to_tensor([tr]), NAMES).item()
+    theirs = rtamt_rob0(f, tr)
+    assert math.isclose(ours, theirs, rel_tol=1e-12, abs_tol=1e-12), (to_text(f), rt_formula(f), tr)
