@@ -102,7 +102,11 @@ def load_traces(path: str | Path) -> TraceSet:
                         [str(f) for f in files])
     if path.suffix == ".npz":
         try:
-            with np.load(path, allow_pickle=False) as z:
+            z = np.load(path, allow_pickle=False)
+            if not isinstance(z, np.lib.npyio.NpzFile):
+                raise StlsynthError("not an .npz archive (expected arrays `traces` and `signals`)",
+                                    file=str(path))
+            with z:
                 if "traces" not in z or "signals" not in z:
                     raise StlsynthError("an .npz trace batch needs arrays `traces` [batch, time, signal] "
                                         "and `signals` (column names)", file=str(path))
@@ -113,8 +117,8 @@ def load_traces(path: str | Path) -> TraceSet:
             raise StlsynthError("no such file", file=str(path)) from None
         except (OSError, ValueError) as exc:
             raise StlsynthError(f"cannot read .npz: {exc}", file=str(path)) from None
-        if data.ndim != 3 or data.shape[2] != len(signals):
-            raise StlsynthError(f"`traces` must be [batch, time, {len(signals)}], got {data.shape}",
+        if data.ndim != 3 or data.shape[2] != len(signals) or data.shape[0] == 0:
+            raise StlsynthError(f"`traces` must be [batch >= 1, time, {len(signals)}], got {data.shape}",
                                 file=str(path))
         names = names or [f"{path.name}[{i}]" for i in range(data.shape[0])]
         return TraceSet(names, signals, data, None, [f"{path}[{i}]" for i in range(data.shape[0])])

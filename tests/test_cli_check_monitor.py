@@ -138,6 +138,23 @@ def test_check_malformed_param(item):
     assert "--param" in err
 
 
+@pytest.mark.xfail(strict=True, reason="BUG: --param accepts non-finite numbers (nan, inf, 1e400): the override "
+                   "skips the finiteness check that literals and constant expressions get, so `check` prints "
+                   "`x > nan` (which re-parses as a signal named nan) and `monitor` reports robustness NaN with exit 0")
+@pytest.mark.parametrize("value", ["nan", "inf", "1e400"])
+def test_check_rejects_non_finite_param_override(tmp_path, value):
+    spec = tmp_path / "k.stl"
+    spec.write_text("param K = 3\nalways[0, 2] x > K\n")
+    assert "K" in one_line_error("check", spec, "--param", f"K={value}")
+
+
+def test_non_finite_param_override_in_a_bound_is_an_error(tmp_path):
+    spec = tmp_path / "k.stl"
+    spec.write_text("param K = 3\nalways[0, K] x > 0\n")
+    err = fails("check", spec, "--param", "K=inf").splitlines()
+    assert err[0].startswith(f"{spec}:2:11: error: ")
+
+
 def test_check_signals_option():
     assert ok_json("check", EXAMPLE, "--signals", "x,y")["signals"] == ["x", "y"]
     assert ok_json("check", EXAMPLE, "--signals", " y , x ")["signals"] == ["x", "y"]
@@ -476,14 +493,10 @@ def test_monitor_directory_with_different_extra_columns():
     _check_batch(out, ["a_ok.csv", "b_violated.csv"], [0.2, -0.5])
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: an .npz with an empty batch (traces of shape [0, T, S]) crashes with "
-                   "a traceback: ValueError 'min() arg is an empty sequence' in cli.monitor")
 def test_monitor_empty_npz_batch_is_a_clean_error(tmp_path):
     one_line_error("monitor", MONITOR, _npz(tmp_path / "empty.npz", np.zeros((0, 3, 2))), "--json")
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: a `.npz` path holding a plain .npy array crashes with a traceback "
-                   "(TypeError: ndarray does not support the context manager protocol) in traces.load_traces")
 def test_monitor_npy_content_in_npz_is_a_clean_error(tmp_path):
     path = tmp_path / "fake.npz"
     with open(path, "wb") as fh:
@@ -567,7 +580,8 @@ def test_monitor_bad_npz(tmp_path):
     err = one_line_error("monitor", MONITOR, path)
     assert str(path) in err and "finite" in err and "`x`" in err
     path = _npz(tmp_path / "shape.npz", np.zeros((2, 3, 3)))
-    assert "`traces` must be [batch, time, 2]" in one_line_error("monitor", MONITOR, path)
+    err = one_line_error("monitor", MONITOR, path)
+    assert "`traces` must be [" in err and "(2, 3, 3)" in err
     path = _write(tmp_path, "garbage.npz", b"this is not a zip file")
     assert "cannot read .npz" in one_line_error("monitor", MONITOR, path)
     path = _npz(tmp_path / "short.npz", [OK_ROWS[:2], BAD_ROWS[:2]])

@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from stlsynth.errors import StlsynthError
-from stlsynth.spec import Definition, Spec, load_spec, parse_expression, parse_formula, parse_spec
+from stlsynth.spec import load_spec, parse_expression, parse_formula, parse_spec
 from stlsynth.spec.ast import (Always, And, BinOp, Call, Const, Eventually, Implies, Neg, Not, Num,
                                Or, Pred, Release, Until, Var, children)
 from stlsynth.spec.printer import formula as print_formula
@@ -407,6 +407,14 @@ def test_signals_argument_restricts_names():
     assert_located(parse_error(text, signals=["x"]), text, 1, 11, "unknown name `y`")
 
 
+def test_signals_argument_adds_to_declarations():
+    spec = parse_spec("signal x\nx > 0 and y > 0", signals=["y"])
+    assert spec.signals == ["x", "y"]
+    assert set(spec.declared_signals) == {"x", "y"}
+    text = "signal x\nx > 0 and z > 0"
+    assert_located(parse_error(text, signals=["y"]), text, 2, 11, "unknown name `z`")
+
+
 def test_comments_and_semicolons():
     text = ("# header comment\n"
             "param K = 2;   # trailing comment\n"
@@ -568,6 +576,15 @@ def test_name_both_let_and_signal_is_an_error():
     assert re.match(r"spec\.stl:[12]:\d+: error: `a` ", head), head
     assert "already defined" in head or "declared as a signal" in head
     assert len(str(err).splitlines()) == 3
+
+
+@pytest.mark.xfail(strict=True, reason="BUG: `let a = ...` followed by `signal a` is reported at the let "
+                   "(1:5, '`a` is also declared as a signal'); every other duplicate points at the later statement "
+                   "(as commit dc423d0 intends), e.g. `signal a` then `let a` gives 2:5 'already defined on line 1'")
+def test_let_then_signal_duplicate_points_at_the_later_statement():
+    text = "let a = x > 0\nsignal a\na"
+    err = str(parse_error(text)).splitlines()[0]
+    assert err.startswith("spec.stl:2:8: error: "), err
 
 
 # ----------------------------------------------------------------------------- warnings

@@ -64,7 +64,8 @@ class Dynamics:
     def inputs(self, s: torch.Tensor, a: torch.Tensor) -> dict[str, torch.Tensor]:
         """Derived inputs (e.g. saturated commands) at states `s` and raw actions `a`."""
         env = self._env(list(s.unbind(1)), list(a.unbind(1)))
-        return {n: torch.as_tensor(env[n]).expand(s.shape[0]) for n, _ in self._inputs}
+        return {n: torch.as_tensor(env[n], dtype=s.dtype, device=s.device).expand(s.shape[0])
+                for n, _ in self._inputs}
 
     def step(self, s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
         cols, acts = list(s.unbind(1)), list(a.unbind(1))
