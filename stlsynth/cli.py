@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Optional
@@ -50,8 +51,10 @@ def parse_params(items: list[str] | None) -> dict[str, float]:
             if not sep or not name.strip():
                 raise ValueError
             out[name.strip()] = float(value)
+            if not math.isfinite(out[name.strip()]):
+                raise ValueError
         except ValueError:
-            raise StlsynthError(f"--param expects NAME=NUMBER, got `{item}`") from None
+            raise StlsynthError(f"--param expects NAME=NUMBER (finite), got `{item}`") from None
     return out
 
 
@@ -173,7 +176,7 @@ def monitor(spec: Path = typer.Argument(..., help="The .stl spec file."),
                              "predicate": cs.predicate_text(pid), "line": cs.predicate_line(pid)}
         results.append((name, r))
     if as_json:
-        if len(results) == 1:
+        if not ts.batch:
             print(json.dumps(results[0][1]))
         else:
             rows = [{"trace": n, **{k: v for k, v in r.items() if k not in ("horizon", "semantics", "b")}}
@@ -186,7 +189,7 @@ def monitor(spec: Path = typer.Argument(..., help="The .stl spec file."),
             print(json.dumps(out))
         return
     for name, r in results:
-        prefix = f"{name}: " if len(results) > 1 else ""
+        prefix = f"{name}: " if ts.batch else ""
         verdict = "satisfied" if r["satisfied"] else "violated"
         also = "" if semantics == "exact" else f", exact {float(exact[results.index((name, r))]):.6g}"
         print(f"{prefix}robustness {r['robustness']:.6g} ({semantics}{also}) -> {verdict}")
@@ -195,7 +198,7 @@ def monitor(spec: Path = typer.Argument(..., help="The .stl spec file."),
             word = "violated" if not r["satisfied"] else "closest to violation"
             line = f"line {c['line']}, " if c["line"] else ""
             print(f"{prefix}  {word} at step {c['time']} by `{c['predicate']}` ({line}value {c['value']:.6g})")
-    if len(results) > 1:
+    if ts.batch:
         n_ok = sum(r["satisfied"] for _, r in results)
         print(f"{n_ok}/{len(results)} traces satisfy the spec; "
               f"min robustness {min(r['robustness'] for _, r in results):.6g}")

@@ -35,10 +35,10 @@ class StlsynthError(Exception):
                              source=self.source if self.source is not None else source, hint=self.hint)
 
     def render(self) -> str:
-        where = self.file or "<input>"
+        where = self.file or ""
         if self.span is not None:
-            where += f":{self.span.line}" + (f":{self.span.col}" if self.span.col else "")
-        text = f"{where}: error: {self.message}"
+            where = (where or "<input>") + f":{self.span.line}" + (f":{self.span.col}" if self.span.col else "")
+        text = f"{where or 'stlsynth'}: error: {self.message}"
         if self.hint:
             text += f" (hint: {self.hint})"
         if self.span is not None and self.span.col and self.source is not None:

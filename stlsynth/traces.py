@@ -27,6 +27,7 @@ class TraceSet:
     data: np.ndarray
     lines: list[list[int]] | None = None  # CSV line of each step, per trace (for messages)
     files: list[str] | None = None
+    batch: bool = False  # from a directory or an .npz (reported as a batch even if it holds one)
 
     def require_finite(self, used: list[str]) -> None:
         """Missing, NaN or infinite values in the columns a spec reads are errors."""
@@ -46,7 +47,7 @@ class TraceSet:
 
 def read_csv(path: Path) -> tuple[list[str], np.ndarray, list[int]]:
     try:
-        with open(path, newline="") as fh:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
             rows = list(csv.reader(fh))
     except FileNotFoundError:
         raise StlsynthError("no such file", file=str(path)) from None
@@ -91,15 +92,17 @@ def load_traces(path: str | Path) -> TraceSet:
         if not files:
             raise StlsynthError("directory holds no .csv traces", file=str(path))
         loaded = [read_csv(f) for f in files]
-        signals = loaded[0][0]
+        # Columns every file has (extra columns are ignored); all traces need the same length.
+        signals = [c for c in loaded[0][0] if all(c in hdr for hdr, _, _ in loaded)]
         steps = loaded[0][1].shape[0]
         for f, (hdr, vals, _) in zip(files, loaded):
-            if sorted(hdr) != sorted(signals) or vals.shape[0] != steps:
-                raise StlsynthError(f"all traces in a directory need the same columns and length "
-                                    f"(first: {len(signals)} columns, {steps} steps)", file=str(f))
+            if vals.shape[0] != steps:
+                raise StlsynthError(f"all traces in a directory need the same length "
+                                    f"({files[0].name} has {steps} steps, this one {vals.shape[0]})",
+                                    file=str(f))
         data = np.stack([vals[:, [hdr.index(s) for s in signals]] for hdr, vals, _ in loaded])
         return TraceSet([f.name for f in files], signals, data, [l for *_, l in loaded],
-                        [str(f) for f in files])
+                        [str(f) for f in files], batch=True)
     if path.suffix == ".npz":
         try:
             z = np.load(path, allow_pickle=False)
@@ -121,7 +124,8 @@ def load_traces(path: str | Path) -> TraceSet:
             raise StlsynthError(f"`traces` must be [batch >= 1, time, {len(signals)}], got {data.shape}",
                                 file=str(path))
         names = names or [f"{path.name}[{i}]" for i in range(data.shape[0])]
-        return TraceSet(names, signals, data, None, [f"{path}[{i}]" for i in range(data.shape[0])])
+        return TraceSet(names, signals, data, None, [f"{path}[{i}]" for i in range(data.shape[0])],
+                        batch=True)
     if not path.exists():
         raise StlsynthError("no such file", file=str(path))
     header, values, lines = read_csv(path)

@@ -138,9 +138,6 @@ def test_check_malformed_param(item):
     assert "--param" in err
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: --param accepts non-finite numbers (nan, inf, 1e400): the override "
-                   "skips the finiteness check that literals and constant expressions get, so `check` prints "
-                   "`x > nan` (which re-parses as a signal named nan) and `monitor` reports robustness NaN with exit 0")
 @pytest.mark.parametrize("value", ["nan", "inf", "1e400"])
 def test_check_rejects_non_finite_param_override(tmp_path, value):
     spec = tmp_path / "k.stl"
@@ -152,7 +149,7 @@ def test_non_finite_param_override_in_a_bound_is_an_error(tmp_path):
     spec = tmp_path / "k.stl"
     spec.write_text("param K = 3\nalways[0, K] x > 0\n")
     err = fails("check", spec, "--param", "K=inf").splitlines()
-    assert err[0].startswith(f"{spec}:2:11: error: ")
+    assert err[0].startswith("stlsynth: error: --param")  # rejected before the spec is read
 
 
 def test_check_signals_option():
@@ -477,17 +474,11 @@ def test_monitor_npz_batch_names_and_signal_order(tmp_path):
     _check_batch(ok_json("monitor", MONITOR, path), ["first", "second"], [0.2, -0.5])
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: a batch input (.npz or directory) holding a single trace prints the "
-                   "single-trace object instead of the batch object with `results` (cli.py chooses the shape by "
-                   "`len(results) == 1`, not by the kind of input)")
 def test_monitor_npz_batch_of_one_keeps_batch_format(tmp_path):
     out = ok_json("monitor", MONITOR, _npz(tmp_path / "one.npz", [OK_ROWS]))
     assert set(out) == BATCH_KEYS
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: a directory of CSVs is rejected when the files' extra (ignored) "
-                   "columns differ ('all traces in a directory need the same columns'), although extra columns "
-                   "in a trace CSV are to be ignored")
 def test_monitor_directory_with_different_extra_columns():
     out = ok_json("monitor", MONITOR, DATA / "batch_extra")
     _check_batch(out, ["a_ok.csv", "b_violated.csv"], [0.2, -0.5])

@@ -578,13 +578,10 @@ def test_name_both_let_and_signal_is_an_error():
     assert len(str(err).splitlines()) == 3
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: `let a = ...` followed by `signal a` is reported at the let "
-                   "(1:5, '`a` is also declared as a signal'); every other duplicate points at the later statement "
-                   "(as commit dc423d0 intends), e.g. `signal a` then `let a` gives 2:5 'already defined on line 1'")
 def test_let_then_signal_duplicate_points_at_the_later_statement():
-    text = "let a = x > 0\nsignal a\na"
+    text = "signal x\nlet a = x > 0\nsignal a\na"
     err = str(parse_error(text)).splitlines()[0]
-    assert err.startswith("spec.stl:2:8: error: "), err
+    assert err.startswith("spec.stl:3:8: error: "), err
 
 
 # ----------------------------------------------------------------------------- warnings

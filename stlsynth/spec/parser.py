@@ -243,8 +243,6 @@ class _Resolver:
         self.later.pop(str(tok), None)
         self._check_name(tok)
         name = str(tok)
-        if self.declared is not None and name in self.declared:
-            raise StlsynthError(f"`{name}` is also declared as a signal", span=_span(tok))
         if name in self.overrides:
             value = float(self.overrides[name])
         else:
@@ -261,8 +259,6 @@ class _Resolver:
         self.later.pop(str(tok), None)
         self._check_name(tok)
         name = str(tok)
-        if self.declared is not None and name in self.declared:
-            raise StlsynthError(f"`{name}` is also declared as a signal", span=_span(tok))
         self.defining = name
         self._collect_warnings(body)
         node = self.any(body)
