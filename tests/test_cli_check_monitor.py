@@ -555,7 +555,7 @@ def test_monitor_bad_directories(tmp_path):
     mixed.mkdir()
     _write(mixed, "a.csv", "x,y\n1,2\n3,4\n5,6\n")
     _write(mixed, "b.csv", "x,y\n1,2\n3,4\n5,6\n7,8\n")
-    assert "same columns and length" in one_line_error("monitor", MONITOR, mixed, "--json")
+    assert "same length" in one_line_error("monitor", MONITOR, mixed, "--json")
     bad = tmp_path / "bad"
     bad.mkdir()
     _write(bad, "a.csv", "x,y\n1,2\n3,4\n5,6\n")

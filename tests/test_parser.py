@@ -570,10 +570,10 @@ def test_load_spec_error_names_the_file():
 
 def test_name_both_let_and_signal_is_an_error():
     # whichever statement is blamed, it is a located error that names `a`
-    text = "let a = x > 0\nsignal a\na"
+    text = "signal x\nlet a = x > 0\nsignal a\na"
     err = parse_error(text)
     head = str(err).splitlines()[0]
-    assert re.match(r"spec\.stl:[12]:\d+: error: `a` ", head), head
+    assert re.match(r"spec\.stl:[23]:\d+: error: `a` ", head), head
     assert "already defined" in head or "declared as a signal" in head
     assert len(str(err).splitlines()) == 3
 
