@@ -139,7 +139,7 @@ def test_lb4tl_float32_finite_value_and_gradient(b, f, seed, scale):
     assert x.grad is not None and torch.isfinite(x.grad).all(), (to_text(f), b, scale)
     # a lower bound up to float32 rounding of the inputs' magnitude
     ex = exact(f, x.detach().double())
-    assert (r.detach().double() <= ex + 1e-5 * scale * (1 + 10.0 / b)).all()
+    assert (r.detach().double() <= ex + 1e-5 * scale).all()
 
 
 def test_lb4tl_float32_extreme_magnitudes():

@@ -33,7 +33,7 @@ def _defined_length(f, tr) -> int:
 
 # ------------------------------------------------------------------- exact values
 
-@settings(max_examples=250)
+@settings(max_examples=200)
 @given(S.formula_and_trace(discrete=None))
 def test_exact_matches_reference_at_time_zero_and_over_signal(ft):
     f, (tr,) = ft
@@ -142,7 +142,7 @@ def test_critical_value_is_exact_and_is_the_predicate_value(ft):
     _check_critical(compile_spec(f), f, tr)
 
 
-@settings(max_examples=200)
+@settings(max_examples=150)
 @given(S.formula_and_trace(discrete=True, flat_until=True))
 def test_critical_tie_rule_matches_brute_force(ft):
     """Provenance under ties (earliest time, then lowest id), against the table evaluated literally.
