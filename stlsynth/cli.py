@@ -236,9 +236,8 @@ def simulate(target: Path = typer.Argument(..., help="A task .toml (random initi
         raise StlsynthError(f"--dtype must be float32 or float64, got `{dtype}`")
     if samples is not None and samples < 1:
         raise StlsynthError("--samples must be >= 1")
-    for out in (plot,):
-        if out is not None and out.exists() and not force:
-            raise StlsynthError(f"{out} exists; pass --force to overwrite it")
+    if plot is not None and plot.exists() and not force:
+        raise StlsynthError(f"{plot} exists; pass --force to overwrite it")
     if target.suffix == ".pt":
         raise StlsynthError("simulating a checkpoint needs a trained controller from `stlsynth train`, "
                             "which this version does not have yet; simulate the task .toml instead",

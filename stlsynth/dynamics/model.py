@@ -8,8 +8,6 @@ sub-steps for the 12-D quad-rotor) allocate no intermediate `[batch, n]` tensors
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import torch
 
 from ..config import ModelConfig, key_line
@@ -90,10 +88,3 @@ class Dynamics:
         k4 = self._rhs([c + h * d for c, d in zip(cols, k3)], acts)
         return [c + (h / 6.0) * (d1 + 2.0 * d2 + 2.0 * d3 + d4)
                 for c, d1, d2, d3, d4 in zip(cols, k1, k2, k3, k4)]
-
-
-def load_dynamics(path: str | Path) -> Dynamics:
-    from ..config import load_model
-    path = Path(path)
-    model = load_model(path)
-    return Dynamics(model, str(path), path.read_text())

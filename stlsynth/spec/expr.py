@@ -2,7 +2,7 @@
 
 The same expression AST is used in predicates (`x - xf >= -1`) and, later, in model
 equations.  `evaluate` is backend-agnostic: pass `MATH` for Python floats (constants,
-interval bounds), or a torch/numpy backend for batched tensors.  Nothing here imports torch.
+interval bounds), or the torch backend for batched tensors.  Nothing here imports torch.
 """
 
 from __future__ import annotations
@@ -71,23 +71,6 @@ def torch_backend():
            "cos": torch.cos, "tan": torch.tan, "tanh": torch.tanh, "floor": torch.floor,
            "ceil": torch.ceil}
     return Backend(fns, torch.pow)
-
-
-def numpy_backend():
-    import numpy as np
-
-    def reduce(f):
-        def g(*args):
-            out = args[0]
-            for a in args[1:]:
-                out = f(out, a)
-            return out
-        return g
-
-    fns = {"abs": np.abs, "min": reduce(np.minimum), "max": reduce(np.maximum), "sqrt": np.sqrt,
-           "exp": np.exp, "log": np.log, "sin": np.sin, "cos": np.cos, "tan": np.tan,
-           "tanh": np.tanh, "floor": np.floor, "ceil": np.ceil}
-    return Backend(fns, np.power)
 
 
 def evaluate(e: Expr, env: Mapping[str, Any], backend: Backend = MATH) -> Any:
