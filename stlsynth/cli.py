@@ -301,6 +301,77 @@ def simulate(target: Path = typer.Argument(..., help="A task .toml (random initi
         con.print(f"CSV traces: {csv}/")
 
 
+def parse_sets(items: list[str] | None) -> dict:
+    """`["train.N1=60", "train.waypoints.enabled=false"]` -> nested overrides (TOML values)."""
+    import tomllib
+    out: dict = {}
+    for item in items or []:
+        key, sep, raw = item.partition("=")
+        parts = [p.strip() for p in key.split(".")]
+        if not sep or not all(parts):
+            raise StlsynthError(f"--set expects SECTION.KEY=VALUE, got `{item}`")
+        try:
+            value = tomllib.loads(f"v = {raw.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = raw.strip()  # a bare word: a string
+        node = out
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise StlsynthError(f"--set: `{key}` conflicts with another --set")
+        node[parts[-1]] = value
+    return out
+
+
+@app.command()
+@user_errors
+def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The task to train."),
+          out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default: runs/<task folder name>)."),
+          seed: Optional[int] = typer.Option(None, help="Seed (initial weights and all sampling); overrides train.seed."),
+          algorithm: Optional[str] = typer.Option(None, help="dropout (Algorithm 1) | standard (Algorithm 2)."),
+          max_iterations: Optional[int] = typer.Option(None, "--max-iterations", help="Iteration cap."),
+          device: str = typer.Option("cpu", help="cpu | cuda"),
+          resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its checkpoint."),
+          force: bool = typer.Option(False, "--force", help="Overwrite an existing run in --out."),
+          quiet: bool = typer.Option(False, "--quiet", help="No progress bar; a plain log line every 50 iterations."),
+          as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+          set_: Optional[list[str]] = typer.Option(None, "--set", help="Override a task key, e.g. train.N1=60."),
+          param: Optional[list[str]] = typer.Option(None, "--param", help="Override a spec param, e.g. K=500.")) -> None:
+    """Train a controller for a task (Algorithm 1 by default) and write checkpoint and reports."""
+    overrides = parse_sets(set_)
+    if seed is not None:
+        overrides.setdefault("train", {})["seed"] = seed
+    if algorithm is not None:
+        if algorithm not in ("dropout", "standard"):
+            raise StlsynthError(f"--algorithm must be dropout or standard, got `{algorithm}`")
+        overrides.setdefault("train", {})["algorithm"] = algorithm
+    if max_iterations is not None and max_iterations < 1:
+        raise StlsynthError("--max-iterations must be >= 1")
+    if resume and (overrides or param):
+        raise StlsynthError("--resume continues the run as it was; only --max-iterations may change")
+    dev = str(torch_device(device))
+    out = out if out is not None else Path("runs") / task_file.resolve().parent.name
+    from .train.run import Interrupted, train as run_train
+    from .train.progress import Progress
+    progress = Progress(quiet=quiet or as_json)
+    try:
+        with progress:
+            summary = run_train(task_file, out, params=parse_params(param), overrides=overrides,
+                                device=dev, resume=resume, force=force, max_iterations=max_iterations,
+                                on_start=progress.start, on_record=progress.update)
+    except Interrupted as exc:
+        print(f"stlsynth: interrupted; checkpoint saved to {exc.summary['controller']} "
+              f"(continue with --resume)", file=sys.stderr)
+        raise typer.Exit(130)
+    if as_json:
+        print(json.dumps({k: summary[k] for k in ("robustness", "iterations", "runtime_s", "controller",
+                                                  "updates", "satisfied")}))
+    else:
+        progress.summary(summary, out)
+    if not summary["satisfied"]:
+        raise typer.Exit(2)
+
+
 def _write_csvs(folder: Path, task, states, actions, force: bool) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     header = ["k", *task.states, *task.model.actions]

@@ -137,7 +137,7 @@ class TrainConfig(_Frozen):
     target: float = 0.0
     initial_state: Literal["worst", "random"] = "worst"
     critical: bool = True
-    time_sampling: bool = True
+    time_sampling: bool | None = None     # default: on for dropout, off for standard
     seed: int = 0
     waypoints: Waypoints = Waypoints(enabled=False)
 
@@ -161,9 +161,10 @@ class TaskConfig(_Frozen):
 
 # ------------------------------------------------------------------------- loading
 
-def _read_toml(path: Path) -> tuple[str, dict]:
+def _read_toml(path: Path, text: str | None = None) -> tuple[str, dict]:
     try:
-        text = path.read_text()
+        if text is None:
+            text = path.read_text()
     except FileNotFoundError:
         raise StlsynthError("no such file", file=str(path)) from None
     except (OSError, UnicodeDecodeError) as exc:
@@ -225,8 +226,8 @@ def load_model(path: str | Path) -> ModelConfig:
     return _validate(ModelConfig, data, path, text)
 
 
-def load_task_config(path: str | Path) -> tuple[TaskConfig, str]:
-    """The task config and the task file's text."""
+def load_task_config(path: str | Path, text: str | None = None) -> tuple[TaskConfig, str]:
+    """The task config and the task file's text (read from `path` unless `text` is given)."""
     path = Path(path)
-    text, data = _read_toml(path)
+    text, data = _read_toml(path, text)
     return _validate(TaskConfig, data, path, text), text

@@ -100,19 +100,24 @@ def _check_names(path: Path, text: str, section: tuple, names, allowed: list[str
 
 
 def load_task(path: str | Path, params: dict[str, float] | None = None,
-              overrides: dict | None = None) -> Task:
-    """Load and cross-check a task file; `params` override spec params (after the task's own)."""
+              overrides: dict | None = None, texts: dict[str, str] | None = None) -> Task:
+    """Load and cross-check a task file; `params` override spec params (after the task's own).
+
+    `texts` maps (resolved) file paths to their contents, to rebuild a task from a checkpoint
+    without touching the disk; files not in it are read as usual.
+    """
     path = Path(path)
-    cfg, text = load_task_config(path)
+    texts = texts or {}
+    cfg, text = load_task_config(path, texts.get(str(path)))
     if overrides:
         cfg = _validate(TaskConfig, _deep_merge(cfg.model_dump(), overrides), path, text)
     base = path.parent
     model_path = (base / cfg.model).resolve()
-    model_text, model_data = _read_toml(model_path)
+    model_text, model_data = _read_toml(model_path, texts.get(str(model_path)))
     model = _validate(ModelConfig, model_data, model_path, model_text)
     spec_path = (base / cfg.spec).resolve()
     try:
-        spec_text = spec_path.read_text()
+        spec_text = texts[str(spec_path)] if str(spec_path) in texts else spec_path.read_text()
     except OSError:
         line = key_line(text, ("spec",))
         raise StlsynthError(f"spec file not found: {spec_path}", file=str(path),

@@ -1,0 +1,1 @@
+"""Training: Algorithm 1 (controller dropout) and Algorithm 2 (standard gradient ascent)."""

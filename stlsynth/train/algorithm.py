@@ -1,0 +1,243 @@
+"""Algorithm 1 (controller dropout) and Algorithm 2 (standard gradient ascent) of the paper.
+
+One `Trainer.step()` is one outer iteration j: evaluate theta_j from every training initial state,
+stop if the worst exact robustness beats the target, otherwise update theta.  Algorithm 1 follows
+the reference code (shared/reference/seed_code.md 3.4) with exact gradients of the sampled
+trajectories:
+
+1. s0* = the worst training initial state (or a random one); rho_cur = its robustness.
+2. Two candidates from theta_j, each with a copy of the Adam moments: theta_c follows the critical
+   predicate, theta_w the waypoint reward; N1 Adam steps each (gradient / N1, count t = j).
+3. If rho(theta_w) > rho_cur: take theta_w, or theta_c if it is at least as good and does not lose
+   waypoint reward; else if rho(theta_c) >= rho_cur: take theta_c; else back off along
+   theta_c - theta_j, halving the step while it is larger than epsilon (accept on strict
+   improvement, blending the moments); else the smooth phase: N2 Adam steps on LB4TL, each over M
+   disjoint random subsets of 1..K (time sampling) or the whole trajectory, accepted as is.
+
+Algorithm 2 is the smooth phase alone, every iteration: full BPTT of LB4TL (one step), or with time
+sampling N2 steps over M subsets.  All randomness comes from one numpy Generator whose state is
+part of the checkpoint, so a resumed run continues the same sequence.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from .adam import Moments, adam_ascent
+from .objectives import Objectives
+from .sampling import critical_times, live_steps, random_times, smooth_subsets
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Resolved algorithm settings (the task's [train] section plus CLI overrides)."""
+
+    algorithm: str
+    M: int
+    N: int
+    N1: int
+    N2: int
+    epsilon: float
+    b: float
+    lr: float
+    max_iterations: int
+    target: float
+    initial_state: str
+    critical: bool
+    waypoints: bool
+    time_sampling: bool
+    seed: int
+
+    @staticmethod
+    def from_task(task, objectives: Objectives) -> "Settings":
+        t = task.config.train
+        K = task.steps
+        ts = t.time_sampling if t.time_sampling is not None else t.algorithm == "dropout"
+        return Settings(t.algorithm, t.M if t.M is not None else max(1, K // 5), t.N, t.N1, t.N2,
+                        t.epsilon, t.b, t.lr, t.max_iterations, t.target, t.initial_state, t.critical,
+                        objectives.has_waypoints, ts, t.seed)
+
+
+@dataclass
+class State:
+    """Everything a resumed run needs: parameters, moments, counters, the RNG."""
+
+    theta: torch.Tensor
+    moments: Moments
+    iteration: int = 0                       # iterations evaluated so far
+    best_theta: torch.Tensor | None = None
+    best_robustness: float = -math.inf
+    robustness: float = -math.inf            # min exact robustness of the latest evaluated theta
+    initial_robustness: float | None = None
+    updates: dict = field(default_factory=lambda: {"waypoint": 0, "critical": 0, "smooth": 0})
+    rejected_steps: int = 0                  # Adam steps skipped for a non-finite gradient
+    done: bool = False                       # the target was reached
+    elapsed_s: float = 0.0
+    rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))
+
+
+class Trainer:
+    def __init__(self, task, engine, objectives: Objectives, settings: Settings,
+                 train_states: torch.Tensor, initial_sampler=None, noise_sampler=None):
+        self.task, self.engine, self.obj, self.cfg = task, engine, objectives, settings
+        self.S0 = train_states
+        self.K = task.steps
+        self.initial_sampler = initial_sampler  # rng -> s0 [n] (random initial states)
+        self.noise_sampler = noise_sampler      # rng -> (s0 perturbation [n], process noise [K, n]) or None
+
+    # ----------------------------------------------------------------- helpers
+    def _rho(self, theta, s0, noise=None) -> tuple[float, torch.Tensor]:
+        states, _ = self.engine.simulate(theta, s0.reshape(1, -1), noise=None if noise is None else noise[None])
+        return float(self.obj.exact(states)[0]), states
+
+    def _adam(self, theta, grad, mom, t, scale, state: State):
+        if not bool(torch.isfinite(grad).all()):
+            state.rejected_steps += 1
+            return theta, mom
+        return adam_ascent(theta, grad / scale, mom, t, self.cfg.lr)
+
+    def _vjp(self, theta, s0, actions, lives: list[np.ndarray], cots: list[torch.Tensor], noise):
+        dev = s0.device
+        live = torch.as_tensor(np.stack(lives), device=dev)
+        cot = torch.stack(cots)
+        return self.engine.vjp(theta, s0, actions[0], live, cot, None if noise is None else noise)
+
+    def _smooth_grad(self, theta, s0, noise, rng) -> torch.Tensor:
+        """LB4TL gradient of the sampled trajectories: M subsets (time sampling) or all steps."""
+        states, actions = self.engine.simulate(theta, s0.reshape(1, -1), None if noise is None else noise[None])
+        _, G = self.obj.lb4tl_gradient(states)
+        if not self.cfg.time_sampling:
+            return self._vjp(theta, s0, actions, [np.ones(self.K, dtype=bool)], [G], noise)
+        lives, cots = [], []
+        for T in smooth_subsets(self.K, self.cfg.M, rng):
+            mask = torch.zeros(self.K + 1, 1, dtype=G.dtype, device=G.device)
+            mask[torch.as_tensor(T, device=G.device)] = 1
+            lives.append(live_steps(T, self.K))
+            cots.append(G * mask)
+        return self._vjp(theta, s0, actions, lives, cots, noise)
+
+    def _smooth_phase(self, theta, mom, t, s0, noise, state: State):
+        for _ in range(self.cfg.N2):
+            g = self._smooth_grad(theta, s0, noise, state.rng)
+            theta, mom = self._adam(theta, g, mom, t, self.cfg.N2, state)
+        return theta, mom
+
+    # ------------------------------------------------------------------- one iteration
+    def evaluate(self, theta) -> torch.Tensor:
+        states, _ = self.engine.simulate(theta, self.S0)
+        return self.obj.exact(states)
+
+    def step(self, state: State) -> dict:
+        """Outer iteration j = state.iteration + 1; returns its history record."""
+        t0 = time.perf_counter()
+        cfg, rng = self.cfg, state.rng
+        j = state.iteration + 1
+        rho_all = self.evaluate(state.theta)
+        worst = int(torch.argmin(rho_all))
+        rho_cur = float(rho_all[worst])
+        state.iteration, state.robustness = j, rho_cur
+        if state.initial_robustness is None:
+            state.initial_robustness = rho_cur
+        if rho_cur > state.best_robustness or state.best_theta is None:
+            state.best_robustness, state.best_theta = rho_cur, state.theta.clone()
+        record = {"iteration": j, "robustness": rho_cur, "worst_sample": worst}
+        if rho_cur > cfg.target:
+            state.done = True
+            record["method"] = "done"
+            state.elapsed_s += time.perf_counter() - t0
+            record["elapsed_s"] = state.elapsed_s
+            return record
+
+        s0 = self.S0[worst] if cfg.initial_state == "worst" or self.initial_sampler is None \
+            else self.initial_sampler(rng)
+        noise = None
+        if self.noise_sampler is not None:
+            drawn = self.noise_sampler(rng)
+            if drawn is not None:
+                ds0, noise = drawn
+                s0 = s0 + ds0
+        # candidates are compared with rho_cur computed exactly as theirs (batch 1, same noise)
+        rho_cur, _ = self._rho(state.theta, s0, noise)
+        if cfg.algorithm == "standard":
+            state.theta, state.moments = self._standard(state, j, s0, noise)
+            state.updates["smooth"] += 1
+            record["method"] = "smooth"
+        else:
+            method = self._dropout(state, j, s0, noise, rho_cur, record)
+            state.updates[method] += 1
+            record["method"] = method
+        state.elapsed_s += time.perf_counter() - t0
+        record["elapsed_s"] = state.elapsed_s
+        return record
+
+    def _standard(self, state, j, s0, noise):
+        theta, mom = state.theta, state.moments
+        if not self.cfg.time_sampling:
+            g = self._smooth_grad(theta, s0, noise, state.rng)
+            return self._adam(theta, g, mom, j, 1, state)
+        return self._smooth_phase(theta, mom, j, s0, noise, state)
+
+    def _dropout(self, state: State, j: int, s0, noise, rho_cur: float, record: dict) -> str:
+        cfg, rng, K = self.cfg, state.rng, self.K
+        theta, mom = state.theta, state.moments
+        th_c, m_c = theta, mom
+        th_w, m_w = theta, mom
+        nz = None if noise is None else noise[None]
+        if cfg.critical or cfg.waypoints:
+            for _ in range(cfg.N1):
+                T1 = extra = None
+                if cfg.critical:
+                    states, actions = self.engine.simulate(th_c, s0.reshape(1, -1), nz)
+                    crit = self.obj.critical(states)
+                    T1, extra = critical_times(crit.time, cfg.N, K, rng)
+                    if len(T1):
+                        G = self.obj.critical_cotangent(states, crit)
+                        g = self._vjp(th_c, s0, actions, [live_steps(T1, K)], [G], noise)
+                        th_c, m_c = self._adam(th_c, g, m_c, j, cfg.N1, state)
+                if cfg.waypoints:
+                    T2 = np.sort(np.concatenate([T1, extra])) if T1 is not None else random_times(cfg.N, K, rng)
+                    states, actions = self.engine.simulate(th_w, s0.reshape(1, -1), nz)
+                    G = self.obj.waypoint_cotangent(states, T2)
+                    g = self._vjp(th_w, s0, actions, [live_steps(T2, K)], [G], noise)
+                    th_w, m_w = self._adam(th_w, g, m_w, j, cfg.N1, state)
+
+        # choose
+        rho_c = rho_w = -math.inf
+        if cfg.critical:
+            rho_c, st_c = self._rho(th_c, s0, noise)
+            record["rho_critical"] = rho_c
+        if cfg.waypoints:
+            rho_w, st_w = self._rho(th_w, s0, noise)
+            record["rho_waypoint"] = rho_w
+            if rho_w > rho_cur:
+                if cfg.critical:
+                    _, st = self._rho(theta, s0, noise)
+                    J_cur = float(self.obj.waypoint_value(st)[0])
+                    J_c = float(self.obj.waypoint_value(st_c)[0])
+                    if J_c >= J_cur and rho_c > rho_w:
+                        state.theta, state.moments = th_c, m_c
+                        return "critical"
+                state.theta, state.moments = th_w, m_w
+                return "waypoint"
+        if cfg.critical and rho_c >= rho_cur:
+            state.theta, state.moments = th_c, m_c
+            return "critical"
+        if cfg.critical:
+            delta = th_c - theta
+            size = float(delta.abs().max()) if delta.numel() else 0.0
+            scale = 1.0
+            while math.isfinite(size) and size / scale > cfg.epsilon:
+                scale *= 2
+                cand = theta + delta / scale
+                rho, _ = self._rho(cand, s0, noise)
+                if rho > rho_cur:
+                    record["backoff_scale"] = scale
+                    state.theta, state.moments = cand, mom.blend(m_c, 1 / scale)
+                    return "critical"
+        state.theta, state.moments = self._smooth_phase(theta, mom, j, s0, noise, state)
+        return "smooth"

@@ -1,0 +1,69 @@
+"""Live training progress (rich) and the final summary; plain log lines with --quiet."""
+
+from __future__ import annotations
+
+import sys
+import time
+
+from rich.console import Console
+from rich.progress import BarColumn, Progress as RichProgress, TextColumn, TimeElapsedColumn
+
+LOG_EVERY = 50
+
+
+class Progress:
+    def __init__(self, quiet: bool = False):
+        self.quiet = quiet
+        self.console = Console(stderr=True, highlight=False)
+        self._bar = None
+        self._task = None
+        self._t0 = time.monotonic()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if self._bar is not None:
+            self._bar.stop()
+        return False
+
+    def start(self, task, settings, state) -> None:
+        self._t0 = time.monotonic()
+        self._max = settings.max_iterations
+        head = (f"training {task.path.parent.name} ({settings.algorithm}, K = {task.steps}, "
+                f"{len(task.states)} states, lr {settings.lr:g}, seed {settings.seed})")
+        if self.quiet:
+            print(head, file=sys.stderr)
+            return
+        self.console.print(head)
+        self._bar = RichProgress(
+            TextColumn("it {task.completed:>5.0f}/{task.total:.0f}"), BarColumn(bar_width=24),
+            TextColumn("rho {task.fields[rho]:>10}"), TextColumn("{task.fields[method]:<9}"),
+            TextColumn("w/c/s {task.fields[counts]}"), TimeElapsedColumn(),
+            console=self.console, transient=False, refresh_per_second=5)
+        self._bar.start()
+        self._task = self._bar.add_task("train", total=settings.max_iterations, completed=state.iteration,
+                                        rho="-", method="", counts="0/0/0")
+
+    def update(self, record: dict, state) -> None:
+        u = record["updates"]
+        counts = f"{u['waypoint']}/{u['critical']}/{u['smooth']}"
+        if self.quiet:
+            j = record["iteration"]
+            if j == 1 or j % LOG_EVERY == 0 or record.get("method") == "done":
+                print(f"it {j}: min robustness {record['robustness']:.6g}, objective {record.get('method')}, "
+                      f"updates w/c/s {counts}, {time.monotonic() - self._t0:.1f} s", file=sys.stderr)
+            return
+        if self._bar is not None:
+            self._bar.update(self._task, completed=record["iteration"], rho=f"{record['robustness']:.5g}",
+                             method=record.get("method", ""), counts=counts)
+
+    def summary(self, s: dict, out) -> None:
+        ok = s["satisfied"]
+        mark = "[green]satisfied[/green]" if ok else "[red]NOT satisfied[/red]"
+        self.console.print(f"{mark}: min robustness {s['robustness']:.6g} over {s['train_samples']} training "
+                           f"initial states after {s['iterations']} iterations, {s['runtime_s']:.1f} s "
+                           f"(updates: waypoint {s['updates']['waypoint']}, critical {s['updates']['critical']}, "
+                           f"smooth {s['updates']['smooth']})")
+        self.console.print(f"controller: {s['controller']}\nreports:    {out}/report.md, {out}/learning_curve.png, "
+                           f"{out}/trajectories.png")

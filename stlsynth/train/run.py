@@ -1,0 +1,331 @@
+"""`stlsynth train`: build the engine from a task, run the trainer, write checkpoints and reports.
+
+Output folder (never overwritten without `force`):
+  controller.pt       checkpoint (weights + texts + training state), written atomically,
+                      periodically and at the end (also on Ctrl-C)
+  history.jsonl       one JSON line per iteration
+  report.json/.md     the summary; learning_curve.png, trajectories.png
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .. import __version__
+from ..errors import StlsynthError
+from ..task import Task, load_task
+from .adam import Moments
+from .algorithm import Settings, State, Trainer
+from .checkpoint import load_checkpoint, save_checkpoint
+from .engine import TorchEngine
+from .objectives import Objectives
+
+OUTPUTS = ("controller.pt", "history.jsonl", "report.json", "report.md", "learning_curve.png",
+           "trajectories.png")
+CHECKPOINT_EVERY_S = 30.0
+
+
+class Interrupted(Exception):
+    """Ctrl-C during training: the checkpoint and reports were written."""
+
+    def __init__(self, summary: dict):
+        super().__init__("interrupted")
+        self.summary = summary
+
+
+# ------------------------------------------------------------------ building blocks
+
+def build_controller_for(task: Task, seed: int, dtype=torch.float64):
+    from ..dynamics import build_controller, load_weights_json
+    cfg = task.config.controller
+    n, m = len(task.model.states), len(task.model.actions)
+    if cfg.weights:
+        path = (task.path.parent / cfg.weights).resolve()
+        ctrl = load_weights_json(path, n, m, task.steps, dtype=dtype)
+        if cfg.kind != "mlp" or ctrl.time_input != cfg.time_input or \
+                [l.out_features for l in ctrl.layers[:-1]] != list(cfg.hidden):
+            raise StlsynthError(f"the initial weights {cfg.weights} do not match [controller] "
+                                f"(hidden = {[l.out_features for l in ctrl.layers[:-1]]}, "
+                                f"time_input = {ctrl.time_input})", file=str(task.path))
+        return ctrl
+    return build_controller(cfg, n, m, task.steps, seed, dtype)
+
+
+def controller_info(task: Task, ctrl) -> dict:
+    cfg = task.config.controller
+    info = {"kind": cfg.kind, "states": task.states, "actions": list(task.model.actions),
+            "horizon": task.steps}
+    if cfg.kind == "mlp":
+        info.update(architecture=ctrl.architecture, hidden=list(cfg.hidden), time_input=ctrl.time_input,
+                    activation="tanh")
+    return info
+
+
+def task_from_checkpoint(data: dict) -> Task:
+    """The task exactly as trained, rebuilt from the texts stored in the checkpoint."""
+    texts = {data["task"]["path"]: data["task"]["text"], data["model"]["path"]: data["model"]["text"],
+             data["spec"]["path"]: data["spec"]["text"]}
+    overrides = json.loads(data.get("overrides", "{}") or "{}")
+    return load_task(data["task"]["path"], dict(data["params"]), overrides or None, texts=texts)
+
+
+def controller_from_checkpoint(data: dict, task: Task, dtype=torch.float64, which: str = "theta"):
+    from torch.nn.utils import vector_to_parameters
+    ctrl = build_controller_for_checkpoint(data, task, dtype)
+    theta = data[which].to(dtype)
+    n_params = sum(p.numel() for p in ctrl.parameters())
+    if theta.numel() != n_params:
+        raise StlsynthError(f"damaged checkpoint: {theta.numel()} weights for a controller with {n_params}")
+    with torch.no_grad():
+        vector_to_parameters(theta, list(ctrl.parameters()))
+    return ctrl
+
+
+def build_controller_for_checkpoint(data: dict, task: Task, dtype):
+    from ..dynamics.controller import MLPController, OpenLoopController
+    info = data["controller"]
+    n, m = len(task.model.states), len(task.model.actions)
+    if info["kind"] == "open_loop":
+        return OpenLoopController(m, task.steps).to(dtype)
+    return MLPController(n, m, list(info["hidden"]), info["time_input"], task.steps).to(dtype)
+
+
+def _noise_sampler(task: Task, dtype, device):
+    std_p, std_i = task.process_std(dtype), task.initial_std(dtype)
+    if std_p is None and std_i is None:
+        return None
+    n, K = len(task.states), task.steps
+
+    def draw(rng: np.random.Generator):
+        ds0 = torch.zeros(n, dtype=dtype) if std_i is None else std_i * torch.as_tensor(rng.standard_normal(n), dtype=dtype)
+        w = None if std_p is None else std_p * torch.as_tensor(rng.standard_normal((K, n)), dtype=dtype)
+        return ds0.to(device), (torch.zeros(K, n, dtype=dtype, device=device) if w is None else w.to(device))
+    return draw
+
+
+def _initial_sampler(task: Task, dtype, device):
+    low, high = task._box(dtype)
+
+    def draw(rng: np.random.Generator):
+        u = torch.as_tensor(rng.random(len(task.states)), dtype=dtype)
+        return (low + (high - low) * u).to(device)
+    return draw
+
+
+# ------------------------------------------------------------------------ the run
+
+def prepare_out(out: Path, resume: bool, force: bool) -> None:
+    if resume:
+        if not (out / "controller.pt").exists():
+            raise StlsynthError(f"nothing to resume: {out / 'controller.pt'} does not exist")
+        return
+    existing = [out / f for f in OUTPUTS if (out / f).exists()]
+    if existing and not force:
+        raise StlsynthError(f"{out} already holds a training run ({existing[0].name}); pass --force to "
+                            f"overwrite it, --resume to continue it, or choose another --out")
+    for f in existing:
+        f.unlink()
+    out.mkdir(parents=True, exist_ok=True)
+
+
+def train(task_path: Path, out: Path, *, params: dict | None = None, overrides: dict | None = None,
+          device: str = "cpu", resume: bool = False, force: bool = False, max_iterations: int | None = None,
+          on_start=None, on_record=None, checkpoint_every_s: float = CHECKPOINT_EVERY_S) -> dict:
+    """Train; returns the summary (also written to report.json).  Raises Interrupted on Ctrl-C."""
+    dtype = torch.float64  # margins of 1e-3 on coordinates of ~100: float32 is not enough (measured)
+    prepare_out(out, resume, force)
+    ckpt_path = out / "controller.pt"
+    data = load_checkpoint(ckpt_path) if resume else None
+    if data is not None:  # the run exactly as it was: the stored texts, params and overrides
+        overrides = json.loads(data.get("overrides", "{}") or "{}")
+        params = dict(data["params"])
+        if max_iterations is not None:
+            overrides.setdefault("train", {})["max_iterations"] = max_iterations
+        data["overrides"] = json.dumps(overrides)
+        task = task_from_checkpoint(data)
+    else:
+        overrides = dict(overrides or {})
+        if max_iterations is not None:
+            overrides.setdefault("train", {})["max_iterations"] = max_iterations
+        task = load_task(Path(task_path).resolve(), params, overrides or None)
+        params = dict(params or {})
+    seed = task.config.train.seed
+    ctrl = build_controller_for(task, seed, dtype)
+    engine = TorchEngine(task.dynamics(), ctrl, task.steps, dtype=dtype, device=device)
+    objectives = Objectives(task, task.config.train.b, dtype=dtype, device=device)
+    settings = Settings.from_task(task, objectives)
+    S0 = task.train_states(seed, dtype).to(device)
+    trainer = Trainer(task, engine, objectives, settings, S0,
+                      initial_sampler=_initial_sampler(task, dtype, device),
+                      noise_sampler=_noise_sampler(task, dtype, device))
+    if data is None:
+        theta = engine.get_theta()
+        state = State(theta=theta, moments=Moments.zeros_like(theta), rng=np.random.default_rng(seed))
+    else:
+        state = _restore_state(data, device, dtype)
+        _truncate_history(out / "history.jsonl", state.iteration)
+
+    def payload(final: bool) -> dict:
+        theta = state.theta if state.done or state.best_theta is None else state.best_theta
+        return {
+            "controller": controller_info(task, ctrl),
+            "theta": theta.detach().cpu(),
+            "task": {"path": str(task.path), "text": task.text},
+            "model": {"path": str(task.model_path), "text": task.model_text},
+            "spec": {"path": str(task.spec_path), "text": task.spec_text},
+            "params": {k: float(v) for k, v in params.items()},
+            "overrides": json.dumps(overrides or {}),
+            "training": _state_dict(state, settings, final),
+        }
+
+    if on_start is not None:
+        on_start(task, settings, state)
+    last_save = time.monotonic()
+    history = open(out / "history.jsonl", "a")
+    interrupted = False
+    try:
+        while not state.done and state.iteration < settings.max_iterations:
+            record = trainer.step(state)
+            record["updates"] = dict(state.updates)
+            history.write(json.dumps(record) + "\n")
+            history.flush()
+            if on_record is not None:
+                on_record(record, state)
+            if time.monotonic() - last_save > checkpoint_every_s:
+                save_checkpoint(ckpt_path, payload(False))
+                last_save = time.monotonic()
+        if not state.done and state.iteration >= settings.max_iterations:
+            # the last update was never evaluated: evaluate it so the report is about theta_final
+            rho = trainer.evaluate(state.theta)
+            state.robustness = float(rho.min())
+            if state.robustness > state.best_robustness:
+                state.best_robustness, state.best_theta = state.robustness, state.theta.clone()
+            state.done = state.robustness > settings.target
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        history.close()
+    save_checkpoint(ckpt_path, payload(True))
+    summary = write_reports(out, task, trainer, state, settings, device, interrupted)
+    if interrupted:
+        raise Interrupted(summary)
+    return summary
+
+
+def _state_dict(state: State, settings: Settings, final: bool) -> dict:
+    return {
+        "theta_current": state.theta.detach().cpu(),
+        "adam_m": state.moments.m.detach().cpu(), "adam_v": state.moments.v.detach().cpu(),
+        "best_theta": (state.best_theta if state.best_theta is not None else state.theta).detach().cpu(),
+        "iteration": state.iteration, "robustness": float(state.robustness),
+        "best_robustness": float(state.best_robustness),
+        "initial_robustness": float(state.initial_robustness if state.initial_robustness is not None else math.nan),
+        "updates": dict(state.updates), "rejected_steps": state.rejected_steps, "done": state.done,
+        "elapsed_s": state.elapsed_s, "rng": json.dumps(state.rng.bit_generator.state),
+        "settings": json.dumps(asdict(settings)), "final": final,
+    }
+
+
+def _restore_state(data: dict, device, dtype) -> State:
+    t = data.get("training")
+    if not isinstance(t, dict) or "theta_current" not in t:
+        raise StlsynthError("the checkpoint has no training state to resume")
+    rng = np.random.default_rng()
+    rng.bit_generator.state = json.loads(t["rng"])
+    init = t["initial_robustness"]
+    return State(theta=t["theta_current"].to(device, dtype),
+                 moments=Moments(t["adam_m"].to(device, dtype), t["adam_v"].to(device, dtype)),
+                 iteration=int(t["iteration"]), best_theta=t["best_theta"].to(device, dtype),
+                 best_robustness=float(t["best_robustness"]), robustness=float(t["robustness"]),
+                 initial_robustness=None if math.isnan(init) else float(init),
+                 updates=dict(t["updates"]), rejected_steps=int(t["rejected_steps"]), done=bool(t["done"]),
+                 elapsed_s=float(t["elapsed_s"]), rng=rng)
+
+
+def _truncate_history(path: Path, iteration: int) -> None:
+    """Drop history lines written after the checkpoint (a crash between the two)."""
+    if not path.exists():
+        return
+    keep = []
+    for line in path.read_text().splitlines():
+        try:
+            if json.loads(line)["iteration"] <= iteration:
+                keep.append(line)
+        except (ValueError, KeyError, TypeError):
+            continue
+    path.write_text("".join(l + "\n" for l in keep))
+
+
+# ------------------------------------------------------------------------ reports
+
+def read_history(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    return [json.loads(l) for l in path.read_text().splitlines() if l.strip()]
+
+
+def write_reports(out: Path, task: Task, trainer: Trainer, state: State, settings: Settings,
+                  device: str, interrupted: bool) -> dict:
+    from ..plot import plot_learning_curve, plot_trajectories
+    theta = state.theta if state.done or state.best_theta is None else state.best_theta
+    states, _ = trainer.engine.simulate(theta, trainer.S0)
+    rho = trainer.obj.exact(states).cpu()
+    robustness = float(rho.min())
+    summary = {
+        "robustness": robustness,
+        "satisfied": robustness > settings.target,
+        "iterations": state.iteration,
+        "runtime_s": round(state.elapsed_s, 3),
+        "controller": str(out / "controller.pt"),
+        "updates": dict(state.updates),
+        "rejected_steps": state.rejected_steps,
+        "initial_robustness": state.initial_robustness,
+        "interrupted": interrupted,
+        "task": str(task.path),
+        "train_samples": len(rho),
+        "per_sample_robustness": [float(r) for r in rho],
+        "settings": asdict(settings),
+        "device": device,
+        "versions": {"stlsynth": __version__, "torch": torch.__version__},
+    }
+    tmp = out / "report.json.tmp"
+    tmp.write_text(json.dumps(summary, indent=2) + "\n")
+    tmp.replace(out / "report.json")
+    (out / "report.md").write_text(_markdown(summary, task))
+    hist = read_history(out / "history.jsonl")
+    if hist:
+        plot_learning_curve(out / "learning_curve.png", [h["robustness"] for h in hist],
+                            [h.get("method", "") for h in hist],
+                            title=f"{task.path.parent.name}: {settings.algorithm}")
+    if task.config.plot is not None:
+        plot_trajectories(out / "trajectories.png", states.cpu().numpy(), task.states, task.spec.formula,
+                          task.config.plot.x, task.config.plot.y,
+                          f"{task.path.parent.name}: trained controller, min robustness {robustness:.4g}", rho)
+    return summary
+
+
+def _markdown(s: dict, task: Task) -> str:
+    st = s["settings"]
+    status = "satisfied" if s["satisfied"] else ("interrupted" if s["interrupted"] else "NOT satisfied")
+    lines = [
+        f"# Training report: {task.path.parent.name}", "",
+        f"- task: `{s['task']}`",
+        f"- result: **{status}** — min exact robustness over {s['train_samples']} training initial "
+        f"states = {s['robustness']:.6g} (target > {st['target']:g})",
+        f"- iterations: {s['iterations']}, runtime: {s['runtime_s']:.1f} s, device: {s['device']}",
+        f"- updates: waypoint {s['updates']['waypoint']}, critical {s['updates']['critical']}, "
+        f"smooth {s['updates']['smooth']}; rejected non-finite steps: {s['rejected_steps']}",
+        f"- initial robustness: {s['initial_robustness']:.6g}" if s["initial_robustness"] is not None else "",
+        "", "## Settings", "", "| key | value |", "|---|---|",
+        *[f"| {k} | {v} |" for k, v in st.items()],
+        "", "## Files", "",
+        "- `controller.pt` (checkpoint), `history.jsonl`, `learning_curve.png`, `trajectories.png`", "",
+    ]
+    return "\n".join(lines)
