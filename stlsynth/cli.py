@@ -238,20 +238,31 @@ def simulate(target: Path = typer.Argument(..., help="A task .toml (random initi
         raise StlsynthError("--samples must be >= 1")
     if plot is not None and plot.exists() and not force:
         raise StlsynthError(f"{plot} exists; pass --force to overwrite it")
-    if target.suffix == ".pt":
-        raise StlsynthError("simulating a checkpoint needs a trained controller from `stlsynth train`, "
-                            "which this version does not have yet; simulate the task .toml instead",
-                            file=str(target))
     import torch
     from .dynamics import build_controller, load_weights_json, rollout
     from .semantics import critical
-    from .task import load_task
 
-    task = load_task(target, parse_params(param))
+    ckpt = None
+    if target.suffix == ".pt":
+        from .train.checkpoint import load_checkpoint
+        from .train.run import task_from_checkpoint
+        if param:
+            raise StlsynthError("--param cannot change a trained controller's task; simulate the task .toml "
+                                "with --weights instead")
+        ckpt = load_checkpoint(target)
+        task = task_from_checkpoint(ckpt)
+    else:
+        from .task import load_task
+        task = load_task(target, parse_params(param))
     dev = torch_device(device)
     dt = getattr(torch, dtype)
     n, m = len(task.model.states), len(task.model.actions)
-    if weights is not None:
+    if ckpt is not None:
+        from .train.run import controller_from_checkpoint
+        if weights is not None:
+            raise StlsynthError("--weights is for a task .toml; a checkpoint has its own weights")
+        ctrl = controller_from_checkpoint(ckpt, task, dt)
+    elif weights is not None:
         ctrl = load_weights_json(weights, n, m, task.steps, dtype=dt)
     else:
         ctrl = build_controller(task.config.controller, n, m, task.steps, seed, dt)

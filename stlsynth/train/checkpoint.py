@@ -28,7 +28,7 @@ REQUIRED = ("format", "version", "controller", "theta", "task", "model", "spec",
 def save_checkpoint(path: str | Path, payload: dict) -> None:
     path = Path(path)
     data = {"format": FORMAT, "version": VERSION, "stlsynth_version": __version__,
-            "torch_version": torch.__version__, **payload}
+            "torch_version": str(torch.__version__), **payload}
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
@@ -50,9 +50,11 @@ def load_checkpoint(path: str | Path) -> dict:
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise StlsynthError(f"refusing to load: the file holds objects other than tensors and plain "
-                            f"data ({first[:160]})", file=str(path)) from None
+        import re
+        m = re.search(r"Unsupported global: GLOBAL ([\w.]+)", str(exc))
+        what = f"it references `{m.group(1)}`" if m else "it holds objects other than tensors and plain data"
+        raise StlsynthError(f"refusing to load: {what}, and loading it could run arbitrary code "
+                            f"(not a stlsynth checkpoint, or a tampered one)", file=str(path)) from None
     except (RuntimeError, EOFError, OSError, ValueError, zipfile.BadZipFile, KeyError, TypeError) as exc:
         raise StlsynthError(f"not a stlsynth checkpoint (cannot be read: {type(exc).__name__})",
                             file=str(path)) from None

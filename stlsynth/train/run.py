@@ -293,7 +293,7 @@ def write_reports(out: Path, task: Task, trainer: Trainer, state: State, setting
         "per_sample_robustness": [float(r) for r in rho],
         "settings": asdict(settings),
         "device": device,
-        "versions": {"stlsynth": __version__, "torch": torch.__version__},
+        "versions": {"stlsynth": __version__, "torch": str(torch.__version__)},
     }
     tmp = out / "report.json.tmp"
     tmp.write_text(json.dumps(summary, indent=2) + "\n")
