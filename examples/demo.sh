@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# stlsynth demo on the built-in Dubins case study (K = 100).  Training (`stlsynth train`) is not
-# in this version yet, so the demo checks the spec, simulates the reference implementation's
-# trained controller with a plot and CSV traces, and monitors one trace with an explanation.
+# stlsynth demo: the product's main job on the built-in Dubins case study (K = 100).
+# Check the spec, train a controller with Algorithm 1 (controller dropout), simulate the trained
+# checkpoint with a plot and CSV traces, and explain one trace with the monitor.
 set -euo pipefail
 VENV=${1:-.venv}
 BIN="$VENV/bin/stlsynth"
@@ -11,15 +11,18 @@ mkdir -p "$OUT"
 echo "== 1. check the spec (params overridable: K = 100)"
 "$BIN" check specs/dubins/spec.stl --param K=100
 echo
-echo "== 2. simulate an untrained controller (random weights, seed 0)"
-"$BIN" simulate specs/dubins_100/task.toml --seed 0 --plot "$OUT/untrained.png"
+echo "== 2. train a controller for specs/dubins_100 (Algorithm 1, progress bar below)"
+"$BIN" train specs/dubins_100/task.toml --out "$OUT/dubins_100"
 echo
-echo "== 3. simulate the reference code's trained controller (weights JSON)"
-"$BIN" simulate specs/dubins_100/task.toml --weights examples/dubins_K100_reference_weights.json \
-    --plot "$OUT/trained.png" --csv "$OUT/traces"
+echo "== 3. simulate the trained checkpoint from its training initial state"
+"$BIN" simulate "$OUT/dubins_100/controller.pt" --plot "$OUT/simulated.png" --csv "$OUT/traces"
 echo
-echo "== 4. monitor its trace, with the critical predicate"
+echo "== 4. monitor its trace, with the critical predicate and the smooth LB4TL score"
 "$BIN" monitor specs/dubins/spec.stl "$OUT/traces/trajectory_0000.csv" --param K=100 --critical
 "$BIN" monitor specs/dubins/spec.stl "$OUT/traces/trajectory_0000.csv" --param K=100 --semantics lb4tl --b 15
 echo
-echo "Files: $OUT/untrained.png, $OUT/trained.png (trajectories with goal/obstacle), $OUT/traces/*.csv"
+echo "Files:"
+echo "  $OUT/dubins_100/controller.pt      trained controller (checkpoint)"
+echo "  $OUT/dubins_100/report.md          training report; learning_curve.png, trajectories.png"
+echo "  $OUT/simulated.png                 trajectories with the goal and obstacle drawn"
+echo "  $OUT/traces/*.csv                  traces usable by stlsynth monitor"

@@ -106,17 +106,17 @@ def plot_trajectories(path: str | Path, states, state_names: list[str], formula:
 
 
 def plot_learning_curve(path: str | Path, robustness: list[float], objectives: list[str] | None = None,
-                        title: str = "learning curve") -> None:
+                        title: str = "learning curve", iterations: list[int] | None = None) -> None:
     """Min exact robustness over the training states per iteration, coloured by update kind."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    its = list(range(len(robustness)))
+    its = list(iterations) if iterations is not None else list(range(len(robustness)))
     ax.plot(its, robustness, color="tab:blue", lw=1.0)
     if objectives:
         colors = {"waypoint": "tab:purple", "critical": "tab:green", "smooth": "tab:orange",
                   "backoff": "tab:olive"}
         for kind, c in colors.items():
-            pts = [(i, r) for i, (r, o) in enumerate(zip(robustness, objectives)) if o == kind]
+            pts = [(i, r) for i, r, o in zip(its, robustness, objectives) if o == kind]
             if pts:
                 ax.scatter(*zip(*pts), s=8, color=c, label=kind, zorder=3)
         ax.legend(loc="lower right")

@@ -303,7 +303,8 @@ def write_reports(out: Path, task: Task, trainer: Trainer, state: State, setting
     if hist:
         plot_learning_curve(out / "learning_curve.png", [h["robustness"] for h in hist],
                             [h.get("method", "") for h in hist],
-                            title=f"{task.path.parent.name}: {settings.algorithm}")
+                            title=f"{task.path.parent.name}: {settings.algorithm} (colour: update chosen that iteration)",
+                            iterations=[h["iteration"] for h in hist])
     if task.config.plot is not None:
         plot_trajectories(out / "trajectories.png", states.cpu().numpy(), task.states, task.spec.formula,
                           task.config.plot.x, task.config.plot.y,
