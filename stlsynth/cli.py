@@ -342,6 +342,7 @@ def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
           algorithm: Optional[str] = typer.Option(None, help="dropout (Algorithm 1) | standard (Algorithm 2)."),
           max_iterations: Optional[int] = typer.Option(None, "--max-iterations", help="Iteration cap."),
           device: str = typer.Option("cpu", help="cpu | cuda"),
+          engine: str = typer.Option("auto", help="auto (compiled numba kernels on CPU, else torch) | numba | torch."),
           resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its checkpoint."),
           force: bool = typer.Option(False, "--force", help="Overwrite an existing run in --out."),
           quiet: bool = typer.Option(False, "--quiet", help="No progress bar; a plain log line every 50 iterations."),
@@ -368,7 +369,7 @@ def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
     try:
         with progress:
             summary = run_train(task_file, out, params=parse_params(param), overrides=overrides,
-                                device=dev, resume=resume, force=force, max_iterations=max_iterations,
+                                device=dev, engine_name=engine, resume=resume, force=force, max_iterations=max_iterations,
                                 on_start=progress.start, on_record=progress.update)
     except Interrupted as exc:
         print(f"stlsynth: interrupted; checkpoint saved to {exc.summary['controller']} "

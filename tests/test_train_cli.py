@@ -16,6 +16,7 @@ from stlsynth.train.algorithm import Trainer
 from stlsynth.train.checkpoint import load_checkpoint
 from stlsynth.train.engine import TorchEngine
 from stlsynth.errors import StlsynthError
+from stlsynth.fast.engine import NumbaEngine
 
 ROOT = Path(__file__).resolve().parents[1]
 DUBINS10 = ROOT / "specs" / "dubins_10" / "task.toml"
@@ -45,9 +46,10 @@ def history(out) -> list[dict]:
     return [json.loads(l) for l in (Path(out) / "history.jsonl").read_text().splitlines()]
 
 
-def test_train_reaches_positive_robustness_and_writes_everything(tmp_path):
+@pytest.mark.parametrize("engine", ["torch", "numba"])
+def test_train_reaches_positive_robustness_and_writes_everything(tmp_path, engine):
     out = tmp_path / "run"
-    r = train(out, "--set", "train.lr=3e-3")
+    r = train(out, "--set", "train.lr=3e-3", "--engine", engine)
     assert r.exit_code == 0, r.stderr
     s = summary(r)
     assert JSON_KEYS <= set(s)
@@ -57,6 +59,7 @@ def test_train_reaches_positive_robustness_and_writes_everything(tmp_path):
         assert (out / f).stat().st_size > 0, f
     report = json.loads((out / "report.json").read_text())
     assert report["robustness"] == s["robustness"] and report["satisfied"]
+    assert report["engine"] == {"torch": "TorchEngine", "numba": "NumbaEngine"}[engine]
     hist = history(out)
     assert [h["iteration"] for h in hist] == list(range(1, s["iterations"] + 1))
     assert hist[-1]["method"] == "done" and hist[-1]["robustness"] == s["robustness"]
@@ -119,6 +122,7 @@ def test_non_finite_gradients_are_rejected(tmp_path, monkeypatch):
     def nan_vjp(self, theta, *args, **kwargs):
         return torch.full_like(theta, float("nan"))
     monkeypatch.setattr(TorchEngine, "vjp", nan_vjp)
+    monkeypatch.setattr(NumbaEngine, "vjp", nan_vjp)
     out = tmp_path / "nan"
     assert train(out, "--max-iterations", "2").exit_code == 2
     t = load_checkpoint(out / "controller.pt")["training"]
@@ -150,6 +154,7 @@ def test_ctrl_c_saves_a_checkpoint_that_resumes(tmp_path, monkeypatch):
     (["--set", "nonsense"], "--set expects"),
     (["--algorithm", "adam"], "--algorithm must be"),
     (["--device", "tpu"], "--device must be"),
+    (["--engine", "jax"], "--engine must be"),
 ])
 def test_bad_options_are_one_line_errors(tmp_path, args, needle):
     r = train(tmp_path / "x", *args)
@@ -181,3 +186,14 @@ def test_tampered_and_foreign_checkpoints_are_rejected(tmp_path):
         load_checkpoint(newer)
     r = invoke("simulate", evil)
     assert r.exit_code == 1 and "refusing to load" in r.stderr
+
+
+def test_engines_train_the_same_run(tmp_path):
+    """The compiled and torch engines follow the same iterates on a short run (K = 10)."""
+    for eng in ("torch", "numba"):
+        assert train(tmp_path / eng, "--max-iterations", "4", "--engine", eng).exit_code in (0, 2)
+    a = history(tmp_path / "torch")
+    b = history(tmp_path / "numba")
+    assert [h["method"] for h in a] == [h["method"] for h in b]
+    for x, y in zip(a, b):
+        assert x["robustness"] == pytest.approx(y["robustness"], rel=1e-9, abs=1e-12)

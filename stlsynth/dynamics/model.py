@@ -27,25 +27,28 @@ class Dynamics:
         backend = torch_backend()
         names = set(self.states) | set(self.actions)
         self._inputs = []
+        self.input_exprs = []  # (name, parsed expression): for code generation (stlsynth.fast)
         for name, src in model.inputs.items():
-            self._inputs.append((name, self._compile("inputs", name, src, names, file, text, backend)))
+            e = self._parse("inputs", name, src, names, file, text)
+            self.input_exprs.append((name, e))
+            self._inputs.append((name, compile_expr(e, backend)))
             names.add(name)
         eqs = model.derivatives if model.derivatives is not None else model.update
         section = "derivatives" if model.derivatives is not None else "update"
         self.continuous = model.derivatives is not None
-        self._eqs = [self._compile(section, s, eqs[s], names, file, text, backend) for s in self.states]
+        self.equation_exprs = [self._parse(section, s, eqs[s], names, file, text) for s in self.states]
+        self._eqs = [compile_expr(e, backend) for e in self.equation_exprs]
         self.method = model.integrator.method
         self.substeps = model.integrator.substeps if self.continuous else 1
 
-    def _compile(self, section, name, src, names, file, text, backend):
+    def _parse(self, section, name, src, names, file, text):
         try:
-            e = parse_expression(src, constants=self.model.parameters, names=names)
+            return parse_expression(src, constants=self.model.parameters, names=names)
         except StlsynthError as exc:
             line = key_line(text, (section, name))
             col = f" (column {exc.span.col} of the expression)" if exc.span else ""
             raise StlsynthError(f"in [{section}] {name} = \"{src}\": {exc.message}{col}", file=file,
                                 span=Span(line, 0) if line else None, hint=exc.hint) from None
-        return compile_expr(e, backend)
 
     # -- evaluation on column lists
     def _env(self, cols, acts):

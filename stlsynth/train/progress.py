@@ -27,11 +27,11 @@ class Progress:
             self._bar.stop()
         return False
 
-    def start(self, task, settings, state) -> None:
+    def start(self, task, settings, state, engine: str = "") -> None:
         self._t0 = time.monotonic()
         self._max = settings.max_iterations
         head = (f"training {task.path.parent.name} ({settings.algorithm}, K = {task.steps}, "
-                f"{len(task.states)} states, lr {settings.lr:g}, seed {settings.seed})")
+                f"{len(task.states)} states, lr {settings.lr:g}, seed {settings.seed}; {engine})")
         if self.quiet:
             print(head, file=sys.stderr)
             return

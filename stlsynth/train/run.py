@@ -97,6 +97,26 @@ def build_controller_for_checkpoint(data: dict, task: Task, dtype):
     return MLPController(n, m, list(info["hidden"]), info["time_input"], task.steps).to(dtype)
 
 
+def make_engine(task: Task, ctrl, dtype, device: str, name: str = "auto"):
+    """The compiled engine where it applies (CPU, float64, numba installed), else torch."""
+    if name not in ("auto", "numba", "torch"):
+        raise StlsynthError(f"--engine must be auto, numba or torch, got `{name}`")
+    if name != "torch":
+        from ..fast.engine import NumbaEngine, Unsupported
+        try:
+            return NumbaEngine(task.dynamics(), ctrl, task.steps, dtype=dtype, device=device)
+        except Unsupported as exc:
+            if name == "numba":
+                raise StlsynthError(f"--engine numba: {exc}") from None
+    return TorchEngine(task.dynamics(), ctrl, task.steps, dtype=dtype, device=device)
+
+
+def engine_description(engine) -> str:
+    if type(engine).__name__ == "NumbaEngine":
+        return f"numba engine, kernels ready in {engine.compile_s:.1f} s"
+    return f"torch engine on {engine.device}"
+
+
 def _noise_sampler(task: Task, dtype, device):
     std_p, std_i = task.process_std(dtype), task.initial_std(dtype)
     if std_p is None and std_i is None:
@@ -136,7 +156,7 @@ def prepare_out(out: Path, resume: bool, force: bool) -> None:
 
 
 def train(task_path: Path, out: Path, *, params: dict | None = None, overrides: dict | None = None,
-          device: str = "cpu", resume: bool = False, force: bool = False, max_iterations: int | None = None,
+          device: str = "cpu", engine_name: str = "auto", resume: bool = False, force: bool = False, max_iterations: int | None = None,
           on_start=None, on_record=None, checkpoint_every_s: float = CHECKPOINT_EVERY_S) -> dict:
     """Train; returns the summary (also written to report.json).  Raises Interrupted on Ctrl-C."""
     dtype = torch.float64  # margins of 1e-3 on coordinates of ~100: float32 is not enough (measured)
@@ -158,7 +178,7 @@ def train(task_path: Path, out: Path, *, params: dict | None = None, overrides: 
         params = dict(params or {})
     seed = task.config.train.seed
     ctrl = build_controller_for(task, seed, dtype)
-    engine = TorchEngine(task.dynamics(), ctrl, task.steps, dtype=dtype, device=device)
+    engine = make_engine(task, ctrl, dtype, device, engine_name)
     objectives = Objectives(task, task.config.train.b, dtype=dtype, device=device)
     settings = Settings.from_task(task, objectives)
     S0 = task.train_states(seed, dtype).to(device)
@@ -186,7 +206,7 @@ def train(task_path: Path, out: Path, *, params: dict | None = None, overrides: 
         }
 
     if on_start is not None:
-        on_start(task, settings, state)
+        on_start(task, settings, state, engine_description(engine))
     last_save = time.monotonic()
     history = open(out / "history.jsonl", "a")
     interrupted = False
@@ -293,6 +313,7 @@ def write_reports(out: Path, task: Task, trainer: Trainer, state: State, setting
         "per_sample_robustness": [float(r) for r in rho],
         "settings": asdict(settings),
         "device": device,
+        "engine": type(trainer.engine).__name__,
         "versions": {"stlsynth": __version__, "torch": str(torch.__version__)},
     }
     tmp = out / "report.json.tmp"

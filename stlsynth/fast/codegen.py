@@ -1,0 +1,160 @@
+"""Model equations -> scalar Python source for numba: the right-hand side and its Jacobians.
+
+The expressions are the ones the torch compiler uses (parsed once by `Dynamics`).  Code is
+emitted in SSA form; derivatives come from forward-mode differentiation done *at generation
+time* with sparse tangents: each temporary carries only the partials w.r.t. the states and
+actions it actually depends on, so `rhs_jac` writes just the structurally nonzero entries of
+
+    Fs[i, j] = d f_i / d s_j,    Fa[i, j] = d f_i / d a_j.
+
+Exact derivatives (no finite differences); `abs`, `min`, `max` take the derivative of the active
+branch (0 for abs at 0), `floor`/`ceil` have zero derivative.
+"""
+
+from __future__ import annotations
+
+from ..spec.ast import BinOp, Call, Expr, Neg, Num, Var
+
+
+def _num(v: float) -> str:
+    return repr(float(v))
+
+
+class _Emitter:
+    def __init__(self, tangents: bool):
+        self.lines: list[str] = []
+        self.n = 0
+        self.tangents = tangents
+
+    def tmp(self, code: str) -> str:
+        name = f"t{self.n}"
+        self.n += 1
+        self.lines.append(f"{name} = {code}")
+        return name
+
+    # value, {independent index: tangent code}
+    def expr(self, e: Expr, env: dict) -> tuple[str, dict]:
+        T = self.tangents
+        if isinstance(e, Num):
+            return _num(e.value), {}
+        if isinstance(e, Var):
+            return env[e.name]
+        if isinstance(e, Neg):
+            a, da = self.expr(e.arg, env)
+            return self.tmp(f"-{a}"), ({j: self.tmp(f"-{d}") for j, d in da.items()} if T else {})
+        if isinstance(e, BinOp):
+            a, da = self.expr(e.left, env)
+            b, db = self.expr(e.right, env)
+            op = e.op
+            if op in "+-":
+                v = self.tmp(f"{a} {op} {b}")
+                if not T:
+                    return v, {}
+                out = {}
+                for j in set(da) | set(db):
+                    if j in da and j in db:
+                        out[j] = self.tmp(f"{da[j]} {op} {db[j]}")
+                    elif j in da:
+                        out[j] = da[j]
+                    else:
+                        out[j] = db[j] if op == "+" else self.tmp(f"-{db[j]}")
+                return v, out
+            if op == "*":
+                v = self.tmp(f"{a} * {b}")
+                if not T:
+                    return v, {}
+                out = {}
+                for j in set(da) | set(db):
+                    terms = ([f"{da[j]} * {b}"] if j in da else []) + ([f"{a} * {db[j]}"] if j in db else [])
+                    out[j] = self.tmp(" + ".join(terms))
+                return v, out
+            if op == "/":
+                v = self.tmp(f"{a} / {b}")
+                if not T:
+                    return v, {}
+                out = {}
+                for j in set(da) | set(db):
+                    num = da.get(j, "0.0")
+                    out[j] = self.tmp(f"({num} - {v} * {db[j]}) / {b}" if j in db else f"{num} / {b}")
+                return v, out
+            # power
+            if isinstance(e.right, Num):
+                c = e.right.value
+                v = self.tmp(f"{a} * {a}" if c == 2.0 else f"{a} ** {_num(c)}")
+                if not T or not da:
+                    return v, {}
+                dv = self.tmp(f"{_num(2.0)} * {a}" if c == 2.0 else f"{_num(c)} * {a} ** {_num(c - 1)}")
+                return v, {j: self.tmp(f"{dv} * {d}") for j, d in da.items()}
+            v = self.tmp(f"{a} ** {b}")
+            if not T:
+                return v, {}
+            out = {}
+            for j in set(da) | set(db):
+                terms = ([f"{db[j]} * math.log({a})"] if j in db else []) + \
+                        ([f"{b} * {da[j]} / {a}"] if j in da else [])
+                out[j] = self.tmp(f"{v} * ({' + '.join(terms)})")
+            return v, out
+        if isinstance(e, Call):
+            args = [self.expr(x, env) for x in e.args]
+            fn = e.fn
+            if fn in ("min", "max"):
+                (a, da) = args[0]
+                for (b, db) in args[1:]:
+                    cmp = "<=" if fn == "min" else ">="
+                    v = self.tmp(f"{a} if {a} {cmp} {b} else {b}")
+                    if T:
+                        da = {j: self.tmp(f"{da.get(j, '0.0')} if {a} {cmp} {b} else {db.get(j, '0.0')}")
+                              for j in set(da) | set(db)}
+                    a = v
+                return a, (da if T else {})
+            (a, da), = args
+            if fn == "abs":
+                v = self.tmp(f"abs({a})")
+                if not T or not da:
+                    return v, {}
+                sg = self.tmp(f"1.0 if {a} > 0.0 else (-1.0 if {a} < 0.0 else 0.0)")
+                return v, {j: self.tmp(f"{sg} * {d}") for j, d in da.items()}
+            if fn in ("floor", "ceil"):
+                return self.tmp(f"np.{fn}({a})"), {}
+            v = self.tmp(f"math.{fn}({a})")
+            if not T or not da:
+                return v, {}
+            deriv = {"sqrt": f"0.5 / {v}", "exp": v, "log": f"1.0 / {a}", "sin": f"math.cos({a})",
+                     "cos": f"-math.sin({a})", "tan": f"1.0 + {v} * {v}", "tanh": f"1.0 - {v} * {v}"}[fn]
+            dv = self.tmp(deriv)
+            return v, {j: self.tmp(f"{dv} * {d}") for j, d in da.items()}
+        raise TypeError(f"not an expression: {e!r}")
+
+
+def _body(dynamics, tangents: bool) -> tuple[list[str], list[tuple[str, dict]]]:
+    em = _Emitter(tangents)
+    n = len(dynamics.states)
+    env: dict = {}
+    for i, s in enumerate(dynamics.states):
+        em.lines.append(f"{s}_ = s[{i}]")
+        env[s] = (f"{s}_", {i: "1.0"} if tangents else {})
+    for i, a in enumerate(dynamics.actions):
+        em.lines.append(f"{a}_ = a[{i}]")
+        env[a] = (f"{a}_", {n + i: "1.0"} if tangents else {})
+    for name, e in dynamics.input_exprs:
+        env[name] = em.expr(e, env)
+    outs = [em.expr(e, env) for e in dynamics.equation_exprs]
+    return em.lines, outs
+
+
+def model_source(dynamics) -> str:
+    """Source defining `rhs(s, a, out)` and `rhs_jac(s, a, out, Fs, Fa)` (Fs, Fa pre-zeroed)."""
+    n = len(dynamics.states)
+    lines, outs = _body(dynamics, tangents=False)
+    src = ["@njit(cache=True)", "def rhs(s, a, out):"]
+    src += [f"    {l}" for l in lines]
+    src += [f"    out[{i}] = {v}" for i, (v, _) in enumerate(outs)]
+    src += ["", "", "@njit(cache=True)", "def rhs_jac(s, a, out, Fs, Fa):"]
+    lines, outs = _body(dynamics, tangents=True)
+    src += [f"    {l}" for l in lines]
+    for i, (v, d) in enumerate(outs):
+        src.append(f"    out[{i}] = {v}")
+        for j in sorted(d):
+            target = f"Fs[{i}, {j}]" if j < n else f"Fa[{i}, {j - n}]"
+            src.append(f"    {target} = {d[j]}")
+    return "\n".join(src) + "\n"

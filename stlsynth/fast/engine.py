@@ -1,0 +1,109 @@
+"""`NumbaEngine`: the trainer's engine interface (see train/engine.py) on compiled kernels.
+
+Same contract as `TorchEngine` -- `simulate(theta, s0, noise)` and `vjp(theta, s0, actions, live,
+cotangent, noise)` -- on CPU in float64.  The VJP replays the recorded actions once, keeping the
+exact per-step plant Jacobians (through every sub-step), then runs one adjoint sweep per sampled
+set; the controller's parameter and input Jacobians are applied only at live steps.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+from torch.nn.utils import parameters_to_vector
+
+from ..dynamics.controller import MLPController, OpenLoopController
+from . import build
+
+
+class Unsupported(Exception):
+    """The fast path does not cover this controller/device/dtype: use the torch engine."""
+
+
+class NumbaEngine:
+    def __init__(self, dynamics, controller: torch.nn.Module, steps: int,
+                 dtype=torch.float64, device="cpu"):
+        if dtype != torch.float64 or torch.device(device).type != "cpu":
+            raise Unsupported("the compiled engine runs on the CPU in float64")
+        if not build.available():
+            raise Unsupported("numba is not installed")
+        self.dynamics, self.controller, self.steps = dynamics, controller, steps
+        self.dtype, self.device = dtype, torch.device("cpu")
+        self.n, self.m = len(dynamics.states), len(dynamics.actions)
+        if isinstance(controller, MLPController):
+            self.kind = 0
+            self.widths = np.array(controller.architecture, dtype=np.int64)
+            self.tmode = 0 if controller.time_input == "none" else 1
+            self.tscale = 1.0 if controller.time_input == "raw" else 1.0 / controller.horizon
+        elif isinstance(controller, OpenLoopController):
+            self.kind, self.widths, self.tmode, self.tscale = 1, np.array([self.n, self.m], dtype=np.int64), 0, 0.0
+        else:
+            raise Unsupported(f"no compiled kernels for {type(controller).__name__}")
+        self._theta0 = parameters_to_vector(controller.parameters()).detach().to(torch.float64).clone()
+        t0 = time.perf_counter()
+        self.k = build.load(dynamics)
+        self._warmup()
+        self.compile_s = time.perf_counter() - t0
+        self.work = build.make_work(self.n, self.m)
+
+    @property
+    def n_params(self) -> int:
+        return self._theta0.numel()
+
+    def get_theta(self) -> torch.Tensor:
+        return self._theta0.clone()
+
+    def set_theta(self, theta: torch.Tensor) -> None:
+        self._theta0 = theta.detach().to(torch.float64).clone()
+
+    def _warmup(self) -> None:
+        """Compile (or load from numba's cache) every kernel once, on a 2-step problem."""
+        theta = self._theta0.numpy()
+        s0 = np.zeros((1, self.n))
+        K = min(2, self.steps)
+        st, ac = np.zeros((1, K + 1, self.n)), np.zeros((1, K, self.m))
+        nz = np.zeros((1, K, self.n))
+        self.k.rollout_kernel(theta, self.widths, self.kind, self.tmode, self.tscale, s0, K, nz, False, st, ac)
+        S, Js, Ja = np.zeros((K + 1, self.n)), np.zeros((K, self.n, self.n)), np.zeros((K, self.n, self.m))
+        self.k.replay_jacobians(s0[0], ac[0], K, nz[0], False, S, Js, Ja, build.make_work(self.n, self.m))
+        self.k.vjp_kernel(theta, self.widths, self.kind, self.tmode, self.tscale, S, Js, Ja,
+                          np.ones((1, K), dtype=np.bool_), np.zeros((1, K + 1, self.n)), K, np.zeros_like(theta))
+
+    @staticmethod
+    def _np(x: torch.Tensor | None) -> np.ndarray | None:
+        return None if x is None else np.ascontiguousarray(x.detach().cpu().numpy(), dtype=np.float64)
+
+    def simulate(self, theta: torch.Tensor, s0: torch.Tensor, noise: torch.Tensor | None = None):
+        s0n = self._np(s0).reshape(-1, self.n)
+        B, K = s0n.shape[0], self.steps
+        states = np.empty((B, K + 1, self.n))
+        actions = np.empty((B, K, self.m))
+        nz = self._np(noise)
+        nz = np.zeros((1, 1, self.n)) if nz is None else nz.reshape(B, K, self.n)
+        self.k.rollout_kernel(self._np(theta), self.widths, self.kind, self.tmode, self.tscale, s0n, K,
+                              nz, noise is not None, states, actions)
+        return torch.from_numpy(states), torch.from_numpy(actions)
+
+    def vjp(self, theta, s0, actions, live, cotangent, noise=None) -> torch.Tensor:
+        cot = self._np(cotangent)
+        nzt = np.abs(cot).sum(axis=(0, 2)) > 0
+        grad = np.zeros(self.n_params)
+        if not nzt.any():
+            return torch.from_numpy(grad)
+        last = int(np.flatnonzero(nzt)[-1])
+        if last == 0:
+            return torch.from_numpy(grad)
+        acts = self._np(actions).reshape(-1, self.m)
+        nz = self._np(noise)
+        has_noise = nz is not None
+        nz = np.zeros((1, self.n)) if nz is None else nz.reshape(-1, self.n)
+        S = np.empty((last + 1, self.n))
+        Js = np.empty((last, self.n, self.n))
+        Ja = np.empty((last, self.n, self.m))
+        self.k.replay_jacobians(self._np(s0).reshape(-1), acts, last, nz, has_noise, S, Js, Ja, self.work)
+        lv = np.ascontiguousarray(live.detach().cpu().numpy(), dtype=np.bool_)
+        self.k.vjp_kernel(self._np(theta), self.widths, self.kind, self.tmode, self.tscale, S, Js, Ja,
+                          lv, cot, last, grad)
+        return torch.from_numpy(grad)

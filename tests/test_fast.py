@@ -1,0 +1,128 @@
+"""The compiled engine (numba) agrees with the torch reference engine on every shipped model:
+trajectories to 1e-9 and sampled-trajectory gradients to 1e-6 relative (float64)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from stlsynth.config import ModelConfig
+from stlsynth.dynamics import Dynamics
+from stlsynth.dynamics.controller import MLPController, OpenLoopController
+from stlsynth.task import load_task
+from stlsynth.train.engine import TorchEngine
+from stlsynth.train.run import build_controller_for
+from stlsynth.train.sampling import live_steps, smooth_subsets
+
+pytest.importorskip("numba")
+from stlsynth.fast.engine import NumbaEngine  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+TASKS = ["dubins_100", "quad_landing", "quad12_hoops", "multi_dubins10", "linear2d_noisy"]
+F64 = torch.float64
+
+
+def engines(task, ctrl, steps):
+    return (TorchEngine(task.dynamics(), ctrl, steps), NumbaEngine(task.dynamics(), ctrl, steps))
+
+
+def rel(a, b):
+    return float((a - b).norm() / max(float(b.norm()), 1e-300))
+
+
+@pytest.mark.parametrize("name", TASKS)
+def test_trajectories_and_gradients_agree(name):
+    task = load_task(ROOT / "specs" / name / "task.toml")
+    # the kernels do not depend on K; keep the torch side quick (quad12: 100 sub-steps per step)
+    steps = min(task.steps, 60 if task.dynamics().substeps == 1 else 6)
+    ctrl = build_controller_for(task, seed=3)
+    te, ne = engines(task, ctrl, steps)
+    theta = te.get_theta()
+    s0 = task.train_states()[:3]
+    st_t, ac_t = te.simulate(theta, s0)
+    st_n, ac_n = ne.simulate(theta, s0)
+    assert float((st_t - st_n).abs().max()) <= 1e-9 * max(1.0, float(st_t.abs().max()))
+    assert float((ac_t - ac_n).abs().max()) <= 1e-9 * max(1.0, float(ac_t.abs().max()))
+    rng = np.random.default_rng(0)
+    n = len(task.states)
+    # a critical-style set, a sparse random set and M subsets at once
+    sets = [np.sort(rng.choice(np.arange(1, steps + 1), size=5, replace=False)),
+            np.array([steps]), *smooth_subsets(steps, 4, rng)]
+    G = torch.randn(steps + 1, n, dtype=F64, generator=torch.Generator().manual_seed(1))
+    lives, cots = [], []
+    for T in sets:
+        mask = torch.zeros(steps + 1, 1, dtype=F64)
+        mask[T] = 1
+        lives.append(torch.as_tensor(live_steps(T, steps)))
+        cots.append(G * mask)
+    live, cot = torch.stack(lives), torch.stack(cots)
+    g_t = te.vjp(theta, s0[0], ac_t[0], live, cot)
+    g_n = ne.vjp(theta, s0[0], ac_n[0], live, cot)
+    assert rel(g_n, g_t) <= 1e-6
+    # full BPTT (every step live)
+    full = torch.ones(1, steps, dtype=torch.bool)
+    assert rel(ne.vjp(theta, s0[0], ac_n[0], full, G[None]), te.vjp(theta, s0[0], ac_t[0], full, G[None])) <= 1e-6
+
+
+def test_noise_is_replayed_identically():
+    task = load_task(ROOT / "specs" / "linear2d_noisy" / "task.toml")
+    K = task.steps
+    ctrl = build_controller_for(task, seed=1)
+    te, ne = engines(task, ctrl, K)
+    theta = te.get_theta()
+    s0 = task.train_states()[:1]
+    noise = 0.03 * torch.randn(1, K, 2, dtype=F64, generator=torch.Generator().manual_seed(0))
+    st_t, ac_t = te.simulate(theta, s0, noise)
+    st_n, ac_n = ne.simulate(theta, s0, noise)
+    assert float((st_t - st_n).abs().max()) <= 1e-12
+    G = torch.randn(1, K + 1, 2, dtype=F64)
+    live = torch.ones(1, K, dtype=torch.bool)
+    assert rel(ne.vjp(theta, s0[0], ac_n[0], live, G, noise[0]), te.vjp(theta, s0[0], ac_t[0], live, G, noise[0])) <= 1e-6
+
+
+@pytest.mark.parametrize("method,substeps", [("euler", 3), ("rk4", 1), ("rk4", 4)])
+def test_integrators_and_every_function(method, substeps):
+    """A model using every expression function, both integrators, and a 2-hidden-layer MLP."""
+    model = ModelConfig(
+        name="all", dt=0.2, states=["p", "q"], actions=["u", "w"],
+        inputs={"sat": "min(max(u, -1), 1)", "mag": "sqrt(u^2 + w^2 + 1)", "pw": "(abs(w) + 1)^(0.5*abs(p) + 1)"},
+        derivatives={"p": "sat*cos(q) + exp(-p^2)*tanh(w) + log(mag) + floor(p) - ceil(q)",
+                     "q": "sin(p)*tan(0.3*q) + pw/mag - abs(p - q) + max(p, q, w)"},
+        integrator={"method": method, "substeps": substeps})
+    dyn = Dynamics(model)
+    K = 12
+    ctrl = MLPController(2, 2, [6, 5], "normalized", K).to(F64)
+    with torch.no_grad():
+        for p in ctrl.parameters():
+            p.normal_(0, 0.6, generator=torch.Generator().manual_seed(p.numel()))
+    te, ne = TorchEngine(dyn, ctrl, K), NumbaEngine(dyn, ctrl, K)
+    theta = te.get_theta()
+    s0 = torch.tensor([[0.3, -0.2]], dtype=F64)
+    st_t, ac_t = te.simulate(theta, s0)
+    st_n, ac_n = ne.simulate(theta, s0)
+    assert float((st_t - st_n).abs().max()) <= 1e-9
+    G = torch.randn(2, K + 1, 2, dtype=F64, generator=torch.Generator().manual_seed(5))
+    live = torch.rand(2, K, generator=torch.Generator().manual_seed(6)) > 0.4
+    assert rel(ne.vjp(theta, s0[0], ac_n[0], live, G), te.vjp(theta, s0[0], ac_t[0], live, G)) <= 1e-6
+
+
+def test_discrete_update_model_and_open_loop_controller():
+    model = ModelConfig(name="d", dt=1.0, states=["x", "y"], actions=["u"],
+                        update={"x": "x + 0.1*tanh(u)*y", "y": "0.9*y + 0.05*x^2"})
+    dyn = Dynamics(model)
+    K = 10
+    ctrl = OpenLoopController(1, K).to(F64)
+    with torch.no_grad():
+        ctrl.actions.normal_(0, 1, generator=torch.Generator().manual_seed(0))
+    te, ne = TorchEngine(dyn, ctrl, K), NumbaEngine(dyn, ctrl, K)
+    theta = te.get_theta()
+    s0 = torch.tensor([[1.0, 0.5]], dtype=F64)
+    st_t, ac_t = te.simulate(theta, s0)
+    st_n, _ = ne.simulate(theta, s0)
+    assert float((st_t - st_n).abs().max()) <= 1e-12
+    G = torch.randn(1, K + 1, 2, dtype=F64)
+    live = torch.ones(1, K, dtype=torch.bool)
+    assert rel(ne.vjp(theta, s0[0], ac_t[0], live, G), te.vjp(theta, s0[0], ac_t[0], live, G)) <= 1e-6
