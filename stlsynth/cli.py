@@ -384,6 +384,113 @@ def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
         raise typer.Exit(2)
 
 
+@app.command()
+@user_errors
+def verify(controller: Path = typer.Argument(..., metavar="CONTROLLER.pt", help="A checkpoint from `stlsynth train`."),
+           samples: int = typer.Option(100_000, "--samples", help="M, the number of i.i.d. initial states."),
+           coverage: float = typer.Option(0.9998, help="delta1 of the guarantee Pr[Pr[satisfy] >= delta1] >= delta2."),
+           level: Optional[int] = typer.Option(None, "--level", help="The order statistic l (default ceil((M+1)(1-1e-4)))."),
+           seed: int = typer.Option(0, help="Seed of the initial states and noise."),
+           noise: Optional[bool] = typer.Option(None, "--noise/--no-noise", help="Simulate the task's noise (default: if it has any)."),
+           batch_size: int = typer.Option(2000, "--batch-size", help="Runs simulated at once (bounds memory)."),
+           device: str = typer.Option("cpu", help="cpu | cuda"),
+           engine: str = typer.Option("auto", help="auto | numba | torch"),
+           out: Optional[Path] = typer.Option(None, "--out", help="Folder for verify.json/.md and robustness_hist.png "
+                                              "(default: the checkpoint's folder)."),
+           force: bool = typer.Option(False, "--force", help="Overwrite existing verification files."),
+           as_json: bool = typer.Option(False, "--json", help="Print the result as JSON.")) -> None:
+    """Statistical verification: simulate M random initial states and bound the satisfaction probability."""
+    if samples < 1:
+        raise StlsynthError("--samples must be >= 1")
+    if batch_size < 1:
+        raise StlsynthError("--batch-size must be >= 1")
+    if not 0 < coverage < 1:
+        raise StlsynthError("--coverage must be in (0, 1)")
+    if level is not None and not 1 <= level <= samples:
+        raise StlsynthError(f"--level must be in 1..{samples}")
+    out = out if out is not None else controller.parent
+    files = [out / "verify.json", out / "verify.md", out / "robustness_hist.png"]
+    if not force and any(f.exists() for f in files):
+        raise StlsynthError(f"{next(f for f in files if f.exists())} exists; pass --force to overwrite it")
+    import torch
+    from .train.checkpoint import load_checkpoint
+    from .train.run import controller_from_checkpoint, make_engine, task_from_checkpoint
+    from .verify import markdown, plot_histogram, verify as run_verify
+    data = load_checkpoint(controller)
+    task = task_from_checkpoint(data)
+    dev = str(torch_device(device))
+    ctrl = controller_from_checkpoint(data, task, torch.float64)
+    eng = make_engine(task, ctrl, torch.float64, dev, engine)
+    theta = data["theta"].to(torch.float64)
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn, TimeRemainingColumn
+    con = Console(stderr=True, highlight=False)
+    bar = Progress("verify", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn(),
+                   console=con, disable=as_json)
+    with bar:
+        job = bar.add_task("runs", total=samples)
+        res = run_verify(task, eng, theta, samples=samples, coverage=coverage, ell=level, seed=seed,
+                         noise=noise, batch_size=batch_size,
+                         progress=lambda done, total: bar.update(job, completed=done))
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / "verify.json.tmp"
+    tmp.write_text(json.dumps(res.to_json(), indent=2) + "\n")
+    tmp.replace(out / "verify.json")
+    (out / "verify.md").write_text(markdown(res, str(controller)))
+    plot_histogram(out / "robustness_hist.png", res)
+    if as_json:
+        print(json.dumps(res.to_json()))
+    else:
+        from rich.table import Table
+        pr = Console(highlight=False)
+        t = Table("coverage delta1", "confidence delta2", title=f"l = {res.ell} of M = {res.samples}, R_(l) = {res.R_ell:.6g}")
+        for c, d in res.table:
+            t.add_row(f"{c:g}", f"{d:.4g}")
+        pr.print(t)
+        if res.guarantee_holds:
+            pr.print(f"[green]guarantee holds[/green]: Pr\\[ Pr\\[satisfy] >= {res.coverage:g} ] >= {res.confidence:.4g}")
+        else:
+            pr.print(f"[red]guarantee does not hold[/red]: R_(l) = {res.R_ell:.6g} >= 0")
+        pr.print(f"empirical satisfaction {100 * res.empirical_satisfaction:.3f} % of {res.samples} runs"
+                 f"{' (with noise)' if res.noise else ''}; min robustness {res.min_robustness:.6g}")
+        init = ", ".join(f"{k} = {v:.6g}" for k, v in res.worst_initial_state.items())
+        cr = res.worst_critical
+        where = "" if cr["line"] is None else f" (line {cr['line']})"
+        pr.print(f"worst run #{res.worst_index} from ({init}): `{cr['predicate']}` at step {cr['time']}{where}")
+        pr.print(f"reports: {out}/verify.md, {out}/verify.json, {out}/robustness_hist.png ({res.runtime_s:.1f} s)")
+    if not res.guarantee_holds:
+        raise typer.Exit(2)
+
+
+@app.command("export")
+@user_errors
+def export_cmd(controller: Path = typer.Argument(..., metavar="CONTROLLER.pt", help="A checkpoint from `stlsynth train`."),
+               fmt: str = typer.Option(..., "--format", help="onnx | torchscript | json"),
+               out: Path = typer.Option(..., "--out", help="The file to write."),
+               dtype: str = typer.Option("float32", help="float32 | float64 (onnx, torchscript)."),
+               include_inputs: bool = typer.Option(False, "--include-inputs",
+                                                   help="Also output the model's derived [inputs] (saturations)."),
+               force: bool = typer.Option(False, "--force", help="Overwrite FILE.")) -> None:
+    """Export the trained controller for deployment or verification tools."""
+    if out.exists() and not force:
+        raise StlsynthError(f"{out} exists; pass --force to overwrite it")
+    if dtype not in ("float32", "float64"):
+        raise StlsynthError(f"--dtype must be float32 or float64, got `{dtype}`")
+    import torch
+    from .export import FORMATS, export
+    if fmt not in FORMATS:
+        raise StlsynthError(f"--format must be one of {', '.join(FORMATS)}, got `{fmt}`")
+    from .train.checkpoint import load_checkpoint
+    from .train.run import controller_from_checkpoint, task_from_checkpoint
+    data = load_checkpoint(controller)
+    task = task_from_checkpoint(data)
+    ctrl = controller_from_checkpoint(data, task, torch.float64)
+    export(ctrl, task, fmt, out, getattr(torch, dtype), include_inputs)
+    print(f"wrote {out} ({fmt}: inputs state [batch, {len(task.states)}] = ({', '.join(task.states)}) and "
+          f"step k [batch, 1]; outputs action [batch, {len(task.model.actions)}]"
+          f"{' and plant_input' if include_inputs and fmt != 'json' else ''})", file=sys.stderr)
+
+
 def _write_csvs(folder: Path, task, states, actions, force: bool) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     header = ["k", *task.states, *task.model.actions]

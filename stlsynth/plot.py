@@ -115,11 +115,14 @@ def plot_learning_curve(path: str | Path, robustness: list[float], objectives: l
     if objectives:
         colors = {"waypoint": "tab:purple", "critical": "tab:green", "smooth": "tab:orange",
                   "backoff": "tab:olive"}
+        drawn = False
         for kind, c in colors.items():
             pts = [(i, r) for i, r, o in zip(its, robustness, objectives) if o == kind]
             if pts:
                 ax.scatter(*zip(*pts), s=8, color=c, label=kind, zorder=3)
-        ax.legend(loc="lower right")
+                drawn = True
+        if drawn:
+            ax.legend(loc="lower right")
     ax.axhline(0.0, color="gray", lw=0.8, ls="--")
     ax.set_xlabel("iteration")
     ax.set_ylabel("min exact robustness")

@@ -18,6 +18,9 @@ from ..dynamics.controller import MLPController, OpenLoopController
 from . import build
 
 
+PARALLEL_BATCH = 64  # batches at least this large are split over threads
+
+
 class Unsupported(Exception):
     """The fast path does not cover this controller/device/dtype: use the torch engine."""
 
@@ -82,8 +85,9 @@ class NumbaEngine:
         actions = np.empty((B, K, self.m))
         nz = self._np(noise)
         nz = np.zeros((1, 1, self.n)) if nz is None else nz.reshape(B, K, self.n)
-        self.k.rollout_kernel(self._np(theta), self.widths, self.kind, self.tmode, self.tscale, s0n, K,
-                              nz, noise is not None, states, actions)
+        kernel = self.k.rollout_kernel_parallel if B >= PARALLEL_BATCH else self.k.rollout_kernel
+        kernel(self._np(theta), self.widths, self.kind, self.tmode, self.tscale, s0n, K,
+               nz, noise is not None, states, actions)
         return torch.from_numpy(states), torch.from_numpy(actions)
 
     def vjp(self, theta, s0, actions, live, cotangent, noise=None) -> torch.Tensor:

@@ -216,6 +216,16 @@ def rollout_kernel(theta, widths, kind, tmode, tscale, s0, K, noise, has_noise, 
                 actions[b, k, j] = a[j]
 
 
+@njit(cache=True, parallel=True)
+def rollout_kernel_parallel(theta, widths, kind, tmode, tscale, s0, K, noise, has_noise, states, actions):
+    """rollout_kernel with the batch split over threads (for verification-size batches)."""
+    B = s0.shape[0]
+    for b in prange(B):
+        rollout_kernel(theta, widths, kind, tmode, tscale, s0[b:b + 1], K,
+                       noise[b:b + 1] if has_noise else noise, has_noise,
+                       states[b:b + 1], actions[b:b + 1])
+
+
 @njit(cache=True)
 def replay_jacobians(s0, actions, last, noise, has_noise, S, Js, Ja, w):
     """Re-run the recorded actions to step `last`, keeping states and per-step Jacobians."""

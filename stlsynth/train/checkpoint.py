@@ -36,6 +36,9 @@ def save_checkpoint(path: str | Path, payload: dict) -> None:
             torch.save(data, fh)
             fh.flush()
             os.fsync(fh.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

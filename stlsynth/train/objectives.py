@@ -35,7 +35,7 @@ class Objectives:
         self.b = b
         wp = task.config.train.waypoints
         self.wp_index = [self.names.index(c) for c in wp.coordinates]
-        self.wp_points = torch.tensor(wp.points, dtype=dtype, device=device).reshape(-1, len(wp.coordinates))
+        self.wp_points = torch.tensor(wp.points, dtype=dtype, device=device).reshape(len(wp.points), len(wp.coordinates))
         self.wp_scale = wp.scale
         self.has_waypoints = wp.enabled and len(wp.points) > 0
 

@@ -1,0 +1,173 @@
+"""Statistical verification of a trained controller by order statistics (paper: "Statistical
+verification of synthesized controllers").
+
+Draw M i.i.d. initial states (and noise, if the task has it), simulate, and let R_i = -rho_i be
+the negated exact robustness, sorted ascending.  For the l-th order statistic R_(l),
+
+    Pr[ Pr[R < R_(l)] >= delta1 ] >= delta2,   delta2 = 1 - I_{delta1}(l, M + 1 - l)
+
+(I = the regularised incomplete Beta function).  If R_(l) < 0, every run in that probability
+mass has rho > 0: with confidence delta2, the controller satisfies the spec with probability at
+least delta1.  The default l = ceil((M + 1)(1 - 1e-4)); M = 10^5 gives l = 99991 and
+delta2 = 0.542 at delta1 = 0.9999, 0.995 at delta1 = 0.9998 (the paper's numbers).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from fractions import Fraction
+
+import numpy as np
+import torch
+from scipy.special import betainc
+
+NOISE_BLOCK = 256  # noise is drawn per block of samples, so results do not depend on --batch-size
+
+
+def order_level(samples: int, miss: float | str = "1e-4") -> int:
+    """l = ceil((M + 1)(1 - miss)), computed exactly (no float rounding at the ceiling)."""
+    l = math.ceil((samples + 1) * (1 - Fraction(str(miss))))
+    return max(1, min(samples, l))
+
+
+def confidence(coverage: float, ell: int, samples: int) -> float:
+    """delta2 = 1 - I_{delta1}(l, M + 1 - l)."""
+    return float(1.0 - betainc(ell, samples + 1 - ell, coverage))
+
+
+@dataclass
+class VerifyResult:
+    samples: int
+    ell: int
+    R_ell: float
+    guarantee_holds: bool
+    coverage: float
+    confidence: float
+    empirical_satisfaction: float
+    min_robustness: float
+    worst_initial_state: dict
+    worst_index: int
+    worst_critical: dict
+    table: list[tuple[float, float]]
+    noise: bool
+    runtime_s: float
+    robustness: np.ndarray = field(repr=False)
+
+    def to_json(self) -> dict:
+        return {"samples": self.samples, "ell": self.ell, "R_ell": self.R_ell,
+                "guarantee_holds": self.guarantee_holds, "coverage": self.coverage,
+                "confidence": self.confidence, "empirical_satisfaction": self.empirical_satisfaction,
+                "min_robustness": self.min_robustness, "worst_initial_state": self.worst_initial_state,
+                "worst_index": self.worst_index, "worst_critical": self.worst_critical,
+                "table": [{"coverage": c, "confidence": d} for c, d in self.table],
+                "noise": self.noise, "runtime_s": self.runtime_s}
+
+
+def _noise(task, seed: int, start: int, stop: int, dtype):
+    """(initial noise [B, n], process noise [B, K, n]) for samples start..stop-1 (None if absent)."""
+    std_i, std_p = task.initial_std(dtype), task.process_std(dtype)
+    n, K = len(task.states), task.steps
+    ini, proc = [], []
+    for blk in range(start // NOISE_BLOCK, (stop - 1) // NOISE_BLOCK + 1):
+        rng = np.random.default_rng([seed, 7, blk])
+        zi = rng.standard_normal((NOISE_BLOCK, n))
+        zp = rng.standard_normal((NOISE_BLOCK, K, n)) if std_p is not None else None
+        lo = max(start - blk * NOISE_BLOCK, 0)
+        hi = min(stop - blk * NOISE_BLOCK, NOISE_BLOCK)
+        ini.append(zi[lo:hi])
+        if zp is not None:
+            proc.append(zp[lo:hi])
+    d0 = None if std_i is None else std_i * torch.as_tensor(np.concatenate(ini), dtype=dtype)
+    w = None if std_p is None else std_p * torch.as_tensor(np.concatenate(proc), dtype=dtype)
+    return d0, w
+
+
+def verify(task, engine, theta: torch.Tensor, samples: int = 100_000, coverage: float = 0.9998,
+           miss: float | str = "1e-4", ell: int | None = None, seed: int = 0, noise: bool | None = None,
+           batch_size: int = 2000, progress=None) -> VerifyResult:
+    """Verify `theta` on `task` with `samples` i.i.d. initial states, in chunks of `batch_size`."""
+    from .semantics import compile_spec, critical, robustness
+    t0 = time.perf_counter()
+    dtype = torch.float64
+    has_noise = task.process_std() is not None or task.initial_std() is not None
+    use_noise = has_noise if noise is None else (noise and has_noise)
+    cs = compile_spec(task.spec)
+    s0_all = task.sample_initial(samples, seed, dtype)
+    rho = np.empty(samples)
+    for start in range(0, samples, batch_size):
+        stop = min(start + batch_size, samples)
+        s0 = s0_all[start:stop]
+        w = None
+        if use_noise:
+            d0, w = _noise(task, seed, start, stop, dtype)
+            if d0 is not None:
+                s0 = s0 + d0
+        states, _ = engine.simulate(theta, s0, w)
+        r = robustness(cs, states, task.states)
+        rho[start:stop] = torch.nan_to_num(r, nan=-math.inf).cpu().numpy()
+        if progress is not None:
+            progress(stop, samples)
+    ell = ell if ell is not None else order_level(samples, miss)
+    R = np.sort(-rho)
+    R_ell = float(R[ell - 1])
+    worst = int(np.argmin(rho))
+    # the counterexample: re-simulate the worst run alone to explain it
+    s0 = s0_all[worst:worst + 1]
+    w = None
+    if use_noise:
+        d0, w = _noise(task, seed, worst, worst + 1, dtype)
+        if d0 is not None:
+            s0 = s0 + d0
+    states, _ = engine.simulate(theta, s0, w)
+    c = critical(cs, states, task.states)
+    pid = int(c.pred[0])
+    crit = {"predicate": cs.predicate_text(pid), "line": cs.predicate_line(pid), "time": int(c.time[0]),
+            "value": float(c.value[0])}
+    table = [(d1, confidence(d1, ell, samples)) for d1 in (0.99, 0.999, 0.9995, 0.9998, 0.9999)]
+    if coverage not in [d for d, _ in table]:
+        table.append((coverage, confidence(coverage, ell, samples)))
+        table.sort()
+    return VerifyResult(
+        samples=samples, ell=ell, R_ell=R_ell, guarantee_holds=R_ell < 0, coverage=coverage,
+        confidence=confidence(coverage, ell, samples),
+        empirical_satisfaction=float(np.mean(rho > 0)), min_robustness=float(rho.min()),
+        worst_initial_state={n: float(v) for n, v in zip(task.states, s0[0].tolist())},
+        worst_index=worst, worst_critical=crit, table=table, noise=use_noise,
+        runtime_s=time.perf_counter() - t0, robustness=rho)
+
+
+def markdown(res: VerifyResult, controller: str) -> str:
+    verdict = "holds" if res.guarantee_holds else "does NOT hold"
+    lines = [
+        f"# Verification of `{controller}`", "",
+        f"- samples M = {res.samples} i.i.d. initial states{' with noise' if res.noise else ''}; "
+        f"order statistic l = {res.ell}; R_(l) = {res.R_ell:.6g}",
+        f"- guarantee {verdict}: Pr[ Pr[satisfy] >= {res.coverage:g} ] >= {res.confidence:.4g}"
+        if res.guarantee_holds else f"- guarantee {verdict} (R_(l) >= 0)",
+        f"- empirical satisfaction: {100 * res.empirical_satisfaction:.3f} %; min robustness "
+        f"{res.min_robustness:.6g} from {res.worst_initial_state}",
+        f"- worst run decided by `{res.worst_critical['predicate']}` at step {res.worst_critical['time']}",
+        f"- runtime {res.runtime_s:.1f} s", "",
+        "| coverage delta1 | confidence delta2 |", "|---|---|",
+        *[f"| {c:g} | {d:.4g} |" for c, d in res.table], "",
+    ]
+    return "\n".join(lines)
+
+
+def plot_histogram(path, res: VerifyResult) -> None:
+    from .plot import _plt
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    finite = res.robustness[np.isfinite(res.robustness)]
+    ax.hist(finite, bins=80, color="tab:blue", alpha=0.8)
+    ax.axvline(0.0, color="tab:red", lw=1.0, ls="--", label="robustness 0")
+    ax.axvline(-res.R_ell, color="black", lw=1.0, label=f"-R_(l), l = {res.ell}")
+    ax.set_xlabel("exact robustness")
+    ax.set_ylabel("runs")
+    ax.set_title(f"{res.samples} runs: {100 * res.empirical_satisfaction:.2f} % satisfy")
+    ax.legend(loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

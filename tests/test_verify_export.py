@@ -1,0 +1,201 @@
+"""`stlsynth verify` (order statistics, Beta confidence) and `stlsynth export` round trips."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from stlsynth.cli import app
+from stlsynth.dynamics import load_weights_json
+from stlsynth.train.checkpoint import load_checkpoint
+from stlsynth.train.run import controller_from_checkpoint, make_engine, task_from_checkpoint
+from stlsynth.verify import confidence, order_level, verify
+
+ROOT = Path(__file__).resolve().parents[1]
+REF_WEIGHTS = ROOT / "examples" / "dubins_K100_reference_weights.json"
+VERIFY_KEYS = {"samples", "ell", "R_ell", "guarantee_holds", "coverage", "confidence",
+               "empirical_satisfaction", "min_robustness", "worst_initial_state"}
+runner = CliRunner()
+
+
+def invoke(*args):
+    result = runner.invoke(app, [str(a) for a in args])
+    assert result.exception is None or isinstance(result.exception, SystemExit), (
+        f"uncaught {type(result.exception).__name__}: {result.exception}")
+    return result
+
+
+# ------------------------------------------------------------------------------- numbers
+
+def test_paper_numbers():
+    assert order_level(100_000) == 99991
+    assert confidence(0.9999, 99991, 100_000) == pytest.approx(0.542, abs=5e-4)
+    assert confidence(0.9998, 99991, 100_000) == pytest.approx(0.995, abs=5e-4)
+
+
+def test_order_level_is_exact_at_the_ceiling():
+    assert order_level(9999) == 9999          # (M + 1)(1 - 1e-4) = 9999 exactly
+    assert order_level(10_000) == 10_000      # 10000.9999 -> 10001, clipped to M
+    assert order_level(100, "0.05") == 96     # ceil(101 * 0.95) = ceil(95.95)
+
+
+def test_confidence_against_the_binomial_sum():
+    """delta2 = Pr[Binomial(M, delta1) <= l - 1] (order-statistic identity), computed independently."""
+    from scipy.stats import binom
+    for M, l, d1 in [(50, 45, 0.8), (1000, 990, 0.985), (200, 200, 0.99)]:
+        assert confidence(d1, l, M) == pytest.approx(float(binom.cdf(l - 1, M, d1)), rel=1e-9, abs=1e-12)
+
+
+# ----------------------------------------------------------------------------- checkpoints
+
+@pytest.fixture(scope="module")
+def satisfying(tmp_path_factory) -> Path:
+    """The reference code's trained K = 100 Dubins controller (robustness 0.00557) as a checkpoint."""
+    out = tmp_path_factory.mktemp("ref")
+    r = invoke("train", ROOT / "specs" / "dubins_100" / "task.toml", "--out", out, "--json",
+               "--set", f"controller.weights='{REF_WEIGHTS}'", "--set", "controller.time_input=raw")
+    assert r.exit_code == 0, r.stderr
+    assert json.loads(r.stdout)["iterations"] == 1  # already satisfies: no update
+    return out / "controller.pt"
+
+
+@pytest.fixture(scope="module")
+def noisy_untrained(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("noisy")
+    r = invoke("train", ROOT / "specs" / "linear2d_noisy" / "task.toml", "--out", out, "--json",
+               "--max-iterations", "1")
+    assert r.exit_code == 2, r.stderr
+    return out / "controller.pt"
+
+
+def test_verify_a_satisfying_controller(satisfying, tmp_path):
+    r = invoke("verify", satisfying, "--samples", "300", "--out", tmp_path, "--json")
+    assert r.exit_code == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert VERIFY_KEYS <= set(res)
+    assert res["guarantee_holds"] and res["R_ell"] < 0 and res["ell"] == order_level(300)
+    assert res["empirical_satisfaction"] == 1.0
+    assert res["min_robustness"] == pytest.approx(0.005570313416, abs=1e-9)
+    assert res["worst_initial_state"] == {"x": 0.0, "y": 0.0}
+    assert res["confidence"] == pytest.approx(confidence(0.9998, res["ell"], 300))
+    for f in ("verify.json", "verify.md", "robustness_hist.png"):
+        assert (tmp_path / f).stat().st_size > 0
+    again = invoke("verify", satisfying, "--samples", "300", "--out", tmp_path)
+    assert again.exit_code == 1 and "--force" in again.stderr
+
+
+def test_verify_a_failing_controller(noisy_untrained, tmp_path):
+    r = invoke("verify", noisy_untrained, "--samples", "200", "--out", tmp_path, "--json")
+    assert r.exit_code == 2
+    res = json.loads(r.stdout)
+    assert not res["guarantee_holds"] and res["R_ell"] >= 0 and res["empirical_satisfaction"] < 1
+    assert res["min_robustness"] < 0
+
+
+def test_chunked_equals_unchunked(noisy_untrained):
+    data = load_checkpoint(noisy_untrained)
+    task = task_from_checkpoint(data)
+    ctrl = controller_from_checkpoint(data, task)
+    results = []
+    for engine in ("torch", "numba"):
+        eng = make_engine(task, ctrl, torch.float64, "cpu", engine)
+        for bs in (7, 300, 1000):
+            results.append(verify(task, eng, data["theta"], samples=300, batch_size=bs, seed=3))
+    base = results[0]
+    assert base.noise
+    for r in results[1:]:
+        np.testing.assert_allclose(r.robustness, base.robustness, rtol=0, atol=1e-9)
+        assert r.ell == base.ell and r.worst_index == base.worst_index
+    no_noise = verify(task, make_engine(task, ctrl, torch.float64, "cpu", "numba"), data["theta"],
+                      samples=300, seed=3, noise=False)
+    assert not no_noise.noise and not np.allclose(no_noise.robustness, base.robustness)
+
+
+def test_verify_rejects_bad_input(tmp_path, satisfying):
+    junk = tmp_path / "junk.pt"
+    junk.write_text("hello")
+    r = invoke("verify", junk)
+    assert r.exit_code == 1 and "not a stlsynth checkpoint" in r.stderr
+    r = invoke("verify", satisfying, "--samples", "0")
+    assert r.exit_code == 1 and "--samples" in r.stderr
+    r = invoke("verify", satisfying, "--coverage", "1.5")
+    assert r.exit_code == 1 and "--coverage" in r.stderr
+
+
+# ----------------------------------------------------------------------------------- export
+
+def reference_outputs(ckpt: Path, states: torch.Tensor, ks: torch.Tensor):
+    data = load_checkpoint(ckpt)
+    task = task_from_checkpoint(data)
+    ctrl = controller_from_checkpoint(data, task)
+    with torch.no_grad():
+        acts = torch.cat([ctrl(states[i:i + 1], int(ks[i])) for i in range(len(ks))])
+        inputs = task.dynamics().inputs(states, acts)
+    return task, ctrl, acts, torch.stack([inputs[n] for n in inputs], dim=1)
+
+
+def random_inputs(n: int, batch: int, K: int, seed: int = 0):
+    g = torch.Generator().manual_seed(seed)
+    return (torch.randn(batch, n, dtype=torch.float64, generator=g) * 5,
+            torch.randint(0, K, (batch,), generator=g))
+
+
+def test_onnx_matches_torch(satisfying, tmp_path):
+    ort = pytest.importorskip("onnxruntime")
+    out = tmp_path / "c.onnx"
+    r = invoke("export", satisfying, "--format", "onnx", "--out", out, "--include-inputs")
+    assert r.exit_code == 0, r.stderr and r.stdout == ""
+    sess = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    assert [i.name for i in sess.get_inputs()] == ["state", "k"]
+    for batch in (1, 5, 17):
+        s, k = random_inputs(2, batch, 100, seed=batch)
+        task, ctrl, acts, plant = reference_outputs(satisfying, s, k)
+        got_a, got_p = sess.run(None, {"state": s.float().numpy(), "k": k[:, None].float().numpy()})
+        assert np.abs(got_a - acts.numpy()).max() <= 1e-5 * max(1.0, float(acts.abs().max()))
+        assert np.abs(got_p - plant.numpy()).max() <= 1e-5 * max(1.0, float(plant.abs().max()))
+
+
+def test_torchscript_round_trip(satisfying, tmp_path):
+    out = tmp_path / "c.pt"
+    assert invoke("export", satisfying, "--format", "torchscript", "--out", out, "--dtype", "float64").exit_code == 0
+    m = torch.jit.load(str(out))
+    for batch in (1, 9):
+        s, k = random_inputs(2, batch, 100, seed=10 + batch)
+        _, _, acts, _ = reference_outputs(satisfying, s, k)
+        got = m(s, k[:, None].double())
+        assert torch.allclose(got, acts, rtol=1e-10, atol=1e-10)  # cat vs addmm rounding
+
+
+def test_json_round_trip(satisfying, tmp_path):
+    out = tmp_path / "c.json"
+    assert invoke("export", satisfying, "--format", "json", "--out", out).exit_code == 0
+    doc = json.loads(out.read_text())
+    assert doc["inputs"] == ["x", "y"] and doc["outputs"] == ["a1", "a2"]
+    assert doc["time_input"] == "raw" and doc["horizon"] == 100
+    assert [l["activation"] for l in doc["layers"]] == ["tanh", "linear"]
+    ctrl = load_weights_json(out, 2, 2, 100)
+    s, k = random_inputs(2, 6, 100, seed=2)
+    _, _, acts, _ = reference_outputs(satisfying, s, k)
+    with torch.no_grad():
+        got = torch.cat([ctrl(s[i:i + 1], int(k[i])) for i in range(6)])
+    assert torch.equal(got, acts)
+    # by hand, from the JSON alone (what any language would do)
+    x = np.concatenate([s.numpy(), k.numpy()[:, None].astype(float)], axis=1)
+    for l in doc["layers"]:
+        x = x @ np.array(l["weight"]).T + np.array(l["bias"])
+        x = np.tanh(x) if l["activation"] == "tanh" else x
+    np.testing.assert_allclose(x, acts.numpy(), rtol=1e-10, atol=1e-10)
+
+
+def test_export_refuses_to_clobber_and_bad_format(satisfying, tmp_path):
+    out = tmp_path / "c.json"
+    out.write_text("keep me")
+    r = invoke("export", satisfying, "--format", "json", "--out", out)
+    assert r.exit_code == 1 and out.read_text() == "keep me"
+    r = invoke("export", satisfying, "--format", "tflite", "--out", tmp_path / "x")
+    assert r.exit_code == 1 and "--format must be" in r.stderr
