@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install test test-slow demo bench clean
+.PHONY: install test test-slow demo bench bench-noise bench-cases clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -33,6 +33,12 @@ bench: $(STAMP)
 	$(PY) bench/semantics.py
 	$(PY) bench/rollout.py
 	$(PY) bench/train_cases.py --cases dubins_10,dubins_50,dubins_100,dubins_500,dubins_1000
+
+bench-noise: $(STAMP)
+	$(PY) bench/noise_robustness.py
+
+bench-cases: $(STAMP)
+	$(PY) bench/train_cases.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis demo-out

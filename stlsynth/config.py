@@ -139,6 +139,13 @@ class TrainConfig(_Frozen):
     critical: bool = True
     time_sampling: bool | None = None     # default: on for dropout, off for standard
     seed: int = 0
+    # stopping rule: "samples" = exact robustness > target from every training initial state;
+    # "success_rate" = every check_every iterations, the fraction of check_samples random (noisy)
+    # rollouts that satisfy the spec exceeds success_rate (for tasks with [noise])
+    stop: Literal["samples", "success_rate"] = "samples"
+    success_rate: float = Field(0.95, gt=0, le=1)
+    check_every: int = Field(50, ge=1)
+    check_samples: int = Field(100, ge=1)
     waypoints: Waypoints = Waypoints(enabled=False)
 
 

@@ -52,6 +52,10 @@ class Settings:
     waypoints: bool
     time_sampling: bool
     seed: int
+    stop: str = "samples"
+    success_rate: float = 0.95
+    check_every: int = 50
+    check_samples: int = 100
 
     @staticmethod
     def from_task(task, objectives: Objectives) -> "Settings":
@@ -60,7 +64,8 @@ class Settings:
         ts = t.time_sampling if t.time_sampling is not None else t.algorithm == "dropout"
         return Settings(t.algorithm, t.M if t.M is not None else max(1, K // 5), t.N, t.N1, t.N2,
                         t.epsilon, t.b, t.lr, t.max_iterations, t.target, t.initial_state, t.critical,
-                        objectives.has_waypoints, ts, t.seed)
+                        objectives.has_waypoints, ts, t.seed, t.stop, t.success_rate, t.check_every,
+                        t.check_samples)
 
 
 @dataclass
@@ -132,6 +137,18 @@ class Trainer:
         states, _ = self.engine.simulate(theta, self.S0)
         return self.obj.exact(states)
 
+    def success_rate(self, theta, rng) -> float:
+        """Fraction of check_samples fresh random (noisy) rollouts with exact robustness > target."""
+        n = self.cfg.check_samples
+        s0 = torch.stack([self.initial_sampler(rng) for _ in range(n)])
+        noise = None
+        if self.noise_sampler is not None:
+            draws = [self.noise_sampler(rng) for _ in range(n)]
+            s0 = s0 + torch.stack([d[0] for d in draws])
+            noise = torch.stack([d[1] for d in draws])
+        states, _ = self.engine.simulate(theta, s0, noise)
+        return float((self.obj.exact(states) > self.cfg.target).double().mean())
+
     def step(self, state: State) -> dict:
         """Outer iteration j = state.iteration + 1; returns its history record."""
         t0 = time.perf_counter()
@@ -146,7 +163,15 @@ class Trainer:
         if rho_cur > state.best_robustness or state.best_theta is None:
             state.best_robustness, state.best_theta = rho_cur, state.theta.clone()
         record = {"iteration": j, "robustness": rho_cur, "worst_sample": worst}
-        if rho_cur > cfg.target:
+        if cfg.stop == "success_rate":
+            done = False
+            if (j - 1) % cfg.check_every == 0:
+                rate = self.success_rate(state.theta, rng)
+                record["success_rate"] = rate
+                done = rate > cfg.success_rate
+        else:
+            done = rho_cur > cfg.target
+        if done:
             state.done = True
             record["method"] = "done"
             state.elapsed_s += time.perf_counter() - t0

@@ -227,7 +227,8 @@ def train(task_path: Path, out: Path, *, params: dict | None = None, overrides: 
             state.robustness = float(rho.min())
             if state.robustness > state.best_robustness:
                 state.best_robustness, state.best_theta = state.robustness, state.theta.clone()
-            state.done = state.robustness > settings.target
+            if settings.stop == "samples":
+                state.done = state.robustness > settings.target
     except KeyboardInterrupt:
         interrupted = True
     finally:
@@ -300,7 +301,9 @@ def write_reports(out: Path, task: Task, trainer: Trainer, state: State, setting
     robustness = float(rho.min())
     summary = {
         "robustness": robustness,
-        "satisfied": robustness > settings.target,
+        "satisfied": state.done if settings.stop == "success_rate" else robustness > settings.target,
+        "stop": settings.stop,
+        "success_rate": _last_success_rate(out / "history.jsonl"),
         "iterations": state.iteration,
         "runtime_s": round(state.elapsed_s, 3),
         "controller": str(out / "controller.pt"),
@@ -331,6 +334,11 @@ def write_reports(out: Path, task: Task, trainer: Trainer, state: State, setting
                           task.config.plot.x, task.config.plot.y,
                           f"{task.path.parent.name}: trained controller, min robustness {robustness:.4g}", rho)
     return summary
+
+
+def _last_success_rate(path: Path) -> float | None:
+    rates = [h["success_rate"] for h in read_history(path) if "success_rate" in h]
+    return rates[-1] if rates else None
 
 
 def _markdown(s: dict, task: Task) -> str:
