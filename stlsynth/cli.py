@@ -345,6 +345,8 @@ def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
           engine: str = typer.Option("auto", help="auto (compiled numba kernels on CPU, else torch) | numba | torch."),
           resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its checkpoint."),
           force: bool = typer.Option(False, "--force", help="Overwrite an existing run in --out."),
+          faithful: bool = typer.Option(False, "--faithful", help="The paper's Algorithm 1 as published (lr 1e-3, "
+                                        "unguarded re-smoothing, no restarts): to rerun its tables."),
           quiet: bool = typer.Option(False, "--quiet", help="No progress bar; a plain log line every 50 iterations."),
           as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
           set_: Optional[list[str]] = typer.Option(None, "--set", help="Override a task key, e.g. train.N1=60."),
@@ -353,6 +355,8 @@ def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
     overrides = parse_sets(set_)
     if seed is not None:
         overrides.setdefault("train", {})["seed"] = seed
+    if faithful:
+        overrides.setdefault("train", {})["faithful"] = True
     if algorithm is not None:
         if algorithm not in ("dropout", "standard"):
             raise StlsynthError(f"--algorithm must be dropout or standard, got `{algorithm}`")

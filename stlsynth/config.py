@@ -132,7 +132,7 @@ class TrainConfig(_Frozen):
     N2: int = Field(3, ge=1)                # smooth (re-smoothing) steps
     epsilon: float = Field(1e-5, gt=0)      # back-off threshold
     b: float = Field(15.0, gt=0)            # LB4TL sharpness
-    lr: float = Field(1e-3, gt=0)
+    lr: float | None = Field(None, gt=0)    # default 3e-3 (measured best); 1e-3 when faithful
     max_iterations: int = Field(5000, ge=1)
     target: float = 0.0
     initial_state: Literal["worst", "random"] = "worst"
@@ -146,6 +146,12 @@ class TrainConfig(_Frozen):
     success_rate: float = Field(0.95, gt=0, le=1)
     check_every: int = Field(50, ge=1)
     check_samples: int = Field(100, ge=1)
+    # beyond the paper (docs/results.md); `faithful = true` turns all of them off
+    faithful: bool = False
+    smooth_guard: bool | None = None        # reject a smooth phase that loses > smooth_tolerance
+    smooth_tolerance: float = Field(0.0, ge=0)
+    smooth_moments: Literal["shared", "own"] | None = None  # the smooth phase's own Adam moments
+    stall_iterations: int | None = Field(None, ge=0)  # restart from the best iterate after this many
     waypoints: Waypoints = Waypoints(enabled=False)
 
 

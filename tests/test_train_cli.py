@@ -33,7 +33,9 @@ def invoke(*args):
 
 
 def train(out, *extra):
-    return invoke("train", DUBINS10, "--out", out, "--json", *extra)
+    """Train dubins_10; at the paper's lr = 1e-3 it needs ~30 iterations, so short caps stop early."""
+    lr = [] if any("train.lr" in str(e) for e in extra) else ["--set", "train.lr=1e-3"]
+    return invoke("train", DUBINS10, "--out", out, "--json", *lr, *extra)
 
 
 def summary(result) -> dict:

@@ -33,6 +33,13 @@ from .objectives import Objectives
 from .sampling import critical_times, live_steps, random_times, smooth_subsets
 
 
+# Defaults beyond the paper, chosen by measurement (bench/reliability.py, docs/results.md).
+DEFAULT_LR = 3e-3
+DEFAULT_SMOOTH_GUARD = True
+DEFAULT_SMOOTH_MOMENTS = "shared"
+DEFAULT_STALL = 0
+
+
 @dataclass(frozen=True)
 class Settings:
     """Resolved algorithm settings (the task's [train] section plus CLI overrides)."""
@@ -56,16 +63,28 @@ class Settings:
     success_rate: float = 0.95
     check_every: int = 50
     check_samples: int = 100
+    faithful: bool = False
+    smooth_guard: bool = False
+    smooth_tolerance: float = 0.0
+    smooth_moments: str = "shared"
+    stall_iterations: int = 0
 
     @staticmethod
     def from_task(task, objectives: Objectives) -> "Settings":
         t = task.config.train
         K = task.steps
         ts = t.time_sampling if t.time_sampling is not None else t.algorithm == "dropout"
+        f = t.faithful
+
+        def pick(value, default, faithful_value):
+            return value if value is not None else (faithful_value if f else default)
         return Settings(t.algorithm, t.M if t.M is not None else max(1, K // 5), t.N, t.N1, t.N2,
-                        t.epsilon, t.b, t.lr, t.max_iterations, t.target, t.initial_state, t.critical,
-                        objectives.has_waypoints, ts, t.seed, t.stop, t.success_rate, t.check_every,
-                        t.check_samples)
+                        t.epsilon, t.b, pick(t.lr, DEFAULT_LR, 1e-3), t.max_iterations, t.target,
+                        t.initial_state, t.critical, objectives.has_waypoints, ts, t.seed, t.stop,
+                        t.success_rate, t.check_every, t.check_samples, f,
+                        pick(t.smooth_guard, DEFAULT_SMOOTH_GUARD, False), t.smooth_tolerance,
+                        pick(t.smooth_moments, DEFAULT_SMOOTH_MOMENTS, "shared"),
+                        pick(t.stall_iterations, DEFAULT_STALL, 0))
 
 
 @dataclass
@@ -81,6 +100,10 @@ class State:
     initial_robustness: float | None = None
     updates: dict = field(default_factory=lambda: {"waypoint": 0, "critical": 0, "smooth": 0})
     rejected_steps: int = 0                  # Adam steps skipped for a non-finite gradient
+    rejected_smooth: int = 0                 # smooth phases refused by the guard
+    restarts: int = 0                        # stall restarts from the best iterate
+    since_best: int = 0                      # iterations since the best robustness improved
+    smooth_moments: Moments | None = None    # the smooth phase's own moments (smooth_moments = own)
     done: bool = False                       # the target was reached
     elapsed_s: float = 0.0
     rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))
@@ -162,6 +185,9 @@ class Trainer:
             state.initial_robustness = rho_cur
         if rho_cur > state.best_robustness or state.best_theta is None:
             state.best_robustness, state.best_theta = rho_cur, state.theta.clone()
+            state.since_best = 0
+        else:
+            state.since_best += 1
         record = {"iteration": j, "robustness": rho_cur, "worst_sample": worst}
         if cfg.stop == "success_rate":
             done = False
@@ -178,6 +204,15 @@ class Trainer:
             record["elapsed_s"] = state.elapsed_s
             return record
 
+        if cfg.stall_iterations and state.since_best >= cfg.stall_iterations:
+            # no progress for a while: back to the best iterate, with fresh moments
+            state.theta, state.moments = state.best_theta.clone(), Moments.zeros_like(state.theta)
+            state.smooth_moments = None
+            state.restarts += 1
+            state.since_best = 0
+            record["restart"] = True
+            worst_rho = self.evaluate(state.theta)
+            worst = int(torch.argmin(worst_rho))
         s0 = self.S0[worst] if cfg.initial_state == "worst" or self.initial_sampler is None \
             else self.initial_sampler(rng)
         noise = None
@@ -194,7 +229,8 @@ class Trainer:
             record["method"] = "smooth"
         else:
             method = self._dropout(state, j, s0, noise, rho_cur, record)
-            state.updates[method] += 1
+            if method in state.updates:
+                state.updates[method] += 1
             record["method"] = method
         state.elapsed_s += time.perf_counter() - t0
         record["elapsed_s"] = state.elapsed_s
@@ -264,5 +300,18 @@ class Trainer:
                     record["backoff_scale"] = scale
                     state.theta, state.moments = cand, mom.blend(m_c, 1 / scale)
                     return "critical"
-        state.theta, state.moments = self._smooth_phase(theta, mom, j, s0, noise, state)
+        own = cfg.smooth_moments == "own"
+        start_mom = (state.smooth_moments or Moments.zeros_like(theta)) if own else mom
+        th_s, m_s = self._smooth_phase(theta, start_mom, j, s0, noise, state)
+        if cfg.smooth_guard:
+            rho_s, _ = self._rho(th_s, s0, noise)
+            record["rho_smooth"] = rho_s
+            if not rho_s >= rho_cur - cfg.smooth_tolerance:
+                state.rejected_smooth += 1
+                return "rejected"
+        state.theta = th_s
+        if own:
+            state.smooth_moments = m_s
+        else:
+            state.moments = m_s
         return "smooth"

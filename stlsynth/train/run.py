@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import json
 import math
+import signal
+import threading
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -210,6 +212,7 @@ def train(task_path: Path, out: Path, *, params: dict | None = None, overrides: 
     last_save = time.monotonic()
     history = open(out / "history.jsonl", "a")
     interrupted = False
+    previous = _sigterm_as_interrupt()
     try:
         while not state.done and state.iteration < settings.max_iterations:
             record = trainer.step(state)
@@ -233,11 +236,23 @@ def train(task_path: Path, out: Path, *, params: dict | None = None, overrides: 
         interrupted = True
     finally:
         history.close()
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     save_checkpoint(ckpt_path, payload(True))
     summary = write_reports(out, task, trainer, state, settings, device, interrupted)
     if interrupted:
         raise Interrupted(summary)
     return summary
+
+
+def _sigterm_as_interrupt():
+    """Treat SIGTERM like Ctrl-C (checkpoint, reports, clean exit); returns the old handler."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+    return signal.signal(signal.SIGTERM, handler)
 
 
 def _state_dict(state: State, settings: Settings, final: bool) -> dict:
@@ -249,6 +264,9 @@ def _state_dict(state: State, settings: Settings, final: bool) -> dict:
         "best_robustness": float(state.best_robustness),
         "initial_robustness": float(state.initial_robustness if state.initial_robustness is not None else math.nan),
         "updates": dict(state.updates), "rejected_steps": state.rejected_steps, "done": state.done,
+        "rejected_smooth": state.rejected_smooth, "restarts": state.restarts, "since_best": state.since_best,
+        "smooth_m": None if state.smooth_moments is None else state.smooth_moments.m.detach().cpu(),
+        "smooth_v": None if state.smooth_moments is None else state.smooth_moments.v.detach().cpu(),
         "elapsed_s": state.elapsed_s, "rng": json.dumps(state.rng.bit_generator.state),
         "settings": json.dumps(asdict(settings)), "final": final,
     }
@@ -267,7 +285,11 @@ def _restore_state(data: dict, device, dtype) -> State:
                  best_robustness=float(t["best_robustness"]), robustness=float(t["robustness"]),
                  initial_robustness=None if math.isnan(init) else float(init),
                  updates=dict(t["updates"]), rejected_steps=int(t["rejected_steps"]), done=bool(t["done"]),
-                 elapsed_s=float(t["elapsed_s"]), rng=rng)
+                 elapsed_s=float(t["elapsed_s"]), rng=rng,
+                 rejected_smooth=int(t.get("rejected_smooth", 0)), restarts=int(t.get("restarts", 0)),
+                 since_best=int(t.get("since_best", 0)),
+                 smooth_moments=None if t.get("smooth_m") is None else
+                 Moments(t["smooth_m"].to(device, dtype), t["smooth_v"].to(device, dtype)))
 
 
 def _truncate_history(path: Path, iteration: int) -> None:
@@ -309,6 +331,9 @@ def write_reports(out: Path, task: Task, trainer: Trainer, state: State, setting
         "controller": str(out / "controller.pt"),
         "updates": dict(state.updates),
         "rejected_steps": state.rejected_steps,
+        "rejected_smooth": state.rejected_smooth,
+        "restarts": state.restarts,
+        "best_robustness": state.best_robustness,
         "initial_robustness": state.initial_robustness,
         "interrupted": interrupted,
         "task": str(task.path),
@@ -351,7 +376,8 @@ def _markdown(s: dict, task: Task) -> str:
         f"states = {s['robustness']:.6g} (target > {st['target']:g})",
         f"- iterations: {s['iterations']}, runtime: {s['runtime_s']:.1f} s, device: {s['device']}",
         f"- updates: waypoint {s['updates']['waypoint']}, critical {s['updates']['critical']}, "
-        f"smooth {s['updates']['smooth']}; rejected non-finite steps: {s['rejected_steps']}",
+        f"smooth {s['updates']['smooth']}; smooth phases refused by the guard: {s['rejected_smooth']}; "
+        f"stall restarts: {s['restarts']}; rejected non-finite steps: {s['rejected_steps']}",
         f"- initial robustness: {s['initial_robustness']:.6g}" if s["initial_robustness"] is not None else "",
         "", "## Settings", "", "| key | value |", "|---|---|",
         *[f"| {k} | {v} |" for k, v in st.items()],

@@ -1,0 +1,80 @@
+"""Reliability of Algorithm 1 across seeds: default settings vs the paper-faithful mode (and
+optional ablations), on the same tasks, seeds and iteration cap, in the same run.
+
+    python bench/reliability.py [--tasks dubins_500,dubins_1000,quad_landing] [--seeds 8]
+        [--modes default,faithful] [--cap 5000] [--workers 2]
+
+Modes: default (stlsynth's defaults), faithful (--faithful: the paper's algorithm and lr 1e-3),
+and the single-switch ablations lr1e-3, noguard, ownmoments, stall200.  Prints, per task and
+mode, the success count and the median / 90th percentile of iterations and seconds (over all
+runs; a run that hits the cap counts with the cap).  Each run is single-threaded; `--workers`
+runs that many at once (2 on this machine).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+MODES = {
+    "default": {},
+    "faithful": {"faithful": True},
+    "lr1e-3": {"lr": 1e-3},
+    "noguard": {"smooth_guard": False},
+    "ownmoments": {"smooth_moments": "own"},
+    "stall200": {"stall_iterations": 200},
+}
+
+
+def one(args) -> dict:
+    task, mode, seed, cap, out = args
+    os.environ["NUMBA_NUM_THREADS"] = "1"
+    import torch
+    torch.set_num_threads(1)
+    from stlsynth.train.run import train
+    over = {"train": {"seed": seed, "max_iterations": cap, **MODES[mode]}}
+    s = train(ROOT / "specs" / task / "task.toml", Path(out) / f"{task}_{mode}_{seed}", overrides=over, force=True)
+    return {"task": task, "mode": mode, "seed": seed, "ok": s["satisfied"], "it": s["iterations"],
+            "s": s["runtime_s"], "rho": s["robustness"]}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--tasks", default="dubins_500,dubins_1000,quad_landing")
+    ap.add_argument("--seeds", type=int, default=8)
+    ap.add_argument("--modes", default="default,faithful")
+    ap.add_argument("--cap", type=int, default=5000)
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args()
+    out = tempfile.mkdtemp(prefix="stlsynth-reliability-")
+    jobs = [(t, m, s, args.cap, out) for t in args.tasks.split(",") for m in args.modes.split(",")
+            for s in range(args.seeds)]
+    results = []
+    with ProcessPoolExecutor(max_workers=args.workers) as pool:
+        for r in pool.map(one, jobs):
+            results.append(r)
+            print(f"{r['task']:14s} {r['mode']:10s} seed {r['seed']}: {'ok ' if r['ok'] else 'DNF'} "
+                  f"it {r['it']:5d} {r['s']:8.1f} s rho {r['rho']:.4g}", flush=True)
+    print()
+    print("| task | mode | success | median it | p90 it | median s | p90 s |")
+    print("|---|---|---|---|---|---|---|")
+    for t in args.tasks.split(","):
+        for m in args.modes.split(","):
+            rs = [r for r in results if r["task"] == t and r["mode"] == m]
+            its = np.array([r["it"] for r in rs])
+            secs = np.array([r["s"] for r in rs])
+            print(f"| {t} | {m} | {sum(r['ok'] for r in rs)}/{len(rs)} | {np.median(its):.0f} | "
+                  f"{np.percentile(its, 90):.0f} | {np.median(secs):.1f} | {np.percentile(secs, 90):.1f} |")
+
+
+if __name__ == "__main__":
+    main()
