@@ -312,6 +312,36 @@ def simulate(target: Path = typer.Argument(..., help="A task .toml (random initi
         con.print(f"CSV traces: {csv}/")
 
 
+def _train_portfolio(task_file, out, restarts, workers, overrides, param, dev, engine, force,
+                     max_iterations, seed, quiet, as_json) -> None:
+    import os
+    from .task import load_task
+    from .train.portfolio import train_portfolio
+    from .train.progress import PortfolioProgress
+    task = load_task(task_file, parse_params(param), overrides or None)  # validate before spawning
+    workers = workers if workers is not None else min(restarts, os.cpu_count() or 1)
+    base_seed = seed if seed is not None else task.config.train.seed
+    overrides = {k: v for k, v in overrides.items()}
+    with PortfolioProgress(restarts, max_iterations or task.config.train.max_iterations, quiet or as_json) as prog:
+        report = train_portfolio(task_file, out, restarts, workers, params=parse_params(param),
+                                 overrides=overrides, device=dev, engine_name=engine, force=force,
+                                 max_iterations=max_iterations, seed=base_seed, on_event=prog.update)
+    pf = report["portfolio"]
+    if as_json:
+        print(json.dumps({**{k: report[k] for k in ("robustness", "iterations", "runtime_s", "controller",
+                                                     "updates", "satisfied")},
+                          "attempt": pf["winner"], "seed": pf["seed"], "restarts": restarts}))
+    else:
+        from rich.console import Console
+        con = Console(stderr=True, highlight=False)
+        mark = "[green]satisfied[/green]" if report["satisfied"] else "[red]NOT satisfied[/red]"
+        con.print(f"{mark}: attempt {pf['winner']} (seed {pf['seed']}) of {restarts}: min robustness "
+                  f"{report['robustness']:.6g} after {report['iterations']} iterations; wall {pf['wall_s']:.1f} s")
+        con.print(f"controller: {report['controller']}\nattempts:   {out}/attempts/")
+    if not report["satisfied"]:
+        raise typer.Exit(2)
+
+
 def parse_sets(items: list[str] | None) -> dict:
     """`["train.N1=60", "train.waypoints.enabled=false"]` -> nested overrides (TOML values)."""
     import tomllib
@@ -349,6 +379,10 @@ def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
                                         "unguarded re-smoothing, no restarts): to rerun its tables."),
           quiet: bool = typer.Option(False, "--quiet", help="No progress bar; a plain log line every 50 iterations."),
           as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+          restarts: int = typer.Option(1, "--restarts", help="Independent attempts (seeds S, S+1, ...) in parallel; "
+                                       "the first to satisfy the spec stops the others."),
+          workers: Optional[int] = typer.Option(None, "--workers", help="Worker processes for --restarts "
+                                                "(default: min(restarts, CPU cores))."),
           set_: Optional[list[str]] = typer.Option(None, "--set", help="Override a task key, e.g. train.N1=60."),
           param: Optional[list[str]] = typer.Option(None, "--param", help="Override a spec param, e.g. K=500.")) -> None:
     """Train a controller for a task (Algorithm 1 by default) and write checkpoint and reports."""
@@ -367,6 +401,14 @@ def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
         raise StlsynthError("--resume continues the run as it was; only --max-iterations may change")
     dev = str(torch_device(device))
     out = out if out is not None else Path("runs") / task_file.resolve().parent.name
+    if restarts < 1:
+        raise StlsynthError("--restarts must be >= 1")
+    if restarts > 1:
+        if resume:
+            raise StlsynthError("--resume continues a single run; resume one of DIR/attempts/N instead")
+        _train_portfolio(task_file, out, restarts, workers, overrides, param, dev, engine, force,
+                         max_iterations, seed, quiet, as_json)
+        return
     from .train.run import Interrupted, train as run_train
     from .train.progress import Progress
     progress = Progress(quiet=quiet or as_json)

@@ -38,6 +38,7 @@ DEFAULT_LR = 3e-3
 DEFAULT_SMOOTH_GUARD = True
 DEFAULT_SMOOTH_MOMENTS = "shared"
 DEFAULT_STALL = 0
+STALL_DELTA = 1e-6  # an improvement smaller than this does not reset the stall counter
 
 
 @dataclass(frozen=True)
@@ -183,11 +184,12 @@ class Trainer:
         state.iteration, state.robustness = j, rho_cur
         if state.initial_robustness is None:
             state.initial_robustness = rho_cur
-        if rho_cur > state.best_robustness or state.best_theta is None:
-            state.best_robustness, state.best_theta = rho_cur, state.theta.clone()
+        if rho_cur > state.best_robustness + STALL_DELTA or state.best_theta is None:
             state.since_best = 0
         else:
-            state.since_best += 1
+            state.since_best += 1  # no significant progress (a stall restart counts these)
+        if rho_cur > state.best_robustness or state.best_theta is None:
+            state.best_robustness, state.best_theta = rho_cur, state.theta.clone()
         record = {"iteration": j, "robustness": rho_cur, "worst_sample": worst}
         if cfg.stop == "success_rate":
             done = False

@@ -67,3 +67,39 @@ class Progress:
                            f"smooth {s['updates']['smooth']})")
         self.console.print(f"controller: {s['controller']}\nreports:    {out}/report.md, {out}/learning_curve.png, "
                            f"{out}/trajectories.png")
+
+
+class PortfolioProgress:
+    """One progress row per attempt of `train --restarts`."""
+
+    def __init__(self, restarts: int, max_iterations: int, quiet: bool = False):
+        self.quiet, self.restarts = quiet, restarts
+        self.console = Console(stderr=True, highlight=False)
+        self._bar = None if quiet else RichProgress(
+            TextColumn("attempt {task.fields[i]}"), TextColumn("it {task.completed:>5.0f}"),
+            BarColumn(bar_width=20), TextColumn("rho {task.fields[rho]:>10}"),
+            TextColumn("{task.fields[method]:<9}"), TimeElapsedColumn(),
+            console=self.console, refresh_per_second=4)
+        self._rows = {}
+        self._max = max_iterations
+
+    def __enter__(self):
+        if self._bar is not None:
+            self._bar.start()
+            for i in range(self.restarts):
+                self._rows[i] = self._bar.add_task("a", total=self._max, i=i, rho="-", method="waiting")
+        return self
+
+    def __exit__(self, *exc):
+        if self._bar is not None:
+            self._bar.stop()
+        return False
+
+    def update(self, i: int, record: dict) -> None:
+        if self._bar is None:
+            if record["iteration"] % LOG_EVERY == 0 or record.get("method") == "done":
+                print(f"attempt {i} it {record['iteration']}: min robustness {record['robustness']:.6g}, "
+                      f"objective {record.get('method')}", file=sys.stderr)
+            return
+        self._bar.update(self._rows[i], completed=record["iteration"], rho=f"{record['robustness']:.5g}",
+                         method=record.get("method", ""))

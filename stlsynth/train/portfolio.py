@@ -1,0 +1,113 @@
+"""`train --restarts R [--workers W]`: R independently seeded attempts in parallel processes.
+
+Attempt i trains with seed + i into DIR/attempts/i (a complete run of its own).  The first
+attempt to satisfy the spec stops the others (they checkpoint and exit cleanly); the winner --
+the satisfying attempt with the best robustness, else the best attempt -- is copied to DIR/controller.pt and DIR's reports,
+and its checkpoint records which attempt won.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import queue
+import shutil
+import time
+from pathlib import Path
+
+from ..errors import StlsynthError
+from .run import OUTPUTS, prepare_out
+
+
+def _attempt(i: int, seed: int, task_path: str, out: str, params, overrides, device, engine_name,
+             max_iterations, stop, events) -> dict:
+    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    import torch
+    torch.set_num_threads(1)
+    from .run import Interrupted, train
+    if stop.is_set():
+        return {"attempt": i, "seed": seed, "skipped": True, "satisfied": False}
+    over = json.loads(json.dumps(overrides or {}))
+    over.setdefault("train", {})["seed"] = seed
+
+    def on_record(record, state):
+        events.put((i, record))
+        if stop.is_set():
+            raise KeyboardInterrupt  # another attempt won: checkpoint and stop
+
+    try:
+        s = train(Path(task_path), Path(out), params=params, overrides=over, device=device,
+                  engine_name=engine_name, force=True, max_iterations=max_iterations, on_record=on_record)
+    except Interrupted as exc:
+        s = exc.summary
+    except StlsynthError as exc:
+        return {"attempt": i, "seed": seed, "error": str(exc), "satisfied": False}
+    if s["satisfied"]:
+        stop.set()
+    return {"attempt": i, "seed": seed, **{k: s[k] for k in ("robustness", "satisfied", "iterations",
+                                                              "runtime_s", "updates", "interrupted")}}
+
+
+def train_portfolio(task_path: Path, out: Path, restarts: int, workers: int, *, params=None, overrides=None,
+                    device="cpu", engine_name="auto", force=False, max_iterations=None, seed: int = 0,
+                    on_event=None) -> dict:
+    if restarts < 1 or workers < 1:
+        raise StlsynthError("--restarts and --workers must be >= 1")
+    prepare_out(out, resume=False, force=force)
+    if (out / "attempts").exists():
+        shutil.rmtree(out / "attempts")
+    ctx = mp.get_context("spawn")
+    manager = ctx.Manager()
+    stop, events = manager.Event(), manager.Queue()
+    t0 = time.perf_counter()
+    from concurrent.futures import ProcessPoolExecutor
+    with ProcessPoolExecutor(max_workers=min(workers, restarts), mp_context=ctx) as pool:
+        futures = [pool.submit(_attempt, i, seed + i, str(Path(task_path).resolve()), str(out / "attempts" / str(i)),
+                               params, overrides, device, engine_name, max_iterations, stop, events)
+                   for i in range(restarts)]
+        try:
+            while not all(f.done() for f in futures):
+                try:
+                    i, record = events.get(timeout=0.2)
+                    if on_event is not None:
+                        on_event(i, record)
+                except queue.Empty:
+                    pass
+        except KeyboardInterrupt:
+            stop.set()
+            raise
+        results = [f.result() for f in futures]
+    while True:  # drain
+        try:
+            i, record = events.get_nowait()
+            if on_event is not None:
+                on_event(i, record)
+        except queue.Empty:
+            break
+    ran = [r for r in results if "robustness" in r]
+    if not ran:
+        errors = [r["error"] for r in results if "error" in r]
+        raise StlsynthError(errors[0] if errors else "no attempt ran")
+    ok = [r for r in ran if r["satisfied"]]
+    winner = max(ok or ran, key=lambda r: r["robustness"])  # the best satisfying attempt, else the best
+    src = out / "attempts" / str(winner["attempt"])
+    for f in OUTPUTS:
+        if (src / f).exists():
+            shutil.copy2(src / f, out / f)
+    _mark_winner(out / "controller.pt", winner, restarts)
+    report = json.loads((out / "report.json").read_text())
+    report.update(controller=str(out / "controller.pt"),
+                  portfolio={"winner": winner["attempt"], "seed": winner["seed"], "restarts": restarts,
+                             "workers": workers, "wall_s": round(time.perf_counter() - t0, 3), "attempts": results})
+    (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    return report
+
+
+def _mark_winner(path: Path, winner: dict, restarts: int) -> None:
+    from .checkpoint import load_checkpoint, save_checkpoint
+    data = load_checkpoint(path)
+    data["portfolio"] = {"winner": int(winner["attempt"]), "seed": int(winner["seed"]), "restarts": int(restarts)}
+    for k in ("format", "version", "stlsynth_version", "torch_version"):
+        data.pop(k, None)
+    save_checkpoint(path, data)

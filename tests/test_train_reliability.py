@@ -1,0 +1,80 @@
+"""Beyond-the-paper training switches (guarded re-smoothing, stall restarts, faithful mode) and
+the restarts portfolio."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from stlsynth.cli import app
+from stlsynth.task import load_task
+from stlsynth.train.algorithm import DEFAULT_LR, Settings
+from stlsynth.train.checkpoint import load_checkpoint
+from stlsynth.train.objectives import Objectives
+
+ROOT = Path(__file__).resolve().parents[1]
+runner = CliRunner()
+
+
+def invoke(*args):
+    result = runner.invoke(app, [str(a) for a in args])
+    assert result.exception is None or isinstance(result.exception, SystemExit), (
+        f"uncaught {type(result.exception).__name__}: {result.exception}")
+    return result
+
+
+def history(out) -> list[dict]:
+    return [json.loads(l) for l in (Path(out) / "history.jsonl").read_text().splitlines()]
+
+
+def settings(**train) -> Settings:
+    task = load_task(ROOT / "specs" / "dubins_100" / "task.toml", overrides={"train": train} if train else None)
+    return Settings.from_task(task, Objectives(task, 15.0))
+
+
+def test_faithful_mode_restores_the_paper():
+    d, f = settings(), settings(faithful=True)
+    assert d.lr == DEFAULT_LR and d.smooth_guard and not d.faithful
+    assert f.lr == 1e-3 and not f.smooth_guard and f.stall_iterations == 0 and f.smooth_moments == "shared"
+    assert settings(faithful=True, lr=0.01).lr == 0.01  # an explicit key still wins
+
+
+def test_guarded_training_never_loses_robustness(tmp_path):
+    """One training state: every accepted update improves (or keeps) its exact robustness."""
+    r = invoke("train", ROOT / "specs" / "dubins_100" / "task.toml", "--out", tmp_path, "--json",
+               "--max-iterations", "40", "--set", "train.smooth_guard=true")
+    assert r.exit_code in (0, 2), r.stderr
+    rho = [h["robustness"] for h in history(tmp_path)]
+    assert all(b >= a - 1e-12 for a, b in zip(rho, rho[1:])), rho
+
+
+def test_stall_restarts_from_the_best_iterate(tmp_path):
+    r = invoke("train", ROOT / "specs" / "dubins_10" / "task.toml", "--out", tmp_path, "--json",
+               "--max-iterations", "6", "--set", "train.lr=1e-12", "--set", "train.stall_iterations=2")
+    assert r.exit_code == 2, r.stderr
+    hist = history(tmp_path)
+    assert any(h.get("restart") for h in hist)
+    t = load_checkpoint(tmp_path / "controller.pt")["training"]
+    assert t["restarts"] >= 1
+
+
+def test_portfolio_runs_attempts_and_records_the_winner(tmp_path):
+    r = invoke("train", ROOT / "specs" / "dubins_10" / "task.toml", "--out", tmp_path, "--json",
+               "--restarts", "2", "--workers", "2", "--seed", "5")
+    assert r.exit_code == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["satisfied"] and s["restarts"] == 2 and s["seed"] in (5, 6)
+    data = load_checkpoint(tmp_path / "controller.pt")
+    assert data["portfolio"]["winner"] == s["attempt"] and data["portfolio"]["restarts"] == 2
+    assert (tmp_path / "attempts" / str(s["attempt"]) / "controller.pt").exists()
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert len(report["portfolio"]["attempts"]) == 2
+    # the winner's weights are what the top-level checkpoint holds
+    win = load_checkpoint(tmp_path / "attempts" / str(s["attempt"]) / "controller.pt")
+    assert torch.equal(win["theta"], data["theta"])
+    again = invoke("train", ROOT / "specs" / "dubins_10" / "task.toml", "--out", tmp_path, "--restarts", "2")
+    assert again.exit_code == 1 and "--force" in again.stderr
