@@ -25,11 +25,15 @@ class _Emitter:
         self.lines: list[str] = []
         self.n = 0
         self.tangents = tangents
+        self._seen: dict[str, str] = {}  # common subexpressions (e.g. repeated cos(theta))
 
     def tmp(self, code: str) -> str:
+        if code in self._seen:
+            return self._seen[code]
         name = f"t{self.n}"
         self.n += 1
         self.lines.append(f"{name} = {code}")
+        self._seen[code] = name
         return name
 
     # value, {independent index: tangent code}
@@ -142,8 +146,26 @@ def _body(dynamics, tangents: bool) -> tuple[list[str], list[tuple[str, dict]]]:
     return em.lines, outs
 
 
+def _chain(n: int, m: int, pattern: list[set[int]]) -> list[str]:
+    """`jac_chain(Fs, Fa, Js, Ja, Ks, Ka)`: Ks = Fs Js, Ka = Fs Ja + Fa over Fs's structural
+    nonzeros only (the sub-step Jacobian chain, O(nnz n) instead of O(n^3))."""
+    src = ["@njit(cache=True)", "def jac_chain(Fs, Fa, Js, Ja, Ks, Ka):"]
+    for i in range(n):
+        cols = sorted(j for j in pattern[i] if j < n)
+        acts = sorted(j - n for j in pattern[i] if j >= n)
+        s_terms = " + ".join(f"Fs[{i}, {l}] * Js[{l}, j]" for l in cols) or "0.0"
+        a_terms = " + ".join(f"Fs[{i}, {l}] * Ja[{l}, j]" for l in cols)
+        src.append(f"    for j in range({n}):")
+        src.append(f"        Ks[{i}, j] = {s_terms}")
+        src.append(f"    for j in range({m}):")
+        fa = " + ".join([f"Fa[{i}, j]"] if acts else [])
+        src.append(f"        Ka[{i}, j] = {' + '.join(t for t in (fa, a_terms) if t) or '0.0'}")
+    return src
+
+
 def model_source(dynamics) -> str:
-    """Source defining `rhs(s, a, out)` and `rhs_jac(s, a, out, Fs, Fa)` (Fs, Fa pre-zeroed)."""
+    """Source defining `rhs(s, a, out)`, `rhs_jac(s, a, out, Fs, Fa)` (Fs, Fa pre-zeroed) and
+    `jac_chain` (the Jacobian chain rule specialised to the sparsity of Fs)."""
     n = len(dynamics.states)
     lines, outs = _body(dynamics, tangents=False)
     src = ["@njit(cache=True)", "def rhs(s, a, out):"]
@@ -157,4 +179,5 @@ def model_source(dynamics) -> str:
         for j in sorted(d):
             target = f"Fs[{i}, {j}]" if j < n else f"Fa[{i}, {j - n}]"
             src.append(f"    {target} = {d[j]}")
+    src += ["", ""] + _chain(n, len(dynamics.actions), [set(d) for _, d in outs])
     return "\n".join(src) + "\n"

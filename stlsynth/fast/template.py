@@ -48,17 +48,7 @@ def _eval_jac(x, Jx_s, Jx_a, a, f, Fs, Fa, Ks, Ka):
     Fs[:, :] = 0.0
     Fa[:, :] = 0.0
     rhs_jac(x, a, f, Fs, Fa)
-    for i in range(n):
-        for j in range(n):
-            acc = 0.0
-            for l in range(n):
-                acc += Fs[i, l] * Jx_s[l, j]
-            Ks[i, j] = acc
-        for j in range(m):
-            acc = Fa[i, j]
-            for l in range(n):
-                acc += Fs[i, l] * Jx_a[l, j]
-            Ka[i, j] = acc
+    jac_chain(Fs, Fa, Jx_s, Jx_a, Ks, Ka)
 
 
 @njit(cache=True)

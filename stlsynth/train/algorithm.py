@@ -38,7 +38,8 @@ DEFAULT_LR = 3e-3
 DEFAULT_SMOOTH_GUARD = True
 DEFAULT_SMOOTH_MOMENTS = "shared"
 DEFAULT_STALL = 0
-STALL_DELTA = 1e-6  # an improvement smaller than this does not reset the stall counter
+STALL_DELTA = 1e-6
+SMOOTH_BACKOFF_HALVINGS = 10  # guarded smooth phase: try steps 1/2 .. 1/1024 before refusing it  # an improvement smaller than this does not reset the stall counter
 
 
 @dataclass(frozen=True)
@@ -309,6 +310,22 @@ class Trainer:
             rho_s, _ = self._rho(th_s, s0, noise)
             record["rho_smooth"] = rho_s
             if not rho_s >= rho_cur - cfg.smooth_tolerance:
+                # back off along the smooth direction too: near a tie of critical predicates a
+                # short LB4TL step raises all of them, where the critical direction cannot
+                delta = th_s - theta
+                scale = 1.0
+                for _ in range(SMOOTH_BACKOFF_HALVINGS):
+                    scale *= 2
+                    cand = theta + delta / scale
+                    rho, _ = self._rho(cand, s0, noise)
+                    if rho > rho_cur:
+                        record["smooth_backoff_scale"] = scale
+                        state.theta = cand
+                        if own:
+                            state.smooth_moments = start_mom.blend(m_s, 1 / scale)
+                        else:
+                            state.moments = mom.blend(m_s, 1 / scale)
+                        return "smooth"
                 state.rejected_smooth += 1
                 return "rejected"
         state.theta = th_s
