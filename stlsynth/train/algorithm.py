@@ -38,6 +38,7 @@ DEFAULT_LR = 3e-3
 DEFAULT_SMOOTH_GUARD = True
 DEFAULT_SMOOTH_MOMENTS = "shared"
 DEFAULT_STALL = 0
+DEFAULT_ACCEPT_ALL = True
 STALL_DELTA = 1e-6
 SMOOTH_BACKOFF_HALVINGS = 10  # guarded smooth phase: try steps 1/2 .. 1/1024 before refusing it  # an improvement smaller than this does not reset the stall counter
 
@@ -70,6 +71,7 @@ class Settings:
     smooth_tolerance: float = 0.0
     smooth_moments: str = "shared"
     stall_iterations: int = 0
+    accept_all: bool = False
 
     @staticmethod
     def from_task(task, objectives: Objectives) -> "Settings":
@@ -86,7 +88,8 @@ class Settings:
                         t.success_rate, t.check_every, t.check_samples, f,
                         pick(t.smooth_guard, DEFAULT_SMOOTH_GUARD, False), t.smooth_tolerance,
                         pick(t.smooth_moments, DEFAULT_SMOOTH_MOMENTS, "shared"),
-                        pick(t.stall_iterations, DEFAULT_STALL, 0))
+                        pick(t.stall_iterations, DEFAULT_STALL, 0),
+                        pick(t.accept_all, DEFAULT_ACCEPT_ALL, False))
 
 
 @dataclass
@@ -119,9 +122,18 @@ class Trainer:
         self.K = task.steps
         self.initial_sampler = initial_sampler  # rng -> s0 [n] (random initial states)
         self.noise_sampler = noise_sampler      # rng -> (s0 perturbation [n], process noise [K, n]) or None
+        self._worst: int | None = None          # index of s0* in S0 this iteration (None: s0 not from S0)
 
     # ----------------------------------------------------------------- helpers
     def _rho(self, theta, s0, noise=None) -> tuple[float, torch.Tensor]:
+        """The robustness a candidate is judged by, and its trajectory from s0 [1, K+1, n].
+
+        Faithful: from s0* alone.  Default (accept_all): the min over all training initial states,
+        so an update that helps s0* but breaks another state is not progress.
+        """
+        if self.cfg.accept_all and noise is None and self._worst is not None:
+            states, _ = self.engine.simulate(theta, self.S0)
+            return float(self.obj.exact(states).min()), states[self._worst:self._worst + 1]
         states, _ = self.engine.simulate(theta, s0.reshape(1, -1), noise=None if noise is None else noise[None])
         return float(self.obj.exact(states)[0]), states
 
@@ -216,6 +228,8 @@ class Trainer:
             record["restart"] = True
             worst_rho = self.evaluate(state.theta)
             worst = int(torch.argmin(worst_rho))
+        from_S0 = cfg.initial_state == "worst" or self.initial_sampler is None
+        self._worst = worst if from_S0 else None
         s0 = self.S0[worst] if cfg.initial_state == "worst" or self.initial_sampler is None \
             else self.initial_sampler(rng)
         noise = None
