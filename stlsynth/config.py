@@ -153,6 +153,7 @@ class TrainConfig(_Frozen):
     smooth_moments: Literal["shared", "own"] | None = None  # the smooth phase's own Adam moments
     stall_iterations: int | None = Field(None, ge=0)  # restart from the best iterate after this many
     accept_all: bool | None = None          # judge candidates by the min over all training states
+    perturbation: float = Field(0.0, ge=0)  # gradients from s0 + U[-p, p]^n each iteration (multi-agent)
     waypoints: Waypoints = Waypoints(enabled=False)
 
 

@@ -72,6 +72,7 @@ class Settings:
     smooth_moments: str = "shared"
     stall_iterations: int = 0
     accept_all: bool = False
+    perturbation: float = 0.0
 
     @staticmethod
     def from_task(task, objectives: Objectives) -> "Settings":
@@ -89,7 +90,7 @@ class Settings:
                         pick(t.smooth_guard, DEFAULT_SMOOTH_GUARD, False), t.smooth_tolerance,
                         pick(t.smooth_moments, DEFAULT_SMOOTH_MOMENTS, "shared"),
                         pick(t.stall_iterations, DEFAULT_STALL, 0),
-                        pick(t.accept_all, DEFAULT_ACCEPT_ALL, False))
+                        pick(t.accept_all, DEFAULT_ACCEPT_ALL, False), t.perturbation)
 
 
 @dataclass
@@ -245,7 +246,11 @@ class Trainer:
             state.updates["smooth"] += 1
             record["method"] = "smooth"
         else:
-            method = self._dropout(state, j, s0, noise, rho_cur, record)
+            s0g = s0
+            if cfg.perturbation > 0:  # the reference's multi-agent trick: gradients from a jittered start
+                s0g = s0 + cfg.perturbation * (2 * torch.as_tensor(rng.random(s0.shape[-1]), dtype=s0.dtype,
+                                                                  device=s0.device) - 1)
+            method = self._dropout(state, j, s0, noise, rho_cur, record, s0g)
             if method in state.updates:
                 state.updates[method] += 1
             record["method"] = method
@@ -260,7 +265,9 @@ class Trainer:
             return self._adam(theta, g, mom, j, 1, state)
         return self._smooth_phase(theta, mom, j, s0, noise, state)
 
-    def _dropout(self, state: State, j: int, s0, noise, rho_cur: float, record: dict) -> str:
+    def _dropout(self, state: State, j: int, s0, noise, rho_cur: float, record: dict, s0g=None) -> str:
+        """One Algorithm 1 update; gradients from s0g (s0, or a jittered s0), judgements from s0."""
+        s0g = s0 if s0g is None else s0g
         cfg, rng, K = self.cfg, state.rng, self.K
         theta, mom = state.theta, state.moments
         th_c, m_c = theta, mom
@@ -270,18 +277,18 @@ class Trainer:
             for _ in range(cfg.N1):
                 T1 = extra = None
                 if cfg.critical:
-                    states, actions = self.engine.simulate(th_c, s0.reshape(1, -1), nz)
+                    states, actions = self.engine.simulate(th_c, s0g.reshape(1, -1), nz)
                     crit = self.obj.critical(states)
                     T1, extra = critical_times(crit.time, cfg.N, K, rng)
                     if len(T1):
                         G = self.obj.critical_cotangent(states, crit)
-                        g = self._vjp(th_c, s0, actions, [live_steps(T1, K)], [G], noise)
+                        g = self._vjp(th_c, s0g, actions, [live_steps(T1, K)], [G], noise)
                         th_c, m_c = self._adam(th_c, g, m_c, j, cfg.N1, state)
                 if cfg.waypoints:
                     T2 = np.sort(np.concatenate([T1, extra])) if T1 is not None else random_times(cfg.N, K, rng)
-                    states, actions = self.engine.simulate(th_w, s0.reshape(1, -1), nz)
+                    states, actions = self.engine.simulate(th_w, s0g.reshape(1, -1), nz)
                     G = self.obj.waypoint_cotangent(states, T2)
-                    g = self._vjp(th_w, s0, actions, [live_steps(T2, K)], [G], noise)
+                    g = self._vjp(th_w, s0g, actions, [live_steps(T2, K)], [G], noise)
                     th_w, m_w = self._adam(th_w, g, m_w, j, cfg.N1, state)
 
         # choose
@@ -319,7 +326,7 @@ class Trainer:
                     return "critical"
         own = cfg.smooth_moments == "own"
         start_mom = (state.smooth_moments or Moments.zeros_like(theta)) if own else mom
-        th_s, m_s = self._smooth_phase(theta, start_mom, j, s0, noise, state)
+        th_s, m_s = self._smooth_phase(theta, start_mom, j, s0g, noise, state)
         if cfg.smooth_guard:
             rho_s, _ = self._rho(th_s, s0, noise)
             record["rho_smooth"] = rho_s
