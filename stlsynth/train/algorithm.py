@@ -38,7 +38,7 @@ DEFAULT_LR = 3e-3
 DEFAULT_SMOOTH_GUARD = True
 DEFAULT_SMOOTH_MOMENTS = "shared"
 DEFAULT_STALL = 0
-DEFAULT_ACCEPT_ALL = True
+DEFAULT_ACCEPT_ALL = False  # measured: 9x the evaluation cost on quad_landing for no gain
 STALL_DELTA = 1e-6
 SMOOTH_BACKOFF_HALVINGS = 10  # guarded smooth phase: try steps 1/2 .. 1/1024 before refusing it  # an improvement smaller than this does not reset the stall counter
 
