@@ -45,7 +45,9 @@ class StlsynthError(Exception):
             lines = self.source.splitlines()
             if 1 <= self.span.line <= len(lines):
                 line = lines[self.span.line - 1]
-                text += "\n    " + line + "\n    " + " " * (self.span.col - 1) + "^"
+                # keep tabs under tabs so the caret lines up in any terminal
+                pad = "".join(c if c == "\t" else " " for c in line[:self.span.col - 1])
+                text += "\n    " + line + "\n    " + pad + "^"
         return text
 
     def __str__(self) -> str:  # always render with the latest attribution

@@ -881,3 +881,18 @@ def test_property_nnf(text):
     assert horizon(g) == horizon(f)
     assert sorted(signals(g)) == sorted(signals(f))
     assert F(print_formula(g)) == g
+
+
+def test_caret_lines_up_under_tabs():
+    """Regression: a source line indented with tabs had its caret shifted left."""
+    from stlsynth.errors import StlsynthError
+    from stlsynth.spec import parse_spec
+    try:
+        parse_spec("\t\talways[0, 2] (x >= @)\n", file="t.stl")
+    except StlsynthError as exc:
+        lines = str(exc).splitlines()
+        src, caret = lines[-2], lines[-1]
+        assert caret.startswith("    \t\t")
+        assert src[len(caret) - 1] == "@"
+    else:
+        raise AssertionError("expected a parse error")
