@@ -94,6 +94,10 @@ def verify(task, engine, theta: torch.Tensor, samples: int = 100_000, coverage: 
     has_noise = task.process_std() is not None or task.initial_std() is not None
     use_noise = has_noise if noise is None else (noise and has_noise)
     cs = compile_spec(task.spec)
+    fast = None
+    if type(engine).__name__ == "NumbaEngine":
+        from .fast.spec_engine import fast_critical
+        fast = fast_critical(cs, task.states)
     s0_all = task.sample_initial(samples, seed, dtype)
     rho = np.empty(samples)
     for start in range(0, samples, batch_size):
@@ -105,7 +109,10 @@ def verify(task, engine, theta: torch.Tensor, samples: int = 100_000, coverage: 
             if d0 is not None:
                 s0 = s0 + d0
         states, _ = engine.simulate(theta, s0, w)
-        r = robustness(cs, states, task.states)
+        if fast is not None:
+            r = torch.from_numpy(fast(states.numpy())[0])
+        else:
+            r = robustness(cs, states, task.states)
         rho[start:stop] = torch.nan_to_num(r, nan=-math.inf).cpu().numpy()
         if progress is not None:
             progress(stop, samples)

@@ -37,6 +37,7 @@ WORK_FIELDS = ("cur", "f", "tmp", "k1", "k2", "k3", "Fs", "Fa", "Ts", "Ta",
 Work = namedtuple("Work", WORK_FIELDS)
 
 _loaded: dict[str, object] = {}
+GENERATOR_VERSION = "2"  # bump when codegen/template change in a way the source text does not show
 
 
 def available() -> bool:
@@ -61,13 +62,22 @@ def source(dynamics) -> str:
 
 def load(dynamics):
     """The compiled kernel module for `dynamics` (generated and cached on first use)."""
-    src = source(dynamics)
-    key = hashlib.sha256(src.encode()).hexdigest()[:16]
+    return load_source(source(dynamics), "model")
+
+
+def load_source(src: str, kind: str):
+    """Import generated source `src` from the cache folder (numba caches its machine code there).
+
+    The module's name is derived from its file name, so numba's on-disk cache always finds the
+    module it was built from; a cache that cannot be loaded (e.g. written by another numba) is
+    discarded and rebuilt once.
+    """
+    key = kind + "_" + hashlib.sha256((GENERATOR_VERSION + src).encode()).hexdigest()[:16]
     if key in _loaded:
         return _loaded[key]
     folder = cache_dir() / "kernels"
     folder.mkdir(parents=True, exist_ok=True)
-    path = folder / f"model_{key}.py"
+    path = folder / f"{key}.py"
     if not path.exists() or path.read_text() != src:
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
         tmp.write_text(src)
@@ -79,6 +89,17 @@ def load(dynamics):
     spec.loader.exec_module(mod)
     _loaded[key] = mod
     return mod
+
+
+def clear_numba_cache(mod) -> None:
+    """Drop numba's cached machine code of a generated module (it is rebuilt on next use)."""
+    folder = Path(mod.__file__).parent / "__pycache__"
+    for f in folder.glob(Path(mod.__file__).stem + ".*"):
+        f.unlink(missing_ok=True)
+    for key, m in list(_loaded.items()):
+        if m is mod:
+            del _loaded[key]
+            sys.modules.pop(m.__name__, None)
 
 
 def make_work(n: int, m: int):

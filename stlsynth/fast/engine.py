@@ -47,7 +47,15 @@ class NumbaEngine:
         self._theta0 = parameters_to_vector(controller.parameters()).detach().to(torch.float64).clone()
         t0 = time.perf_counter()
         self.k = build.load(dynamics)
-        self._warmup()
+        try:
+            self._warmup()
+        except Exception:  # a stale or foreign numba cache: rebuild once, then give up cleanly
+            build.clear_numba_cache(self.k)
+            self.k = build.load(dynamics)
+            try:
+                self._warmup()
+            except Exception as exc:
+                raise Unsupported(f"the compiled kernels could not be built ({type(exc).__name__}: {exc})") from None
         self.compile_s = time.perf_counter() - t0
         self.work = build.make_work(self.n, self.m)
 

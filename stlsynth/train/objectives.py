@@ -28,8 +28,12 @@ class Critical:
 
 
 class Objectives:
-    def __init__(self, task, b: float, dtype=torch.float64, device="cpu"):
+    def __init__(self, task, b: float, dtype=torch.float64, device="cpu", compiled: bool = False):
         self.cs = compile_spec(task.spec)
+        self.fast = None  # compiled exact/critical evaluator (numba), where it applies
+        if compiled:
+            from ..fast.spec_engine import fast_critical
+            self.fast = fast_critical(self.cs, task.states)
         self.names = task.states
         self.K = task.steps
         self.b = b
@@ -40,13 +44,22 @@ class Objectives:
         self.has_waypoints = wp.enabled and len(wp.points) > 0
 
     # -- exact robustness
+    def _fast(self, states: torch.Tensor):
+        if self.fast is None or states.device.type != "cpu" or states.dtype != torch.float64:
+            return None
+        return self.fast(states.detach().numpy())
+
     def exact(self, states: torch.Tensor) -> torch.Tensor:
         """Exact robustness [B] of trajectories [B, K+1, n]; NaN becomes -inf (never chosen)."""
-        rho = robustness(self.cs, states, self.names)
+        fast = self._fast(states)
+        rho = torch.from_numpy(fast[0]) if fast is not None else robustness(self.cs, states, self.names)
         return torch.nan_to_num(rho, nan=float("-inf"))
 
     def critical(self, states: torch.Tensor) -> Critical:
         """Critical predicate and time of one trajectory [1, K+1, n]."""
+        fast = self._fast(states)
+        if fast is not None:
+            return Critical(float(fast[0][0]), int(fast[1][0]), int(fast[2][0]))
         r = critical(self.cs, states, self.names)
         return Critical(float(r.value[0]), int(r.pred[0]), int(r.time[0]))
 

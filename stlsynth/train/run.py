@@ -181,7 +181,8 @@ def train(task_path: Path, out: Path, *, params: dict | None = None, overrides: 
     seed = task.config.train.seed
     ctrl = build_controller_for(task, seed, dtype)
     engine = make_engine(task, ctrl, dtype, device, engine_name)
-    objectives = Objectives(task, task.config.train.b, dtype=dtype, device=device)
+    objectives = Objectives(task, task.config.train.b, dtype=dtype, device=device,
+                            compiled=type(engine).__name__ == "NumbaEngine")
     settings = Settings.from_task(task, objectives)
     S0 = task.train_states(seed, dtype).to(device)
     trainer = Trainer(task, engine, objectives, settings, S0,

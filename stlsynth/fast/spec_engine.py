@@ -1,0 +1,58 @@
+"""Compiled exact robustness + critical predicate/time (see spec_codegen.py), with the torch
+traversal as fallback for what it does not cover (until / release)."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from . import build
+from .spec_codegen import Unsupported, node_table, spec_source
+
+PARALLEL_BATCH = 64
+
+
+class FastCritical:
+    def __init__(self, cs, names: list[str]):
+        if not build.available():
+            raise Unsupported("numba is not installed")
+        self.cs, self.names = cs, list(names)
+        self.table, preds, self.total = node_table(cs.formula)
+        src = spec_source(preds, self.names)
+        self.k = build.load_source(src, "spec")
+        self.min_len = cs.horizon + 1
+        X = np.zeros((1, max(self.min_len, 1), len(self.names)))
+        try:
+            self(X)  # compile (or load from cache) now
+        except Exception:
+            build.clear_numba_cache(self.k)
+            self.k = build.load_source(src, "spec")
+            try:
+                self(X)
+            except Exception as exc:
+                raise Unsupported(f"the compiled evaluator could not be built ({type(exc).__name__})") from None
+
+    def __call__(self, X: np.ndarray):
+        """(value [B], pred [B], time [B]) for traces X [B, T, n] (float64, T > horizon)."""
+        X = np.ascontiguousarray(X, dtype=np.float64)
+        if X.shape[1] < self.min_len:
+            raise ValueError(f"traces need at least {self.min_len} steps")
+        B = X.shape[0]
+        v, p, t = np.empty(B), np.empty(B, dtype=np.int64), np.empty(B, dtype=np.int64)
+        kern = self.k.critical_batch_parallel if B >= PARALLEL_BATCH else self.k.critical_batch
+        kern(X, self.table, self.total, v, p, t)
+        return v, p, t
+
+
+def fast_critical(cs, names):
+    """A FastCritical for this spec, or None where the compiled path does not apply."""
+    try:
+        return FastCritical(cs, names)
+    except Unsupported:
+        return None
+
+
+def as_numpy(states: torch.Tensor) -> np.ndarray | None:
+    if states.device.type != "cpu" or states.dtype != torch.float64:
+        return None
+    return states.detach().numpy()
