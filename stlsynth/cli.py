@@ -479,10 +479,9 @@ def verify(controller: Path = typer.Argument(..., metavar="CONTROLLER.pt", help=
                          noise=noise, batch_size=batch_size,
                          progress=lambda done, total: bar.update(job, completed=done))
     out.mkdir(parents=True, exist_ok=True)
-    tmp = out / "verify.json.tmp"
-    tmp.write_text(json.dumps(res.to_json(), indent=2) + "\n")
-    tmp.replace(out / "verify.json")
-    (out / "verify.md").write_text(markdown(res, str(controller)))
+    from .atomic import atomic_text
+    atomic_text(out / "verify.json", json.dumps(res.to_json(), indent=2) + "\n")
+    atomic_text(out / "verify.md", markdown(res, str(controller)))
     plot_histogram(out / "robustness_hist.png", res)
     if as_json:
         print(json.dumps(res.to_json()))

@@ -15,13 +15,13 @@ import json
 import logging
 import os
 import sys
-import tempfile
 import warnings
 from pathlib import Path
 
 import torch
 from torch import nn
 
+from .atomic import atomic_write
 from .errors import StlsynthError
 
 FORMATS = ("onnx", "torchscript", "json")
@@ -69,21 +69,6 @@ def to_json(ctrl, task) -> dict:
     }
 
 
-def _atomic(path: Path, write) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def export(ctrl, task, fmt: str, out: Path, dtype=torch.float32, include_inputs: bool = False) -> None:
     from .dynamics.controller import MLPController
     if fmt not in FORMATS:
@@ -91,7 +76,7 @@ def export(ctrl, task, fmt: str, out: Path, dtype=torch.float32, include_inputs:
     if not isinstance(ctrl, MLPController):
         raise StlsynthError("only MLP feedback controllers can be exported (this one is open loop)")
     if fmt == "json":
-        _atomic(out, lambda p: p.write_text(json.dumps(to_json(ctrl, task)) + "\n"))
+        atomic_write(out, lambda p: p.write_text(json.dumps(to_json(ctrl, task)) + "\n"))
         return
     with warnings.catch_warnings():  # tracer/exporter chatter about constants and deprecations
         warnings.simplefilter("ignore")
@@ -106,7 +91,7 @@ def _export_graph(ctrl, task, fmt: str, out: Path, dtype, include_inputs: bool) 
     if fmt == "torchscript":
         with torch.no_grad():
             traced = torch.jit.trace(policy, example, check_trace=False)
-        _atomic(out, lambda p: traced.save(str(p)))
+        atomic_write(out, lambda p: traced.save(str(p)))
         return
     outputs = ["action", "plant_input"] if include_inputs else ["action"]
 
@@ -116,4 +101,4 @@ def _export_graph(ctrl, task, fmt: str, out: Path, dtype, include_inputs: bool) 
             prog = torch.onnx.export(policy, example, input_names=["state", "k"], output_names=outputs,
                                      dynamic_shapes=({0: batch}, {0: batch}), dynamo=True, verbose=False)
             prog.save(str(p))
-    _atomic(out, write_onnx)
+    atomic_write(out, write_onnx)

@@ -16,9 +16,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
-from stlsynth.cli import app
+from .cli_util import invoke, runner  # noqa: F401
 from stlsynth.spec import load_spec, parse_formula
 from stlsynth.spec.rewrite import evaluation_form
 
@@ -34,15 +33,8 @@ CHECK_KEYS = {"file", "params", "definitions", "formula", "nnf", "horizon", "sig
 SINGLE_KEYS = {"robustness", "satisfied", "horizon", "semantics"}
 BATCH_KEYS = {"semantics", "horizon", "results", "min_robustness", "satisfied"}
 
-runner = CliRunner()
 
 
-def invoke(*args):
-    """Run the CLI in process; any exception other than a clean exit would be a traceback."""
-    result = runner.invoke(app, [str(a) for a in args])
-    assert result.exception is None or isinstance(result.exception, SystemExit), (
-        f"uncaught {type(result.exception).__name__}: {result.exception}")
-    return result
 
 
 def ok_json(*args) -> dict:

@@ -8,9 +8,8 @@ from pathlib import Path
 
 import pytest
 import torch
-from typer.testing import CliRunner
 
-from stlsynth.cli import app
+from .cli_util import invoke, runner  # noqa: F401
 from stlsynth.train import run as run_mod
 from stlsynth.train.algorithm import Trainer
 from stlsynth.train.checkpoint import load_checkpoint
@@ -22,14 +21,8 @@ ROOT = Path(__file__).resolve().parents[1]
 DUBINS10 = ROOT / "specs" / "dubins_10" / "task.toml"
 JSON_KEYS = {"robustness", "iterations", "runtime_s", "controller", "updates"}
 
-runner = CliRunner()
 
 
-def invoke(*args):
-    result = runner.invoke(app, [str(a) for a in args])
-    assert result.exception is None or isinstance(result.exception, SystemExit), (
-        f"uncaught {type(result.exception).__name__}: {result.exception}")
-    return result
 
 
 def train(out, *extra):

@@ -8,23 +8,16 @@ from pathlib import Path
 
 import pytest
 import torch
-from typer.testing import CliRunner
 
-from stlsynth.cli import app
+from .cli_util import invoke, runner  # noqa: F401
 from stlsynth.task import load_task
 from stlsynth.train.algorithm import DEFAULT_LR, Settings
 from stlsynth.train.checkpoint import load_checkpoint
 from stlsynth.train.objectives import Objectives
 
 ROOT = Path(__file__).resolve().parents[1]
-runner = CliRunner()
 
 
-def invoke(*args):
-    result = runner.invoke(app, [str(a) for a in args])
-    assert result.exception is None or isinstance(result.exception, SystemExit), (
-        f"uncaught {type(result.exception).__name__}: {result.exception}")
-    return result
 
 
 def history(out) -> list[dict]:

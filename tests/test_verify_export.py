@@ -8,9 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from typer.testing import CliRunner
 
-from stlsynth.cli import app
+from .cli_util import invoke, runner  # noqa: F401
 from stlsynth.dynamics import load_weights_json
 from stlsynth.train.checkpoint import load_checkpoint
 from stlsynth.train.run import controller_from_checkpoint, make_engine, task_from_checkpoint
@@ -20,14 +19,8 @@ ROOT = Path(__file__).resolve().parents[1]
 REF_WEIGHTS = ROOT / "examples" / "dubins_K100_reference_weights.json"
 VERIFY_KEYS = {"samples", "ell", "R_ell", "guarantee_holds", "coverage", "confidence",
                "empirical_satisfaction", "min_robustness", "worst_initial_state"}
-runner = CliRunner()
 
 
-def invoke(*args):
-    result = runner.invoke(app, [str(a) for a in args])
-    assert result.exception is None or isinstance(result.exception, SystemExit), (
-        f"uncaught {type(result.exception).__name__}: {result.exception}")
-    return result
 
 
 # ------------------------------------------------------------------------------- numbers

@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import os
 import pickle
-import tempfile
 import zipfile
 from pathlib import Path
 
 import torch
 
 from .. import __version__
+from ..atomic import atomic_write
 from ..errors import StlsynthError
 
 FORMAT = "stlsynth-controller"
@@ -29,20 +29,13 @@ def save_checkpoint(path: str | Path, payload: dict) -> None:
     path = Path(path)
     data = {"format": FORMAT, "version": VERSION, "stlsynth_version": __version__,
             "torch_version": str(torch.__version__), **payload}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as fh:
             torch.save(data, fh)
             fh.flush()
             os.fsync(fh.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write(path, write)
 
 
 def load_checkpoint(path: str | Path) -> dict:

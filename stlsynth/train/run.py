@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from .. import __version__
+from ..atomic import atomic_text
 from ..errors import StlsynthError
 from ..task import Task, load_task
 from .adam import Moments
@@ -345,10 +346,8 @@ def write_reports(out: Path, task: Task, trainer: Trainer, state: State, setting
         "engine": type(trainer.engine).__name__,
         "versions": {"stlsynth": __version__, "torch": str(torch.__version__)},
     }
-    tmp = out / "report.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=2) + "\n")
-    tmp.replace(out / "report.json")
-    (out / "report.md").write_text(_markdown(summary, task))
+    atomic_text(out / "report.json", json.dumps(summary, indent=2) + "\n")
+    atomic_text(out / "report.md", _markdown(summary, task))
     hist = read_history(out / "history.jsonl")
     if hist:
         plot_learning_curve(out / "learning_curve.png", [h["robustness"] for h in hist],

@@ -1,0 +1,17 @@
+"""Running the CLI in process for tests (typer's CliRunner, stdout and stderr apart)."""
+
+from __future__ import annotations
+
+from typer.testing import CliRunner
+
+from stlsynth.cli import app
+
+runner = CliRunner()
+
+
+def invoke(*args):
+    """Run the CLI in process; any exception other than a clean exit would be a traceback."""
+    result = runner.invoke(app, [str(a) for a in args])
+    assert result.exception is None or isinstance(result.exception, SystemExit), (
+        f"uncaught {type(result.exception).__name__}: {result.exception}")
+    return result
