@@ -151,7 +151,8 @@ class TrainConfig(_Frozen):
     smooth_guard: bool | None = None        # reject a smooth phase that loses > smooth_tolerance
     smooth_tolerance: float = Field(0.0, ge=0)
     smooth_moments: Literal["shared", "own"] | None = None  # the smooth phase's own Adam moments
-    stall_iterations: int | None = Field(None, ge=0)  # restart from the best iterate after this many
+    stall_iterations: int | None = Field(None, ge=0)  # iterations without progress that count as a stall
+    stall_action: Literal["escape", "restart"] = "escape"  # unguarded smooth step | back to the best iterate
     accept_all: bool | None = None          # judge candidates by the min over all training states
     perturbation: float = Field(0.0, ge=0)  # gradients from s0 + U[-p, p]^n each iteration (multi-agent)
     waypoints: Waypoints = Waypoints(enabled=False)

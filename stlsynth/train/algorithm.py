@@ -73,6 +73,7 @@ class Settings:
     stall_iterations: int = 0
     accept_all: bool = False
     perturbation: float = 0.0
+    stall_action: str = "escape"
 
     @staticmethod
     def from_task(task, objectives: Objectives) -> "Settings":
@@ -90,7 +91,7 @@ class Settings:
                         pick(t.smooth_guard, DEFAULT_SMOOTH_GUARD, False), t.smooth_tolerance,
                         pick(t.smooth_moments, DEFAULT_SMOOTH_MOMENTS, "shared"),
                         pick(t.stall_iterations, DEFAULT_STALL, 0),
-                        pick(t.accept_all, DEFAULT_ACCEPT_ALL, False), t.perturbation)
+                        pick(t.accept_all, DEFAULT_ACCEPT_ALL, False), t.perturbation, t.stall_action)
 
 
 @dataclass
@@ -124,6 +125,7 @@ class Trainer:
         self.initial_sampler = initial_sampler  # rng -> s0 [n] (random initial states)
         self.noise_sampler = noise_sampler      # rng -> (s0 perturbation [n], process noise [K, n]) or None
         self._worst: int | None = None          # index of s0* in S0 this iteration (None: s0 not from S0)
+        self._escape = False                    # this iteration's smooth phase bypasses the guard
 
     # ----------------------------------------------------------------- helpers
     def _rho(self, theta, s0, noise=None) -> tuple[float, torch.Tensor]:
@@ -220,7 +222,16 @@ class Trainer:
             record["elapsed_s"] = state.elapsed_s
             return record
 
-        if cfg.stall_iterations and state.since_best >= cfg.stall_iterations:
+        self._escape = False
+        if cfg.stall_iterations and state.since_best >= cfg.stall_iterations and cfg.stall_action == "escape":
+            # stuck behind the guard: let this iteration's smooth phase through unguarded (the
+            # paper's behaviour, which measured better at leaving local optima); the best
+            # iterate is kept for the final controller
+            self._escape = True
+            state.restarts += 1
+            state.since_best = 0
+            record["escape"] = True
+        elif cfg.stall_iterations and state.since_best >= cfg.stall_iterations:
             # no progress for a while: back to the best iterate, with fresh moments
             state.theta, state.moments = state.best_theta.clone(), Moments.zeros_like(state.theta)
             state.smooth_moments = None
@@ -327,7 +338,7 @@ class Trainer:
         own = cfg.smooth_moments == "own"
         start_mom = (state.smooth_moments or Moments.zeros_like(theta)) if own else mom
         th_s, m_s = self._smooth_phase(theta, start_mom, j, s0g, noise, state)
-        if cfg.smooth_guard:
+        if cfg.smooth_guard and not self._escape:
             rho_s, _ = self._rho(th_s, s0, noise)
             record["rho_smooth"] = rho_s
             if not rho_s >= rho_cur - cfg.smooth_tolerance:
