@@ -31,7 +31,8 @@ def settings(**train) -> Settings:
 
 def test_faithful_mode_restores_the_paper():
     d, f = settings(), settings(faithful=True)
-    assert d.lr == DEFAULT_LR and d.smooth_guard and not d.faithful
+    assert d.lr == DEFAULT_LR and not d.faithful
+    assert settings(smooth_guard=True, lr=3e-3).smooth_guard
     assert f.lr == 1e-3 and not f.smooth_guard and f.stall_iterations == 0 and f.smooth_moments == "shared"
     assert not d.accept_all and not f.accept_all and settings(accept_all=True).accept_all
     assert settings(faithful=True, lr=0.01).lr == 0.01  # an explicit key still wins

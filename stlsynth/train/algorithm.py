@@ -34,8 +34,8 @@ from .sampling import critical_times, live_steps, random_times, smooth_subsets
 
 
 # Defaults beyond the paper, chosen by measurement (bench/reliability.py, docs/results.md).
-DEFAULT_LR = 3e-3
-DEFAULT_SMOOTH_GUARD = True
+DEFAULT_LR = 1e-3           # 3e-3 was faster on Dubins but stalled multi_dubins10 and quad12_hoops
+DEFAULT_SMOOTH_GUARD = False  # the guard sped up Dubins but trapped the multi-agent task (results.md)
 DEFAULT_SMOOTH_MOMENTS = "shared"
 DEFAULT_STALL = 0
 DEFAULT_ACCEPT_ALL = False  # measured: 9x the evaluation cost on quad_landing for no gain
