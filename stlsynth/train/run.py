@@ -182,8 +182,10 @@ def train(task_path: Path, out: Path, *, params: dict | None = None, overrides: 
     seed = task.config.train.seed
     ctrl = build_controller_for(task, seed, dtype)
     engine = make_engine(task, ctrl, dtype, device, engine_name)
+    t_obj = time.perf_counter()
     objectives = Objectives(task, task.config.train.b, dtype=dtype, device=device,
                             compiled=type(engine).__name__ == "NumbaEngine")
+    spec_s = time.perf_counter() - t_obj
     settings = Settings.from_task(task, objectives)
     S0 = task.train_states(seed, dtype).to(device)
     trainer = Trainer(task, engine, objectives, settings, S0,
@@ -210,7 +212,10 @@ def train(task_path: Path, out: Path, *, params: dict | None = None, overrides: 
         }
 
     if on_start is not None:
-        on_start(task, settings, state, engine_description(engine))
+        desc = engine_description(engine)
+        if objectives.fast is not None:
+            desc += f", compiled spec evaluator ready in {spec_s:.1f} s"
+        on_start(task, settings, state, desc)
     last_save = time.monotonic()
     history = open(out / "history.jsonl", "a")
     interrupted = False
