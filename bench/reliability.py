@@ -4,8 +4,9 @@ optional ablations), on the same tasks, seeds and iteration cap, in the same run
     python bench/reliability.py [--tasks dubins_500,dubins_1000,quad_landing] [--seeds 8]
         [--modes default,faithful] [--cap 5000] [--workers 2]
 
-Modes: default (stlsynth's defaults), faithful (--faithful: the paper's algorithm and lr 1e-3),
-and the single-switch ablations lr1e-3, noguard, ownmoments, stall200.  Prints, per task and
+Modes: default (stlsynth's defaults), faithful (--faithful: the paper's algorithm, lr 1e-3),
+fast (lr 3e-3 with the guarded smooth phase), and the single switches lr3e-3, guard, ownmoments,
+stall200.  Prints, per task and
 mode, the success count and the median / 90th percentile of iterations and seconds (over all
 runs; a run that hits the cap counts with the cap).  Each run is single-threaded; `--workers`
 runs that many at once (2 on this machine).
@@ -28,8 +29,9 @@ sys.path.insert(0, str(ROOT))
 MODES = {
     "default": {},
     "faithful": {"faithful": True},
-    "lr1e-3": {"lr": 1e-3},
-    "noguard": {"smooth_guard": False},
+    "fast": {"lr": 3e-3, "smooth_guard": True},   # faster on Dubins, stalls the hard tasks
+    "lr3e-3": {"lr": 3e-3},
+    "guard": {"smooth_guard": True},
     "ownmoments": {"smooth_moments": "own"},
     "stall200": {"stall_iterations": 200},
 }
