@@ -50,7 +50,7 @@ def main() -> None:
             print(f"{case} seed {seed}: {'ok ' if s['satisfied'] else 'DNF'} it {s['iterations']} "
                   f"{s['runtime_s']:.1f} s rho {s['robustness']:.4g}", flush=True)
     print()
-    print(f"| case | paper: it, s | seed | satisfied | iterations | runtime (s) | robustness | updates w/c/s |")
+    print("| case | paper: it, s | seed | satisfied | iterations | runtime (s) | robustness | updates w/c/s |")
     print("|---|---|---|---|---|---|---|---|")
     for case, seed, s in rows:
         pit, ps = PAPER.get(case, ("-", "-"))

@@ -321,7 +321,6 @@ def _train_portfolio(task_file, out, restarts, workers, overrides, param, dev, e
     task = load_task(task_file, parse_params(param), overrides or None)  # validate before spawning
     workers = workers if workers is not None else min(restarts, os.cpu_count() or 1)
     base_seed = seed if seed is not None else task.config.train.seed
-    overrides = {k: v for k, v in overrides.items()}
     with PortfolioProgress(restarts, max_iterations or task.config.train.max_iterations, quiet or as_json) as prog:
         report = train_portfolio(task_file, out, restarts, workers, params=parse_params(param),
                                  overrides=overrides, device=dev, engine_name=engine, force=force,

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 from typer.testing import CliRunner
 
 from stlsynth.cli import app
@@ -15,3 +18,8 @@ def invoke(*args):
     assert result.exception is None or isinstance(result.exception, SystemExit), (
         f"uncaught {type(result.exception).__name__}: {result.exception}")
     return result
+
+
+def history(out) -> list[dict]:
+    """The lines of a training run's history.jsonl."""
+    return [json.loads(l) for l in (Path(out) / "history.jsonl").read_text().splitlines()]

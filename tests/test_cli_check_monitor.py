@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from .cli_util import invoke, runner  # noqa: F401
+from .cli_util import invoke
 from stlsynth.spec import load_spec, parse_formula
 from stlsynth.spec.rewrite import evaluation_form
 

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import json
-import pickle
 from pathlib import Path
 
 import pytest
 import torch
 
-from .cli_util import invoke, runner  # noqa: F401
+from .cli_util import history, invoke
 from stlsynth.train import run as run_mod
 from stlsynth.train.algorithm import Trainer
 from stlsynth.train.checkpoint import load_checkpoint
@@ -37,8 +36,6 @@ def summary(result) -> dict:
     return json.loads(lines[0])
 
 
-def history(out) -> list[dict]:
-    return [json.loads(l) for l in (Path(out) / "history.jsonl").read_text().splitlines()]
 
 
 @pytest.mark.parametrize("engine", ["torch", "numba"])

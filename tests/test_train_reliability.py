@@ -6,10 +6,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import pytest
 import torch
 
-from .cli_util import invoke, runner  # noqa: F401
+from .cli_util import history, invoke
 from stlsynth.task import load_task
 from stlsynth.train.algorithm import DEFAULT_LR, Settings
 from stlsynth.train.checkpoint import load_checkpoint
@@ -20,8 +19,6 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 
-def history(out) -> list[dict]:
-    return [json.loads(l) for l in (Path(out) / "history.jsonl").read_text().splitlines()]
 
 
 def settings(**train) -> Settings:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from .cli_util import invoke, runner  # noqa: F401
+from .cli_util import invoke
 from stlsynth.dynamics import load_weights_json
 from stlsynth.train.checkpoint import load_checkpoint
 from stlsynth.train.run import controller_from_checkpoint, make_engine, task_from_checkpoint

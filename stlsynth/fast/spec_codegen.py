@@ -68,7 +68,6 @@ def node_table(formula: A.Formula):
 
 def spec_source(preds: list[A.Pred], names: list[str]) -> str:
     """Source of `pred_matrix` and the batch kernels for these predicates over signals `names`."""
-    lines = []
     em = _Emitter(tangents=False)
     env = {n: (f"X[b, k, {i}]", {}) for i, n in enumerate(names)}
     for i, p in enumerate(preds):

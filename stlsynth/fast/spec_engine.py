@@ -4,7 +4,6 @@ traversal as fallback for what it does not cover (until / release)."""
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from . import build
 from .spec_codegen import Unsupported, node_table, spec_source
@@ -51,8 +50,3 @@ def fast_critical(cs, names):
     except Unsupported:
         return None
 
-
-def as_numpy(states: torch.Tensor) -> np.ndarray | None:
-    if states.device.type != "cpu" or states.dtype != torch.float64:
-        return None
-    return states.detach().numpy()

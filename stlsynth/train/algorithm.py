@@ -242,8 +242,7 @@ class Trainer:
             worst = int(torch.argmin(worst_rho))
         from_S0 = cfg.initial_state == "worst" or self.initial_sampler is None
         self._worst = worst if from_S0 else None
-        s0 = self.S0[worst] if cfg.initial_state == "worst" or self.initial_sampler is None \
-            else self.initial_sampler(rng)
+        s0 = self.S0[worst] if from_S0 else self.initial_sampler(rng)
         noise = None
         if self.noise_sampler is not None:
             drawn = self.noise_sampler(rng)
@@ -251,7 +250,7 @@ class Trainer:
                 ds0, noise = drawn
                 s0 = s0 + ds0
         # candidates are compared with rho_cur computed exactly as theirs (batch 1, same noise)
-        rho_cur, _ = self._rho(state.theta, s0, noise)
+        rho_cur, st_cur = self._rho(state.theta, s0, noise)
         if cfg.algorithm == "standard":
             state.theta, state.moments = self._standard(state, j, s0, noise)
             state.updates["smooth"] += 1
@@ -261,7 +260,7 @@ class Trainer:
             if cfg.perturbation > 0:  # the reference's multi-agent trick: gradients from a jittered start
                 s0g = s0 + cfg.perturbation * (2 * torch.as_tensor(rng.random(s0.shape[-1]), dtype=s0.dtype,
                                                                   device=s0.device) - 1)
-            method = self._dropout(state, j, s0, noise, rho_cur, record, s0g)
+            method = self._dropout(state, j, s0, noise, rho_cur, st_cur, record, s0g)
             if method in state.updates:
                 state.updates[method] += 1
             record["method"] = method
@@ -276,7 +275,8 @@ class Trainer:
             return self._adam(theta, g, mom, j, 1, state)
         return self._smooth_phase(theta, mom, j, s0, noise, state)
 
-    def _dropout(self, state: State, j: int, s0, noise, rho_cur: float, record: dict, s0g=None) -> str:
+    def _dropout(self, state: State, j: int, s0, noise, rho_cur: float, st_cur, record: dict,
+                 s0g=None) -> str:
         """One Algorithm 1 update; gradients from s0g (s0, or a jittered s0), judgements from s0."""
         s0g = s0 if s0g is None else s0g
         cfg, rng, K = self.cfg, state.rng, self.K
@@ -312,8 +312,7 @@ class Trainer:
             record["rho_waypoint"] = rho_w
             if rho_w > rho_cur:
                 if cfg.critical:
-                    _, st = self._rho(theta, s0, noise)
-                    J_cur = float(self.obj.waypoint_value(st)[0])
+                    J_cur = float(self.obj.waypoint_value(st_cur)[0])
                     J_c = float(self.obj.waypoint_value(st_c)[0])
                     if J_c >= J_cur and rho_c > rho_w:
                         state.theta, state.moments = th_c, m_c
