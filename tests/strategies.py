@@ -59,43 +59,26 @@ def intervals(draw, max_b: int = 4):
     return a, b
 
 
-def atemporal(leaf, max_leaves: int = 4):
-    """Boolean combinations (not, and, or) of `leaf`: no temporal operator inside."""
-    def extend(sub):
-        return st.one_of(
-            st.builds(A.Not, sub),
-            st.builds(lambda xs: A.And(tuple(xs)), st.lists(sub, min_size=2, max_size=3)),
-            st.builds(lambda xs: A.Or(tuple(xs)), st.lists(sub, min_size=2, max_size=3)),
-        )
-    return st.recursive(leaf, extend, max_leaves=max_leaves)
-
-
 def formulas(*, constants: bool = True, release: bool = True, implies: bool = True,
              negation: bool = True, nonlinear: bool = False, max_b: int = 4,
-             max_leaves: int = 7, flat_until: bool = False):
+             max_leaves: int = 7):
     """Random formulas: predicates (and true/false), not, n-ary and/or (2-4 children), implies,
     always/eventually, until/release with 0 <= a <= b <= max_b, nested arbitrarily.
-
-    `flat_until`: the operands of until/release are boolean combinations of predicates only
-    (no temporal operator inside them); everything else still nests freely.
     """
     leaf = predicates(nonlinear)
     if constants:
         leaf = st.one_of(leaf, leaf, leaf, st.builds(A.Const, st.booleans()))
-    flat = atemporal(leaf) if flat_until else None
-
     def extend(sub):
-        opnd = flat if flat_until else sub
         options = [
             st.builds(lambda xs: A.And(tuple(xs)), st.lists(sub, min_size=2, max_size=4)),
             st.builds(lambda xs: A.Or(tuple(xs)), st.lists(sub, min_size=2, max_size=4)),
             st.builds(lambda ab, p: A.Always(ab[0], ab[1], p), intervals(max_b), sub),
             st.builds(lambda ab, p: A.Eventually(ab[0], ab[1], p), intervals(max_b), sub),
-            st.builds(lambda ab, p, q: A.Until(ab[0], ab[1], p, q), intervals(max_b), opnd, opnd),
+            st.builds(lambda ab, p, q: A.Until(ab[0], ab[1], p, q), intervals(max_b), sub, sub),
         ]
         if release:
             options.append(st.builds(lambda ab, p, q: A.Release(ab[0], ab[1], p, q),
-                                     intervals(max_b), opnd, opnd))
+                                     intervals(max_b), sub, sub))
         if implies:
             options.append(st.builds(A.Implies, sub, sub))
         if negation:

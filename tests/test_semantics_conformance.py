@@ -229,11 +229,9 @@ def test_critical_predicate_line_points_at_the_let():
     assert cs.predicate_line(0) == 1
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: critical() breaks ties by the clamp-map bracketing of until/release, not by the table: "
-    "for `(always[2,2] (x >= 0)) until[1,2] (y >= 0)` on x=[0,0,1,5,5], y=[0,1,5,5,5] the "
-    "witness k'=1 gives min(y(1)=1 @t1, x(2)=1 @t2) and the tie rule picks y>=0 at time 1, but "
-    "stlsynth reports x>=0 at time 2 (same value 1.0)"))
+# Regression: critical() broke ties by the clamp-map bracketing of until/release, not by the table:
+# the witness k'=1 gives min(y(1)=1 @t1, x(2)=1 @t2), the tie rule picks y>=0 at time 1, but
+# x>=0 at time 2 (same value 1.0) was reported.
 def test_critical_tie_rule_with_temporal_operand_of_until():
     cs, v, p, t = crit("(always[2, 2] (x >= 0)) until[1, 2] (y >= 0)",
                        {"x": [0.0, 0.0, 1.0, 5.0, 5.0], "y": [0.0, 1.0, 5.0, 5.0, 5.0]})
@@ -241,9 +239,7 @@ def test_critical_tie_rule_with_temporal_operand_of_until():
     assert (cs.predicate_text(p), t) == ("y >= 0", 1)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: release counterpart: `always[2,2] (y <= -0.5) release[1,4] x <= 2` picks the later "
-    "of two tied candidates (time 2 instead of time 1)"))
+# Regression, the release counterpart: the later of two tied candidates (time 2) was reported.
 def test_critical_tie_rule_with_temporal_operand_of_release():
     trace = {"x": [1.0, 0.5, -0.5, 1.0, -2.0, 1.0, 1.0, 0.5, -2.0],
              "y": [2.0, -1.0, -2.0, 1.0, -1.0, 2.0, 2.0, -2.0, 0.0]}

@@ -143,13 +143,9 @@ def test_critical_value_is_exact_and_is_the_predicate_value(ft):
 
 
 @settings(max_examples=150)
-@given(S.formula_and_trace(discrete=True, flat_until=True))
+@given(S.formula_and_trace(discrete=True))
 def test_critical_tie_rule_matches_brute_force(ft):
-    """Provenance under ties (earliest time, then lowest id), against the table evaluated literally.
-
-    Restricted to formulas whose until/release operands contain no temporal operator; the
-    general case has a known divergence (see test_semantics_conformance.py, xfail).
-    """
+    """Provenance under ties (earliest time, then lowest id), against the table evaluated literally."""
     f, (tr,) = ft
     cs = compile_spec(f)
     c = _check_critical(cs, f, tr)

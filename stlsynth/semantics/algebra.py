@@ -62,6 +62,10 @@ class Exact:
 
 class Critical(Exact):
     name = "critical"
+    # Tie-breaking makes meet and join non-distributive (the earliest of two equal values is the
+    # "smaller" for meet but the "larger" for join), so until/release are evaluated as the table
+    # brackets them rather than by clamp-map composition.
+    literal_until = True
 
     def leaf(self, values, pred_id, start=0):
         batch, length = values.shape

@@ -159,6 +159,8 @@ def _evaluate(f: A.Formula, env: dict, alg, counter: list[int]):
         q = _evaluate(f.right, env, alg, counter)
         # until: inner = meet, outer = join; release: the dual.
         inner, outer = (alg.meet, alg.join) if isinstance(f, A.Until) else (alg.join, alg.meet)
+        if getattr(alg, "literal_until", False):
+            return _until_literal(p, q, f.a, f.b, inner, outer)
         length = min(tlen(p), tlen(q))
         pairs = (tslice(q, 0, length), tslice(p, 0, length))
 
@@ -173,6 +175,26 @@ def _evaluate(f: A.Formula, env: dict, alg, counter: list[int]):
         prefix = reduce_window(p, f.a, inner, alg.idempotent)
         return inner(tslice(prefix, 0, out_len), u)
     raise TypeError(f"unexpected node in positive normal form: {type(f).__name__}")
+
+
+def _until_literal(p, q, a: int, b: int, inner, outer):
+    """Until/release exactly as the table brackets it, in O(b) vectorised steps:
+    out[k] = outer_{d in [a, b]} inner(q[k+d], inner_{k'' in [k, k+d)} p[k'']).
+
+    For algebras whose meet and join do not distribute over each other (the critical algebra's
+    tie-breaking), so the clamp-map composition would pick a different one of two tied values.
+    """
+    out_len = min(tlen(p), tlen(q)) - b
+    run = None if a == 0 else tslice(reduce_window(p, a, inner, True), 0, out_len)  # p over [k, k+a)
+    best = None
+    for d in range(a, b + 1):
+        qd = tslice(q, d, out_len)
+        cand = qd if run is None else inner(qd, run)
+        best = cand if best is None else outer(best, cand)
+        if d < b:
+            pd = tslice(p, d, out_len)
+            run = pd if run is None else inner(run, pd)
+    return best
 
 
 def _env(cs: CompiledSpec, traces: torch.Tensor, names: Sequence[str] | None) -> dict:
