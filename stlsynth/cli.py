@@ -8,7 +8,6 @@ Heavy imports (torch) happen inside the commands that need them, so `check` stay
 from __future__ import annotations
 
 import functools
-import json
 import math
 import sys
 from pathlib import Path
@@ -16,7 +15,7 @@ from typing import Optional
 
 import typer
 
-from . import __version__
+from . import __version__, jsonout
 from .errors import StlsynthError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
@@ -97,7 +96,7 @@ def check(spec: Path = typer.Argument(..., help="The .stl spec file."),
         defs.append({"name": d.name, "kind": d.kind, "line": d.line, "text": text})
     warnings = [w.render(str(spec)) for w in s.warnings]
     if as_json:
-        print(json.dumps({"file": str(spec), "params": s.params, "definitions": defs,
+        print(jsonout.dumps({"file": str(spec), "params": s.params, "definitions": defs,
                           "formula": ftext(s.formula), "nnf": ftext(nnf), "horizon": s.horizon,
                           "signals": s.signals, "predicates": preds, "warnings": warnings}))
         return
@@ -177,7 +176,7 @@ def monitor(spec: Path = typer.Argument(..., help="The .stl spec file."),
         results.append((name, r))
     if as_json:
         if not ts.batch:
-            print(json.dumps(results[0][1]))
+            print(jsonout.dumps(results[0][1]))
         else:
             rows = [{"trace": n, **{k: v for k, v in r.items() if k not in ("horizon", "semantics", "b")}}
                     for n, r in results]
@@ -186,7 +185,7 @@ def monitor(spec: Path = typer.Argument(..., help="The .stl spec file."),
                    "satisfied": sum(r["satisfied"] for _, r in results)}
             if semantics != "exact":
                 out["b"] = b
-            print(json.dumps(out))
+            print(jsonout.dumps(out))
         return
     for name, r in results:
         prefix = f"{name}: " if ts.batch else ""
@@ -290,7 +289,7 @@ def simulate(target: Path = typer.Argument(..., help="A task .toml (random initi
     elif plot is not None:
         raise StlsynthError("the task has no [plot] section (x = ..., y = ...)", file=str(task.path))
     if as_json:
-        print(json.dumps({"robustness": [float(r) for r in rob], "min_robustness": float(rob.min()),
+        print(jsonout.dumps({"robustness": [float(r) for r in rob], "min_robustness": float(rob.min()),
                           "initial_states": s0.cpu().tolist()}))
         return
     from rich.console import Console
@@ -327,7 +326,7 @@ def _train_portfolio(task_file, out, restarts, workers, overrides, param, dev, e
                                  max_iterations=max_iterations, seed=base_seed, on_event=prog.update)
     pf = report["portfolio"]
     if as_json:
-        print(json.dumps({**{k: report[k] for k in ("robustness", "iterations", "runtime_s", "controller",
+        print(jsonout.dumps({**{k: report[k] for k in ("robustness", "iterations", "runtime_s", "controller",
                                                      "updates", "satisfied")},
                           "attempt": pf["winner"], "seed": pf["seed"], "restarts": restarts}))
     else:
@@ -421,7 +420,7 @@ def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
               f"(continue with --resume)", file=sys.stderr)
         raise typer.Exit(130)
     if as_json:
-        print(json.dumps({k: summary[k] for k in ("robustness", "iterations", "runtime_s", "controller",
+        print(jsonout.dumps({k: summary[k] for k in ("robustness", "iterations", "runtime_s", "controller",
                                                   "updates", "satisfied")}))
     else:
         progress.summary(summary, out)
@@ -479,11 +478,11 @@ def verify(controller: Path = typer.Argument(..., metavar="CONTROLLER.pt", help=
                          progress=lambda done, total: bar.update(job, completed=done))
     out.mkdir(parents=True, exist_ok=True)
     from .atomic import atomic_text
-    atomic_text(out / "verify.json", json.dumps(res.to_json(), indent=2) + "\n")
+    atomic_text(out / "verify.json", jsonout.dumps(res.to_json(), indent=2) + "\n")
     atomic_text(out / "verify.md", markdown(res, str(controller)))
     plot_histogram(out / "robustness_hist.png", res)
     if as_json:
-        print(json.dumps(res.to_json()))
+        print(jsonout.dumps(res.to_json()))
     else:
         from rich.table import Table
         pr = Console(highlight=False)

@@ -20,6 +20,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from . import jsonout
 from .atomic import atomic_write
 from .errors import StlsynthError
 
@@ -75,7 +76,7 @@ def export(ctrl, task, fmt: str, out: Path, dtype=torch.float32, include_inputs:
     if not isinstance(ctrl, MLPController):
         raise StlsynthError("only MLP feedback controllers can be exported (this one is open loop)")
     if fmt == "json":
-        atomic_write(out, lambda p: p.write_text(json.dumps(to_json(ctrl, task)) + "\n"))
+        atomic_write(out, lambda p: p.write_text(jsonout.dumps(to_json(ctrl, task)) + "\n"))
         return
     with warnings.catch_warnings():  # tracer/exporter chatter about constants and deprecations
         warnings.simplefilter("ignore")

@@ -304,6 +304,25 @@ def test_monitor_json_violated():
     assert out["satisfied"] is False
 
 
+def _strict(text: str):
+    def reject(token):
+        raise ValueError(f"non-standard JSON token {token}")
+    return json.loads(text, parse_constant=reject)
+
+
+# Regression: a spec that folds to `true` printed `"robustness": Infinity` (not strict JSON).
+@pytest.mark.parametrize("formula,word", [("x > 0 or true", "inf"), ("x > 0 and false", "-inf")])
+def test_monitor_json_is_strict_for_folded_specs(tmp_path, formula, word):
+    spec = tmp_path / "folded.stl"
+    spec.write_text(formula + "\n")
+    result = invoke("monitor", spec, OK_CSV, "--json", "--critical")
+    assert result.exit_code == 0, result.stderr
+    out = _strict(result.stdout)
+    assert out["robustness"] == word and float(out["robustness"]) == float(word)
+    assert out["satisfied"] is (word == "inf")
+    assert out["critical"]["predicate"] == ("true" if word == "inf" else "false")
+
+
 def test_monitor_critical():
     out = ok_json("monitor", MONITOR, VIOLATED_CSV, "--critical")
     assert set(out) == SINGLE_KEYS | {"critical"}

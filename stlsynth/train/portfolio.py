@@ -16,6 +16,7 @@ import shutil
 import time
 from pathlib import Path
 
+from .. import jsonout
 from ..errors import StlsynthError
 from .run import OUTPUTS, prepare_out
 
@@ -100,7 +101,7 @@ def train_portfolio(task_path: Path, out: Path, restarts: int, workers: int, *, 
     report.update(controller=str(out / "controller.pt"),
                   portfolio={"winner": winner["attempt"], "seed": winner["seed"], "restarts": restarts,
                              "workers": workers, "wall_s": round(time.perf_counter() - t0, 3), "attempts": results})
-    (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    (out / "report.json").write_text(jsonout.dumps(report, indent=2) + "\n")
     return report
 
 

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from .. import jsonout
 from .. import __version__
 from ..atomic import atomic_text
 from ..errors import StlsynthError
@@ -224,7 +225,7 @@ def train(task_path: Path, out: Path, *, params: dict | None = None, overrides: 
         while not state.done and state.iteration < settings.max_iterations:
             record = trainer.step(state)
             record["updates"] = dict(state.updates)
-            history.write(json.dumps(record) + "\n")
+            history.write(jsonout.dumps(record) + "\n")
             history.flush()
             if on_record is not None:
                 on_record(record, state)
@@ -351,7 +352,7 @@ def write_reports(out: Path, task: Task, trainer: Trainer, state: State, setting
         "engine": type(trainer.engine).__name__,
         "versions": {"stlsynth": __version__, "torch": str(torch.__version__)},
     }
-    atomic_text(out / "report.json", json.dumps(summary, indent=2) + "\n")
+    atomic_text(out / "report.json", jsonout.dumps(summary, indent=2) + "\n")
     atomic_text(out / "report.md", _markdown(summary, task))
     hist = read_history(out / "history.jsonl")
     if hist:
