@@ -18,6 +18,12 @@ part of until) and max (or, eventually), so a flavour is just a binary `meet` an
 n-ary and windowed reductions are balanced binary trees of these (depth ceil(log2 n)), built by
 `robustness.reduce_window` / `reduce_list`; idempotent algebras (exact, critical) may use
 overlapping windows, which is cheaper and gives the same values.
+
+Exact min/max and LB4TL's smin are associative -- smin(smin(a, c), d) = -log(e^{-ba} + e^{-bc} + e^{-bd}) / b -- so
+every tree of it is the n-ary log-sum-exp, whatever its shape.  Algebras may therefore offer a
+fused `meet_many(x)` / `join_many(x)` over the last dimension of a stacked tensor (one kernel
+instead of a tree of them), present only where the operation is associative; the traversal then
+also flattens nested and/or nodes.
 """
 
 from __future__ import annotations
@@ -59,6 +65,12 @@ class Exact:
     def join(self, a, c):
         return torch.maximum(a, c)
 
+    def meet_many(self, x):
+        return x.amin(dim=-1)
+
+    def join_many(self, x):
+        return x.amax(dim=-1)
+
 
 class Critical(Exact):
     name = "critical"
@@ -66,6 +78,7 @@ class Critical(Exact):
     # "smaller" for meet but the "larger" for join), so until/release are evaluated as the table
     # brackets them rather than by clamp-map composition.
     literal_until = True
+    meet_many = join_many = None  # the selection carries provenance: binary trees only
 
     def leaf(self, values, pred_id, start=0):
         batch, length = values.shape
@@ -112,9 +125,15 @@ class LB4TL(Exact):
         # gradient (a softmax) is exact everywhere, including a == c.
         return -torch.logaddexp(-self.b * a, -self.b * c) / self.b
 
+    def meet_many(self, x):
+        """Any tree of smin over the last dimension: -logsumexp(-b x) / b (smin is associative)."""
+        return -torch.logsumexp(x * -self.b, dim=-1) / self.b
+
     def join(self, a, c):
         d = a - c
         return c + d * torch.sigmoid(self.b * d)
+
+    join_many = None  # smax is not associative: the balanced tree is the definition
 
 
 class LogSumExp(LB4TL):
@@ -124,6 +143,9 @@ class LogSumExp(LB4TL):
 
     def join(self, a, c):
         return torch.logaddexp(self.b * a, self.b * c) / self.b
+
+    def join_many(self, x):
+        return torch.logsumexp(x * self.b, dim=-1) / self.b
 
 
 def algebra(semantics: str, b: float = 15.0):

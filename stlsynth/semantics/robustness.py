@@ -89,6 +89,29 @@ def reduce_window(sig, n: int, op: Callable, idempotent: bool = False):
     return window(n)
 
 
+#: windows are fused (unfolded into [batch, out, n] and reduced in one kernel) up to this many
+#: elements; larger ones use the tree, which has the same value and O(T) memory per level
+FUSE_LIMIT = 1 << 22
+
+
+def _reduce_list(alg, items: list, kind: str):
+    """n-ary meet/join: the algebra's fused reduction when it has one, else a balanced tree."""
+    fused = getattr(alg, f"{kind}_many", None)
+    if fused is None or len(items) < 3:
+        return reduce_list(items, getattr(alg, kind))
+    length = min(tlen(s) for s in items)
+    return fused(torch.stack([s[:, :length] for s in items], dim=-1))
+
+
+def _reduce_window(alg, sig, n: int, kind: str):
+    """out[k] = meet/join of sig[k .. k+n-1]: fused where the algebra allows and memory is small."""
+    fused = getattr(alg, f"{kind}_many", None)
+    out_len = tlen(sig) - n + 1
+    if fused is not None and n > 2 and sig.shape[0] * out_len * n <= FUSE_LIMIT:
+        return fused(sig.unfold(1, n, 1))
+    return reduce_window(sig, n, getattr(alg, kind), alg.idempotent)
+
+
 # ------------------------------------------------------------------------- compile
 
 @dataclass(frozen=True)
@@ -138,42 +161,51 @@ def _pred_value(p: A.Pred, env: dict) -> torch.Tensor:
 
 # ----------------------------------------------------------------------- traversal
 
-def _evaluate(f: A.Formula, env: dict, alg, counter: list[int]):
+def _operands(f, alg, kind: str) -> tuple:
+    """The arguments of an and/or; nested ones of the same kind are flattened into one n-ary node
+    when the algebra has a fused (hence associative) reduction -- same value, fewer kernels."""
+    if getattr(alg, f"{kind}_many", None) is None:
+        return f.args
+    out = []
+    for a in f.args:
+        out.extend(_operands(a, alg, kind) if type(a) is type(f) else (a,))
+    return tuple(out)
+
+
+def _evaluate(f: A.Formula, env: dict, alg, counter: list[int], lo: int, n: int):
+    """The robustness signal of `f` at the n times lo .. lo+n-1 (only what the caller needs:
+    `eventually[1100, 1500] p` evaluates p on 401 steps, not on the whole trace)."""
     if isinstance(f, A.Pred):
         pid = counter[0]
         counter[0] += 1
-        return alg.leaf(_pred_value(f, env), pid)
+        return alg.leaf(_pred_value(f, {k: v[:, lo:lo + n] for k, v in env.items()}), pid, lo)
     if isinstance(f, A.Const):  # only reached when the whole formula folded to a constant
-        like = next(iter(env.values()))
+        like = next(iter(env.values()))[:, lo:lo + n]
         return alg.const(float("inf") if f.value else float("-inf"), like)
     if isinstance(f, (A.And, A.Or)):
-        op = alg.meet if isinstance(f, A.And) else alg.join
-        return reduce_list([_evaluate(a, env, alg, counter) for a in f.args], op)
+        kind = "meet" if isinstance(f, A.And) else "join"
+        return _reduce_list(alg, [_evaluate(a, env, alg, counter, lo, n) for a in _operands(f, alg, kind)], kind)
     if isinstance(f, (A.Always, A.Eventually)):
-        op = alg.meet if isinstance(f, A.Always) else alg.join
-        x = _evaluate(f.arg, env, alg, counter)
-        w = reduce_window(x, f.b - f.a + 1, op, alg.idempotent)
-        return tslice(w, f.a, tlen(x) - f.b)
+        kind = "meet" if isinstance(f, A.Always) else "join"
+        w = f.b - f.a + 1
+        return _reduce_window(alg, _evaluate(f.arg, env, alg, counter, lo + f.a, n + w - 1), w, kind)
     if isinstance(f, (A.Until, A.Release)):
-        p = _evaluate(f.left, env, alg, counter)
-        q = _evaluate(f.right, env, alg, counter)
+        p = _evaluate(f.left, env, alg, counter, lo, n + f.b)
+        q = _evaluate(f.right, env, alg, counter, lo, n + f.b)
         # until: inner = meet, outer = join; release: the dual.
         inner, outer = (alg.meet, alg.join) if isinstance(f, A.Until) else (alg.join, alg.meet)
         if getattr(alg, "literal_until", False):
             return _until_literal(p, q, f.a, f.b, inner, outer)
-        length = min(tlen(p), tlen(q))
-        pairs = (tslice(q, 0, length), tslice(p, 0, length))
+        pairs = (q, p)
 
         def compose(x, y):  # (f_x o f_y) for clamp maps f(u) = outer(alpha, inner(beta, u))
             return outer(x[0], inner(x[1], y[0])), inner(x[1], y[1])
 
-        u = reduce_window(pairs, f.b - f.a + 1, compose)[0]
-        out_len = length - f.b
-        u = tslice(u, f.a, out_len)
+        u = tslice(reduce_window(pairs, f.b - f.a + 1, compose)[0], f.a, n)
         if f.a == 0:
             return u
         prefix = reduce_window(p, f.a, inner, alg.idempotent)
-        return inner(tslice(prefix, 0, out_len), u)
+        return inner(tslice(prefix, 0, n), u)
     raise TypeError(f"unexpected node in positive normal form: {type(f).__name__}")
 
 
@@ -218,13 +250,15 @@ def robustness_signal(cs: CompiledSpec, traces: torch.Tensor, names: Sequence[st
                       semantics: str = "exact", b: float = 15.0) -> torch.Tensor:
     """Robustness at every defined time step, `[batch, T - horizon]` (or longer if folded)."""
     alg = make_algebra(semantics, b)
-    return alg.value(_evaluate(cs.formula, _env(cs, traces, names), alg, [0]))
+    n = traces.shape[1] - horizon(cs.formula)
+    return alg.value(_evaluate(cs.formula, _env(cs, traces, names), alg, [0], 0, n))
 
 
 def robustness(cs: CompiledSpec, traces: torch.Tensor, names: Sequence[str] | None = None,
                semantics: str = "exact", b: float = 15.0) -> torch.Tensor:
-    """Robustness at time 0 of each trace, `[batch]`."""
-    return robustness_signal(cs, traces, names, semantics, b)[:, 0]
+    """Robustness at time 0 of each trace, `[batch]` (evaluates only what time 0 depends on)."""
+    alg = make_algebra(semantics, b)
+    return alg.value(_evaluate(cs.formula, _env(cs, traces, names), alg, [0], 0, 1))[:, 0]
 
 
 @dataclass(frozen=True)
@@ -240,5 +274,5 @@ def critical(cs: CompiledSpec, traces: torch.Tensor,
              names: Sequence[str] | None = None) -> CriticalResult:
     """Exact robustness at time 0 with its critical predicate and critical time."""
     alg = make_algebra("critical")
-    sig = _evaluate(cs.formula, _env(cs, traces, names), alg, [0])
+    sig = _evaluate(cs.formula, _env(cs, traces, names), alg, [0], 0, 1)
     return CriticalResult(sig.value[:, 0], sig.pred[:, 0], sig.time[:, 0])
