@@ -54,6 +54,8 @@ class VerifyResult:
     noise: bool
     runtime_s: float
     robustness: np.ndarray = field(repr=False)
+    simulate_s: float = 0.0    # of runtime_s: closed-loop rollouts
+    robustness_s: float = 0.0  # of runtime_s: exact robustness
 
     def to_json(self) -> dict:
         return {"samples": self.samples, "ell": self.ell, "R_ell": self.R_ell,
@@ -62,7 +64,8 @@ class VerifyResult:
                 "min_robustness": self.min_robustness, "worst_initial_state": self.worst_initial_state,
                 "worst_index": self.worst_index, "worst_critical": self.worst_critical,
                 "table": [{"coverage": c, "confidence": d} for c, d in self.table],
-                "noise": self.noise, "runtime_s": self.runtime_s}
+                "noise": self.noise, "runtime_s": self.runtime_s, "simulate_s": self.simulate_s,
+                "robustness_s": self.robustness_s}
 
 
 def _noise(task, seed: int, start: int, stop: int, dtype):
@@ -100,6 +103,8 @@ def verify(task, engine, theta: torch.Tensor, samples: int = 100_000, coverage: 
         fast = fast_critical(cs, task.states)
     s0_all = task.sample_initial(samples, seed, dtype)
     rho = np.empty(samples)
+    worst_states, worst_rho = None, math.inf  # the worst run, kept to explain it (no re-simulation)
+    t_sim = t_rob = 0.0
     for start in range(0, samples, batch_size):
         stop = min(start + batch_size, samples)
         s0 = s0_all[start:stop]
@@ -108,27 +113,26 @@ def verify(task, engine, theta: torch.Tensor, samples: int = 100_000, coverage: 
             d0, w = _noise(task, seed, start, stop, dtype)
             if d0 is not None:
                 s0 = s0 + d0
+        t1 = time.perf_counter()
         states, _ = engine.simulate(theta, s0, w)
+        t2 = time.perf_counter()
         if fast is not None:
             r = torch.from_numpy(fast(states.numpy())[0])
         else:
             r = robustness(cs, states, task.states)
         rho[start:stop] = torch.nan_to_num(r, nan=-math.inf).cpu().numpy()
+        t_sim, t_rob = t_sim + t2 - t1, t_rob + time.perf_counter() - t2
+        i = int(np.argmin(rho[start:stop]))
+        if worst_states is None or rho[start + i] < worst_rho:
+            worst_states, worst_rho = states[i:i + 1].clone(), rho[start + i]
         if progress is not None:
             progress(stop, samples)
     ell = ell if ell is not None else order_level(samples, miss)
     R = np.sort(-rho)
     R_ell = float(R[ell - 1])
     worst = int(np.argmin(rho))
-    # the counterexample: re-simulate the worst run alone to explain it
-    s0 = s0_all[worst:worst + 1]
-    w = None
-    if use_noise:
-        d0, w = _noise(task, seed, worst, worst + 1, dtype)
-        if d0 is not None:
-            s0 = s0 + d0
-    states, _ = engine.simulate(theta, s0, w)
-    c = critical(cs, states, task.states)
+    s0 = worst_states[:, 0]
+    c = critical(cs, worst_states, task.states)
     pid = int(c.pred[0])
     crit = {"predicate": cs.predicate_text(pid), "line": cs.predicate_line(pid), "time": int(c.time[0]),
             "value": float(c.value[0])}
@@ -142,7 +146,7 @@ def verify(task, engine, theta: torch.Tensor, samples: int = 100_000, coverage: 
         empirical_satisfaction=float(np.mean(rho > 0)), min_robustness=float(rho.min()),
         worst_initial_state={n: float(v) for n, v in zip(task.states, s0[0].tolist())},
         worst_index=worst, worst_critical=crit, table=table, noise=use_noise,
-        runtime_s=time.perf_counter() - t0, robustness=rho)
+        runtime_s=time.perf_counter() - t0, robustness=rho, simulate_s=t_sim, robustness_s=t_rob)
 
 
 def markdown(res: VerifyResult, controller: str) -> str:

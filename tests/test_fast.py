@@ -67,6 +67,52 @@ def test_trajectories_and_gradients_agree(name):
     assert rel(ne.vjp(theta, s0[0], ac_n[0], full, G[None]), te.vjp(theta, s0[0], ac_t[0], full, G[None])) <= 1e-6
 
 
+@pytest.mark.parametrize("name", TASKS)
+def test_batch_major_rollout_agrees(name):
+    """Verification-size batches take the batch-major kernel (SIMD controller, vtanh): the same
+    trajectories as torch, also for a batch that is not a multiple of the block size."""
+    task = load_task(ROOT / "specs" / name / "task.toml")
+    steps = min(task.steps, 40 if task.dynamics().substeps == 1 else 4)
+    ctrl = build_controller_for(task, seed=5)
+    te, ne = engines(task, ctrl, steps)
+    theta = te.get_theta()
+    B = 70  # >= the parallel threshold, 2 full blocks of 32 and a partial one
+    s0 = task.sample_initial(B, seed=1)
+    noise = 0.01 * torch.randn(B, steps, len(task.states), dtype=F64, generator=torch.Generator().manual_seed(2))
+    for nz in (None, noise):
+        st_t, ac_t = te.simulate(theta, s0, nz)
+        st_n, ac_n = ne.simulate(theta, s0, nz)
+        assert float((st_t - st_n).abs().max()) <= 1e-9 * max(1.0, float(st_t.abs().max()))
+        assert float((ac_t - ac_n).abs().max()) <= 1e-9 * max(1.0, float(ac_t.abs().max()))
+
+
+def test_vtanh_is_within_3_ulp_of_libm():
+    import math
+
+    from numba import njit
+
+    from stlsynth.fast.vmath import vtanh
+
+    @njit(error_model="numpy")
+    def apply(x, out):
+        for i in range(x.shape[0]):
+            out[i] = vtanh(x[i])
+
+    rng = np.random.default_rng(0)
+    x = np.concatenate([rng.standard_normal(200_000) * 4, np.linspace(-1e-6, 1e-6, 2001),
+                        np.linspace(-25, 25, 20001), [0.0, -0.0, 5e-324, -5e-324, 1e-300, 19.99, 20.0,
+                                                      20.01, 700.0, -700.0, 1e308, np.inf, -np.inf]])
+    out = np.empty_like(x)
+    apply(x, out)
+    want = np.array([math.tanh(v) for v in x])
+    ulp = np.abs(out - want) / np.spacing(np.abs(want))
+    assert ulp.max() <= 3.0
+    assert np.all(np.sign(out) == np.sign(want)) and np.all(np.abs(out) <= 1.0)
+    nan = np.array([np.nan])
+    apply(nan, out[:1])
+    assert np.isnan(out[0])  # a diverged controller input must not turn into +-1
+
+
 def test_noise_is_replayed_identically():
     task = load_task(ROOT / "specs" / "linear2d_noisy" / "task.toml")
     K = task.steps

@@ -93,7 +93,8 @@ class NumbaEngine:
         actions = np.empty((B, K, self.m))
         nz = self._np(noise)
         nz = np.zeros((1, 1, self.n)) if nz is None else nz.reshape(B, K, self.n)
-        kernel = self.k.rollout_kernel_parallel if B >= PARALLEL_BATCH else self.k.rollout_kernel
+        # large batches: blocks of trajectories over threads, the controller batch-major (SIMD)
+        kernel = self.k.rollout_batch_kernel if B >= PARALLEL_BATCH else self.k.rollout_kernel
         kernel(self._np(theta), self.widths, self.kind, self.tmode, self.tscale, s0n, K,
                nz, noise is not None, states, actions)
         return torch.from_numpy(states), torch.from_numpy(actions)

@@ -206,14 +206,92 @@ def rollout_kernel(theta, widths, kind, tmode, tscale, s0, K, noise, has_noise, 
                 actions[b, k, j] = a[j]
 
 
-@njit(cache=True, parallel=True)
-def rollout_kernel_parallel(theta, widths, kind, tmode, tscale, s0, K, noise, has_noise, states, actions):
-    """rollout_kernel with the batch split over threads (for verification-size batches)."""
+# ----------------------------------------------------------------- batch-major (verification)
+
+CHUNK = 32  # trajectories per SIMD block: their activations stay in L1
+
+
+@njit(cache=True, error_model="numpy")
+def mlp_forward_batch(theta, widths, tmode, tfeat, S, acts, z, out, nb):
+    """mlp_forward for nb trajectories at once, batch-major: S [n, CHUNK], acts [layers, maxw,
+    CHUNK], out [m, CHUNK].  The inner loops run over the batch, so they become SIMD code
+    (vtanh instead of libm's tanh); same summation order as mlp_forward."""
+    L = widths.shape[0] - 1
+    n_in = widths[0]
+    for i in range(N_STATE):
+        for b in range(nb):
+            acts[0, i, b] = S[i, b]
+    if tmode == 1:
+        for b in range(nb):
+            acts[0, n_in - 1, b] = tfeat
+    off = 0
+    for l in range(L):
+        wi, wo = widths[l], widths[l + 1]
+        boff = off + wi * wo
+        for o in range(wo):
+            bias = theta[boff + o]
+            for b in range(nb):
+                z[b] = bias
+            row = off + o * wi
+            for i in range(wi):
+                wt = theta[row + i]
+                for b in range(nb):
+                    z[b] += wt * acts[l, i, b]
+            if l < L - 1:
+                for b in range(nb):
+                    acts[l + 1, o, b] = vtanh(z[b])
+            else:
+                for b in range(nb):
+                    out[o, b] = z[b]
+        off = boff + wo
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def rollout_batch_kernel(theta, widths, kind, tmode, tscale, s0, K, noise, has_noise, states, actions):
+    """rollout_kernel for large batches: blocks of CHUNK trajectories over threads, the
+    controller evaluated batch-major within a block (the plant step stays per trajectory)."""
     B = s0.shape[0]
-    for b in prange(B):
-        rollout_kernel(theta, widths, kind, tmode, tscale, s0[b:b + 1], K,
-                       noise[b:b + 1] if has_noise else noise, has_noise,
-                       states[b:b + 1], actions[b:b + 1])
+    n, m = N_STATE, N_ACTION
+    L = widths.shape[0]
+    maxw = 1
+    for l in range(L):
+        maxw = max(maxw, widths[l])
+    nblocks = (B + CHUNK - 1) // CHUNK
+    for c in prange(nblocks):
+        lo = c * CHUNK
+        nb = min(CHUNK, B - lo)
+        acts = np.zeros((L, maxw, CHUNK))
+        z = np.zeros(CHUNK)
+        S = np.zeros((n, CHUNK))
+        A = np.zeros((m, CHUNK))
+        s = np.zeros(n)
+        a = np.zeros(m)
+        nxt = np.zeros(n)
+        w = np.zeros((6, n))
+        for b in range(nb):
+            for i in range(n):
+                S[i, b] = s0[lo + b, i]
+                states[lo + b, 0, i] = s0[lo + b, i]
+        for k in range(K):
+            if kind == 0:
+                mlp_forward_batch(theta, widths, tmode, k * tscale, S, acts, z, A, nb)
+            else:
+                for j in range(m):
+                    for b in range(nb):
+                        A[j, b] = theta[k * m + j]
+            for b in range(nb):
+                for i in range(n):
+                    s[i] = S[i, b]
+                for j in range(m):
+                    a[j] = A[j, b]
+                    actions[lo + b, k, j] = a[j]
+                step(s, a, nxt, w)
+                for i in range(n):
+                    v = nxt[i]
+                    if has_noise:
+                        v += noise[lo + b, k, i]
+                    S[i, b] = v
+                    states[lo + b, k + 1, i] = v
 
 
 @njit(cache=True)
