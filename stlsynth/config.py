@@ -132,7 +132,7 @@ class TrainConfig(_Frozen):
     N2: int = Field(3, ge=1)                # smooth (re-smoothing) steps
     epsilon: float = Field(1e-5, gt=0)      # back-off threshold
     b: float = Field(15.0, gt=0)            # LB4TL sharpness
-    lr: float | None = Field(None, gt=0)    # default 1e-3 (the paper's; measured most robust)
+    lr: float | None = Field(None, gt=0)    # default 3e-3 (measured; faithful: the paper's 1e-3)
     max_iterations: int = Field(5000, ge=1)
     target: float = 0.0
     initial_state: Literal["worst", "random"] = "worst"

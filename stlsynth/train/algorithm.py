@@ -34,7 +34,8 @@ from .sampling import critical_times, live_steps, random_times, smooth_subsets
 
 
 # Defaults beyond the paper, chosen by measurement (bench/reliability.py, docs/results.md).
-DEFAULT_LR = 1e-3           # 3e-3 was faster on Dubins but stalled multi_dubins10 and quad12_hoops
+DEFAULT_LR = 3e-3           # measured: fewer iterations than 1e-3 on every Dubins horizon and quad_landing;
+                            # multi_dubins10 and quad12_hoops stall at it and pin the paper's 1e-3 (faithful)
 DEFAULT_SMOOTH_GUARD = False  # the guard sped up Dubins but trapped the multi-agent task (results.md)
 DEFAULT_SMOOTH_MOMENTS = "shared"
 DEFAULT_STALL = 0
