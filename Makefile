@@ -33,6 +33,7 @@ bench: $(STAMP)
 	$(PY) bench/semantics.py
 	$(PY) bench/rollout.py
 	$(PY) bench/fast_path.py
+	$(PY) bench/verify_speed.py
 	$(PY) bench/train_cases.py --cases dubins_10,dubins_50,dubins_100,dubins_500,dubins_1000
 
 bench-noise: $(STAMP)

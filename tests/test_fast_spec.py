@@ -17,7 +17,6 @@ from stlsynth.task import load_task
 from . import strategies as S
 
 pytest.importorskip("numba")
-from stlsynth.fast.spec_codegen import Unsupported  # noqa: E402
 from stlsynth.fast.spec_engine import FastCritical, fast_critical  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -44,24 +43,36 @@ def test_shipped_specs(name):
     assert_same(task.compiled_spec(), traces[:3], task.states)
 
 
-@settings(max_examples=4, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
-@given(S.formula_and_trace(discrete=True, batch=4, release=False, implies=True))
+@settings(max_examples=150, deadline=None, suppress_health_check=list(HealthCheck))
+@given(S.formula_and_trace(discrete=True, batch=4, implies=True))
 def test_random_formulas_with_ties(ft):
+    """Every operator, until/release included; discrete values so ties are frequent."""
+    f, traces = ft
+    assert_same(compile_spec(f), S.to_tensor(traces), S.SIGNALS)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
+@given(S.formula_and_trace(discrete=False, batch=3, nonlinear=True, max_leaves=5))
+def test_random_nonlinear_predicates(ft):
+    """Predicate programs (products, powers, min/max, functions) against the torch evaluation:
+    +-*/ and squares bit for bit, libm functions to the last few ulps."""
     f, traces = ft
     cs = compile_spec(f)
-    if any(isinstance(x, (A.Until, A.Release)) for x in _nodes(cs.formula)):
-        assert fast_critical(cs, S.SIGNALS) is None  # falls back to torch
-        return
-    assert_same(cs, S.to_tensor(traces), S.SIGNALS)
+    x = S.to_tensor(traces)
+    v, p, t = FastCritical(cs, S.SIGNALS)(x.numpy())
+    ref = critical(cs, x, S.SIGNALS)
+    np.testing.assert_allclose(v, ref.value.numpy(), rtol=1e-12, atol=1e-12)
 
 
-def _nodes(f):
-    yield f
-    for c in A.children(f):
-        yield from _nodes(c)
+def test_a_new_spec_compiles_nothing(monkeypatch):
+    """The evaluator is fixed code: a spec is data for it (it used to generate and compile a module
+    per spec, ~17 s for the 220 predicates of multi_dubins10)."""
+    from stlsynth.fast import build
 
+    def no_codegen(*args, **kw):
+        raise AssertionError("a spec must not generate code")
 
-def test_until_is_not_compiled():
-    f = A.Until(0, 2, A.Pred(A.Var("x"), ">=", A.Num(0.0)), A.Pred(A.Var("y"), ">=", A.Num(1.0)))
-    with pytest.raises(Unsupported):
-        FastCritical(compile_spec(f), ["x", "y"])
+    monkeypatch.setattr(build, "load_source", no_codegen)
+    task = load_task(ROOT / "specs" / "multi_dubins10" / "task.toml")
+    traces = task.train_states()[:2, None, :].expand(2, task.steps + 1, -1).contiguous()
+    assert_same(task.compiled_spec(), traces, task.states)

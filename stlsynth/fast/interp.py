@@ -1,15 +1,18 @@
 """A fixed numba interpreter for exact robustness with critical predicate and time.
 
-The formula is flattened (spec_codegen.py) into a post-order node table; each node owns a slice
+The formula is flattened (spec_program.py) into a post-order node table; each node owns a slice
 of three buffers (value, predicate id, time) holding its signal on the time range its parent
-reads.  Kinds: 0 predicate, 1 constant, 2 and, 3 or, 4 always, 5 eventually.  The code does not
-depend on the formula, so it is compiled once and cached for every spec.
+reads.  Kinds: 0 predicate, 1 constant, 2 and, 3 or, 4 always, 5 eventually, 6 until,
+7 release.  Predicates are postfix programs over signal vectors.  The code does not depend on
+the formula, so it is compiled once and cached for every spec.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 
 @njit(cache=True, inline="always")
@@ -53,7 +56,7 @@ def evaluate_one(PM, kind, arg, win, start, length, off, cstart, ccount, childre
                         V[o + k] = V[oc + k]
                         P[o + k] = P[oc + k]
                         S[o + k] = S[oc + k]
-        else:
+        elif kd == 4 or kd == 5:
             meet = kd == 4
             oc = off[children[cstart[i]]]
             w = win[i]
@@ -65,3 +68,155 @@ def evaluate_one(PM, kind, arg, win, start, length, off, cstart, ccount, childre
                 V[o + k] = bv
                 P[o + k] = bp
                 S[o + k] = bt
+        else:  # until (6) / release (7), literally: outer_d inner(q[k+d], inner p[k, k+d))
+            until = kd == 6
+            op_ = off[children[cstart[i]]]
+            oq = off[children[cstart[i] + 1]]
+            a, bnd = arg[i], win[i]
+            for k in range(L):
+                have_best = False
+                have_run = False
+                bv, bp, bt = 0.0, -1, -1
+                rv, rp, rt = 0.0, -1, -1
+                for d in range(bnd + 1):
+                    if d >= a:
+                        cv, cp, ct = V[oq + k + d], P[oq + k + d], S[oq + k + d]
+                        if have_run and not _keep(until, cv, ct, cp, rv, rt, rp):
+                            cv, cp, ct = rv, rp, rt
+                        if not have_best or not _keep(not until, bv, bt, bp, cv, ct, cp):
+                            bv, bp, bt = cv, cp, ct
+                            have_best = True
+                    if d < bnd:
+                        pv, pp, pt = V[op_ + k + d], P[op_ + k + d], S[op_ + k + d]
+                        if not have_run or not _keep(until, rv, rt, rp, pv, pt, pp):
+                            rv, rp, rt = pv, pp, pt
+                            have_run = True
+                V[o + k] = bv
+                P[o + k] = bp
+                S[o + k] = bt
+
+
+@njit(cache=True, error_model="numpy")  # IEEE results (inf, nan), never a Python exception
+def pred_matrix(X, b, code, consts, pstart, plo, phi, stack, PM):
+    tmp = np.empty(X.shape[1])
+    """PM[p, k] = predicate p at the steps k in [plo[p], phi[p]) of trace b.  Each program runs over
+    whole signal vectors (one dispatch per operation, not per step), with the torch evaluation's
+    IEEE operations in its order; a binary operation's right operand is the stack top (source 0),
+    a signal (1) or a constant (2)."""
+    for p in range(pstart.shape[0] - 1):
+        k0, k1 = plo[p], phi[p]
+        sp = 0
+        for pc in range(pstart[p], pstart[p + 1]):
+            op, src, a = code[pc, 0], code[pc, 1], code[pc, 2]
+            if op == 0:
+                for k in range(k0, k1):
+                    stack[sp, k] = X[b, k, a]
+                sp += 1
+            elif op == 1:
+                c = consts[a]
+                for k in range(k0, k1):
+                    stack[sp, k] = c
+                sp += 1
+            elif op == 2:
+                for k in range(k0, k1):
+                    stack[sp - 1, k] = -stack[sp - 1, k]
+            elif op == 7:
+                for k in range(k0, k1):
+                    stack[sp - 1, k] = stack[sp - 1, k] * stack[sp - 1, k]
+            elif op <= 10:
+                if src == 0:
+                    sp -= 1
+                    Y = stack[sp]
+                elif src == 1:
+                    Y = tmp
+                    for k in range(k0, k1):
+                        tmp[k] = X[b, k, a]
+                else:
+                    Y = tmp
+                    c = consts[a]
+                    for k in range(k0, k1):
+                        tmp[k] = c
+                R = stack[sp - 1]
+                # one tight loop per operation (the branch is outside the loop, so it vectorises)
+                if op == 3:
+                    for k in range(k0, k1):
+                        R[k] = R[k] + Y[k]
+                elif op == 4:
+                    for k in range(k0, k1):
+                        R[k] = R[k] - Y[k]
+                elif op == 5:
+                    for k in range(k0, k1):
+                        R[k] = R[k] * Y[k]
+                elif op == 6:
+                    for k in range(k0, k1):
+                        R[k] = R[k] / Y[k]
+                elif op == 8:
+                    for k in range(k0, k1):
+                        R[k] = R[k] ** Y[k]
+                elif op == 9:
+                    for k in range(k0, k1):
+                        R[k] = R[k] if R[k] <= Y[k] else Y[k]
+                else:
+                    for k in range(k0, k1):
+                        R[k] = R[k] if R[k] >= Y[k] else Y[k]
+            else:
+                for k in range(k0, k1):
+                    x = stack[sp - 1, k]
+                    if op == 11:
+                        r = abs(x)
+                    elif op == 12:
+                        r = math.sqrt(x) if x >= 0.0 else np.nan
+                    elif op == 13:
+                        r = math.exp(x)
+                    elif op == 14:
+                        r = math.log(x) if x > 0.0 else (-np.inf if x == 0.0 else np.nan)
+                    elif op == 15:
+                        r = math.sin(x)
+                    elif op == 16:
+                        r = math.cos(x)
+                    elif op == 17:
+                        r = math.tan(x)
+                    elif op == 18:
+                        r = math.tanh(x)
+                    elif op == 19:
+                        r = math.floor(x)
+                    else:
+                        r = math.ceil(x)
+                    stack[sp - 1, k] = r
+        for k in range(k0, k1):
+            PM[p, k] = stack[0, k]
+
+
+@njit(cache=True)
+def _run(X, b, table, prog, out_v, out_p, out_t, PM, stack, V, P, S):
+    kind, arg, win, start, length, off, cstart, ccount, children = table
+    code, consts, pstart, plo, phi = prog
+    pred_matrix(X, b, code, consts, pstart, plo, phi, stack, PM)
+    evaluate_one(PM, kind, arg, win, start, length, off, cstart, ccount, children, V, P, S)
+    root = kind.shape[0] - 1
+    out_v[b] = V[off[root]]
+    out_p[b] = P[off[root]]
+    out_t[b] = S[off[root]]
+
+
+@njit(cache=True)
+def critical_batch(X, table, prog, n_pred, depth, total, out_v, out_p, out_t):
+    """(value, predicate id, time) of the robustness at time 0 of every trace in X [B, T, n]."""
+    PM = np.empty((max(n_pred, 1), X.shape[1]))
+    stack = np.empty((depth, X.shape[1]))
+    V = np.empty(total)
+    P = np.empty(total, np.int64)
+    S = np.empty(total, np.int64)
+    for b in range(X.shape[0]):
+        _run(X, b, table, prog, out_v, out_p, out_t, PM, stack, V, P, S)
+
+
+@njit(cache=True, parallel=True)
+def critical_batch_parallel(X, table, prog, n_pred, depth, total, out_v, out_p, out_t):
+    for b in prange(X.shape[0]):
+        PM = np.empty((max(n_pred, 1), X.shape[1]))
+        stack = np.empty((depth, X.shape[1]))
+        V = np.empty(total)
+        P = np.empty(total, np.int64)
+        S = np.empty(total, np.int64)
+        _run(X, b, table, prog, out_v, out_p, out_t, PM, stack, V, P, S)

@@ -1,12 +1,12 @@
-"""Compiled exact robustness + critical predicate/time (see spec_codegen.py), with the torch
-traversal as fallback for what it does not cover (until / release)."""
+"""Compiled exact robustness + critical predicate/time: the fixed interpreter (interp.py) over
+the node table and predicate programs of a spec (spec_program.py).  No per-spec compilation."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from . import build
-from .spec_codegen import Unsupported, node_table, spec_source
+from .spec_program import Unsupported, node_table, predicate_programs, predicate_ranges
 
 PARALLEL_BATCH = 64
 
@@ -15,21 +15,19 @@ class FastCritical:
     def __init__(self, cs, names: list[str]):
         if not build.available():
             raise Unsupported("numba is not installed")
+        from . import interp
+        self.k = interp
         self.cs, self.names = cs, list(names)
         self.table, preds, self.total = node_table(cs.formula)
-        src = spec_source(preds, self.names)
-        self.k = build.load_source(src, "spec")
+        code, consts, starts, self.depth = predicate_programs(preds, self.names)
+        self.n_pred = len(preds)
         self.min_len = cs.horizon + 1
+        self.prog = (code, consts, starts, *predicate_ranges(self.table, self.n_pred, self.min_len))
         X = np.zeros((1, max(self.min_len, 1), len(self.names)))
         try:
-            self(X)  # compile (or load from cache) now
-        except Exception:
-            build.clear_numba_cache(self.k)
-            self.k = build.load_source(src, "spec")
-            try:
-                self(X)
-            except Exception as exc:
-                raise Unsupported(f"the compiled evaluator could not be built ({type(exc).__name__})") from None
+            self(X)  # compile (or load from numba's cache) now
+        except Exception as exc:
+            raise Unsupported(f"the compiled evaluator could not be built ({type(exc).__name__})") from None
 
     def __call__(self, X: np.ndarray):
         """(value [B], pred [B], time [B]) for traces X [B, T, n] (float64, T > horizon)."""
@@ -39,7 +37,7 @@ class FastCritical:
         B = X.shape[0]
         v, p, t = np.empty(B), np.empty(B, dtype=np.int64), np.empty(B, dtype=np.int64)
         kern = self.k.critical_batch_parallel if B >= PARALLEL_BATCH else self.k.critical_batch
-        kern(X, self.table, self.total, v, p, t)
+        kern(X, self.table, self.prog, self.n_pred, self.depth, self.total, v, p, t)
         return v, p, t
 
 
@@ -49,4 +47,3 @@ def fast_critical(cs, names):
         return FastCritical(cs, names)
     except Unsupported:
         return None
-
