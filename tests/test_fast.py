@@ -172,3 +172,53 @@ def test_discrete_update_model_and_open_loop_controller():
     G = torch.randn(1, K + 1, 2, dtype=F64)
     live = torch.ones(1, K, dtype=torch.bool)
     assert rel(ne.vjp(theta, s0[0], ac_t[0], live, G), te.vjp(theta, s0[0], ac_t[0], live, G)) <= 1e-6
+
+
+def test_two_candidates_on_two_threads_equal_one_after_the_other(monkeypatch):
+    """simulate_many / vjp_many (the paired kernels) give bit-identical results, and so does a
+    whole training run with pairing forced on."""
+    import numba
+
+    from stlsynth.fast import engine as fe
+    if numba.get_num_threads() < 2:
+        pytest.skip("one thread: pairing is off")
+    monkeypatch.setattr(fe, "PAIR_WORK", 0)
+    task = load_task(ROOT / "specs" / "quad_landing" / "task.toml")
+    steps = 50
+    ctrl = build_controller_for(task, seed=2)
+    ne = NumbaEngine(task.dynamics(), ctrl, steps)
+    assert ne._paired()
+    ta = ne.get_theta()
+    tb = ta + 0.01 * torch.randn(ta.shape, dtype=F64, generator=torch.Generator().manual_seed(0))
+    s0 = task.train_states()[:1]
+    pair = ne.simulate_many([ta, tb], s0)
+    for (st, ac), th in zip(pair, (ta, tb)):
+        st1, ac1 = ne.simulate(th, s0)
+        assert torch.equal(st, st1) and torch.equal(ac, ac1)
+    live = torch.zeros(1, steps, dtype=torch.bool)
+    live[0, ::7] = True
+    cot = torch.zeros(1, steps + 1, len(task.states), dtype=F64)
+    cot[0, 40] = 1.0
+    jobs = [(th, s0[0], ac[0], live, cot, None) for th, (_, ac) in zip((ta, tb), pair)]
+    for g, job in zip(ne.vjp_many(jobs), jobs):
+        assert torch.equal(g, ne.vjp(*job))
+
+
+def test_paired_training_is_identical(monkeypatch, tmp_path):
+    import numba
+
+    from stlsynth.fast import engine as fe
+    from stlsynth.train.run import train
+    if numba.get_num_threads() < 2:
+        pytest.skip("one thread: pairing is off")
+    over = {"train": {"max_iterations": 4, "N1": 5}, "params": {}}
+    a = train(ROOT / "specs" / "dubins_100" / "task.toml", tmp_path / "a", overrides=over, force=True)
+    monkeypatch.setattr(fe, "PAIR_WORK", 0)
+    b = train(ROOT / "specs" / "dubins_100" / "task.toml", tmp_path / "b", overrides=over, force=True)
+    import json
+
+    def history(run):
+        rows = [json.loads(line) for line in (tmp_path / run / "history.jsonl").read_text().splitlines()]
+        return [{k: v for k, v in r.items() if k != "elapsed_s"} for r in rows]
+    assert len(history("a")) == a["iterations"] and history("a") == history("b")
+    assert a["robustness"] == b["robustness"]

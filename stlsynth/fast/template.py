@@ -352,3 +352,29 @@ def vjp_kernel(theta, widths, kind, tmode, tscale, S, Js, Ja, live, cot, last, g
                         grad[k * m + j] += mu[j]
             for i in range(n):
                 lam[i] = new[i] + cot[q, k, i]
+
+
+# ------------------------------------------------- two independent candidates at once (threads)
+
+@njit(cache=True, parallel=True)
+def rollout_two(ta, tb, widths, kind, tmode, tscale, s0, K, noise, has_noise, sa, aa, sb, ab):
+    """The rollouts of two parameter vectors from the same start, one per thread."""
+    for c in prange(2):
+        if c == 0:
+            rollout_kernel(ta, widths, kind, tmode, tscale, s0, K, noise, has_noise, sa, aa)
+        else:
+            rollout_kernel(tb, widths, kind, tmode, tscale, s0, K, noise, has_noise, sb, ab)
+
+
+@njit(cache=True, parallel=True)
+def vjp_two(widths, kind, tmode, tscale, s0, noise, has_noise,
+            ta, acta, lasta, Sa, Jsa, Jaa, wa, livea, cota, ga,
+            tb, actb, lastb, Sb, Jsb, Jab, wb, liveb, cotb, gb):
+    """Two sampled-trajectory VJPs (replay + adjoint sweep), one per thread."""
+    for c in prange(2):
+        if c == 0:
+            replay_jacobians(s0, acta, lasta, noise, has_noise, Sa, Jsa, Jaa, wa)
+            vjp_kernel(ta, widths, kind, tmode, tscale, Sa, Jsa, Jaa, livea, cota, lasta, ga)
+        else:
+            replay_jacobians(s0, actb, lastb, noise, has_noise, Sb, Jsb, Jab, wb)
+            vjp_kernel(tb, widths, kind, tmode, tscale, Sb, Jsb, Jab, liveb, cotb, lastb, gb)

@@ -147,11 +147,13 @@ class Trainer:
             return theta, mom
         return adam_ascent(theta, grad / scale, mom, t, self.cfg.lr)
 
+    def _vjp_job(self, theta, s0, actions, lives: list[np.ndarray], cots: list[torch.Tensor], noise):
+        """The engine's vjp arguments for Q = len(lives) sampled sets of one recorded run."""
+        live = torch.as_tensor(np.stack(lives), device=s0.device)
+        return theta, s0, actions[0], live, torch.stack(cots), noise
+
     def _vjp(self, theta, s0, actions, lives: list[np.ndarray], cots: list[torch.Tensor], noise):
-        dev = s0.device
-        live = torch.as_tensor(np.stack(lives), device=dev)
-        cot = torch.stack(cots)
-        return self.engine.vjp(theta, s0, actions[0], live, cot, None if noise is None else noise)
+        return self.engine.vjp(*self._vjp_job(theta, s0, actions, lives, cots, noise))
 
     def _smooth_grad(self, theta, s0, noise, rng) -> torch.Tensor:
         """LB4TL gradient of the sampled trajectories: M subsets (time sampling) or all steps."""
@@ -285,22 +287,36 @@ class Trainer:
         th_c, m_c = theta, mom
         th_w, m_w = theta, mom
         nz = None if noise is None else noise[None]
-        if cfg.critical or cfg.waypoints:
-            for _ in range(cfg.N1):
-                T1 = extra = None
-                if cfg.critical:
-                    states, actions = self.engine.simulate(th_c, s0g.reshape(1, -1), nz)
-                    crit = self.obj.critical(states)
-                    T1, extra = critical_times(crit.time, cfg.N, K, rng)
-                    if len(T1):
-                        G = self.obj.critical_cotangent(states, crit)
-                        g = self._vjp(th_c, s0g, actions, [live_steps(T1, K)], [G], noise)
-                        th_c, m_c = self._adam(th_c, g, m_c, j, cfg.N1, state)
-                if cfg.waypoints:
-                    T2 = np.sort(np.concatenate([T1, extra])) if T1 is not None else random_times(cfg.N, K, rng)
-                    states, actions = self.engine.simulate(th_w, s0g.reshape(1, -1), nz)
-                    G = self.obj.waypoint_cotangent(states, T2)
-                    g = self._vjp(th_w, s0g, actions, [live_steps(T2, K)], [G], noise)
+        both = cfg.critical and cfg.waypoints
+        start = s0g.reshape(1, -1)
+        for _ in range(cfg.N1 if cfg.critical or cfg.waypoints else 0):
+            # the two candidates are independent: their rollouts and VJPs go to the engine
+            # together (two threads in the compiled engine); the random stream is used in the
+            # same order as one candidate after the other
+            if both:
+                (st_c, ac_c), (st_w, ac_w) = self.engine.simulate_many([th_c, th_w], start, nz)
+            jobs, owners = [], []
+            T1 = extra = None
+            if cfg.critical:
+                if not both:
+                    st_c, ac_c = self.engine.simulate(th_c, start, nz)
+                crit = self.obj.critical(st_c)
+                T1, extra = critical_times(crit.time, cfg.N, K, rng)
+                if len(T1):
+                    G = self.obj.critical_cotangent(st_c, crit)
+                    jobs.append(self._vjp_job(th_c, s0g, ac_c, [live_steps(T1, K)], [G], noise))
+                    owners.append("critical")
+            if cfg.waypoints:
+                T2 = np.sort(np.concatenate([T1, extra])) if T1 is not None else random_times(cfg.N, K, rng)
+                if not both:
+                    st_w, ac_w = self.engine.simulate(th_w, start, nz)
+                G = self.obj.waypoint_cotangent(st_w, T2)
+                jobs.append(self._vjp_job(th_w, s0g, ac_w, [live_steps(T2, K)], [G], noise))
+                owners.append("waypoint")
+            for owner, g in zip(owners, self.engine.vjp_many(jobs)):
+                if owner == "critical":
+                    th_c, m_c = self._adam(th_c, g, m_c, j, cfg.N1, state)
+                else:
                     th_w, m_w = self._adam(th_w, g, m_w, j, cfg.N1, state)
 
         # choose

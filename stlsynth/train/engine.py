@@ -46,7 +46,16 @@ class TorchEngine:
         with torch.no_grad():
             return rollout(self.dynamics, self.controller, s0, self.steps, noise=noise)
 
+    def simulate_many(self, thetas, s0, noise=None):
+        """[(states, actions)] for several parameter vectors from one start (the compiled engine
+        runs two of them on two threads)."""
+        return [self.simulate(th, s0, noise) for th in thetas]
+
     # -- backward
+    def vjp_many(self, jobs):
+        """[vjp(*job)] for several independent jobs (theta, s0, actions, live, cotangent, noise)."""
+        return [self.vjp(*job) for job in jobs]
+
     def vjp(self, theta: torch.Tensor, s0: torch.Tensor, actions: torch.Tensor, live: torch.Tensor,
             cotangent: torch.Tensor, noise: torch.Tensor | None = None) -> torch.Tensor:
         """sum_q <cotangent[q], d states_q / d theta> of Q sampled trajectories from one recorded run.
