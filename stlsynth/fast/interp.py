@@ -97,9 +97,8 @@ def evaluate_one(PM, kind, arg, win, start, length, off, cstart, ccount, childre
 
 
 @njit(cache=True, error_model="numpy")  # IEEE results (inf, nan), never a Python exception
-def pred_matrix(X, b, code, consts, pstart, plo, phi, stack, PM):
-    tmp = np.empty(X.shape[1])
-    """PM[p, k] = predicate p at the steps k in [plo[p], phi[p]) of trace b.  Each program runs over
+def pred_matrix(XT, code, consts, pstart, plo, phi, stack, PM):
+    """PM[p, k] = predicate p at the steps k in [plo[p], phi[p]) of one trace XT [n, T].  Each program runs over
     whole signal vectors (one dispatch per operation, not per step), with the torch evaluation's
     IEEE operations in its order; a binary operation's right operand is the stack top (source 0),
     a signal (1) or a constant (2)."""
@@ -110,7 +109,7 @@ def pred_matrix(X, b, code, consts, pstart, plo, phi, stack, PM):
             op, src, a = code[pc, 0], code[pc, 1], code[pc, 2]
             if op == 0:
                 for k in range(k0, k1):
-                    stack[sp, k] = X[b, k, a]
+                    stack[sp, k] = XT[a, k]
                 sp += 1
             elif op == 1:
                 c = consts[a]
@@ -128,14 +127,12 @@ def pred_matrix(X, b, code, consts, pstart, plo, phi, stack, PM):
                     sp -= 1
                     Y = stack[sp]
                 elif src == 1:
-                    Y = tmp
-                    for k in range(k0, k1):
-                        tmp[k] = X[b, k, a]
+                    Y = XT[a]
                 else:
-                    Y = tmp
+                    Y = stack[sp]  # a free row: filled with the constant
                     c = consts[a]
                     for k in range(k0, k1):
-                        tmp[k] = c
+                        Y[k] = c
                 R = stack[sp - 1]
                 # one tight loop per operation (the branch is outside the loop, so it vectorises)
                 if op == 3:
@@ -191,7 +188,11 @@ def pred_matrix(X, b, code, consts, pstart, plo, phi, stack, PM):
 def _run(X, b, table, prog, out_v, out_p, out_t, PM, stack, V, P, S):
     kind, arg, win, start, length, off, cstart, ccount, children = table
     code, consts, pstart, plo, phi = prog
-    pred_matrix(X, b, code, consts, pstart, plo, phi, stack, PM)
+    XT = stack[stack.shape[0] - X.shape[2]:]  # the trace, signal-major (contiguous rows)
+    for k in range(X.shape[1]):
+        for j in range(X.shape[2]):
+            XT[j, k] = X[b, k, j]
+    pred_matrix(XT, code, consts, pstart, plo, phi, stack, PM)
     evaluate_one(PM, kind, arg, win, start, length, off, cstart, ccount, children, V, P, S)
     root = kind.shape[0] - 1
     out_v[b] = V[off[root]]
@@ -203,7 +204,7 @@ def _run(X, b, table, prog, out_v, out_p, out_t, PM, stack, V, P, S):
 def critical_batch(X, table, prog, n_pred, depth, total, out_v, out_p, out_t):
     """(value, predicate id, time) of the robustness at time 0 of every trace in X [B, T, n]."""
     PM = np.empty((max(n_pred, 1), X.shape[1]))
-    stack = np.empty((depth, X.shape[1]))
+    stack = np.empty((depth + 1 + X.shape[2], X.shape[1]))
     V = np.empty(total)
     P = np.empty(total, np.int64)
     S = np.empty(total, np.int64)
@@ -215,7 +216,7 @@ def critical_batch(X, table, prog, n_pred, depth, total, out_v, out_p, out_t):
 def critical_batch_parallel(X, table, prog, n_pred, depth, total, out_v, out_p, out_t):
     for b in prange(X.shape[0]):
         PM = np.empty((max(n_pred, 1), X.shape[1]))
-        stack = np.empty((depth, X.shape[1]))
+        stack = np.empty((depth + 1 + X.shape[2], X.shape[1]))
         V = np.empty(total)
         P = np.empty(total, np.int64)
         S = np.empty(total, np.int64)
