@@ -82,6 +82,35 @@ def main() -> None:
     print(f"\nquad_landing K = {task.steps}, [8,20,20,10,4] tanh, batch 1000, {torch.get_num_threads()} threads")
     row("verification rollouts (batch 1000)", best(lambda: te.simulate(theta, s0), 1),
         best(lambda: ne.simulate(theta, s0), 2), task.steps * 1000)
+    flops = 2 * sum(a * b for a, b in zip(ne.widths[:-1], ne.widths[1:]))
+    t = best(lambda: ne.simulate(theta, s0), 2) / (task.steps * 1000)
+    print(f"  controller: {flops} flops + {sum(ne.widths[1:-1])} tanh per trajectory-step -> "
+          f"{flops / t / 1e9:.1f} GFlop/s sustained; 20x eager torch would need "
+          f"{20 * flops / best(lambda: te.simulate(theta, s0), 1) * task.steps * 1000 / 1e9:.0f} GFlop/s")
+
+    # Algorithm 1's two candidates: one after the other vs on two threads (quad12_hoops: 100 RK4
+    # sub-steps per control step, so each rollout / VJP is heavy enough to pay for the threads)
+    task = load_task(ROOT / "specs" / "quad12_hoops" / "task.toml")
+    ctrl = build_controller_for(task, 0)
+    ne = NumbaEngine(task.dynamics(), ctrl, task.steps)
+    ta = ne.get_theta()
+    tb = ta * 1.01
+    s0 = task.train_states()[:1]
+    K = task.steps
+    live = torch.zeros(1, K, dtype=torch.bool)
+    live[0, ::5] = True
+    cot = torch.zeros(1, K + 1, len(task.states), dtype=torch.float64)
+    cot[0, K] = 1.0
+
+    def inner_step(paired: bool):
+        pairs = ne.simulate_many([ta, tb], s0) if paired else [ne.simulate(ta, s0), ne.simulate(tb, s0)]
+        jobs = [(th, s0[0], ac[0], live, cot, None) for th, (_, ac) in zip((ta, tb), pairs)]
+        return ne.vjp_many(jobs) if paired else [ne.vjp(*job) for job in jobs]
+
+    import numba
+    print(f"\nquad12_hoops K = {K} (100 RK4 sub-steps per step), {numba.get_num_threads()} numba threads")
+    row("two candidates: 2 rollouts + 2 VJPs", best(lambda: inner_step(False), 3), best(lambda: inner_step(True), 3))
+    print("  (here 'torch' = the compiled kernels one after the other, 'fast' = on two threads)")
 
 
 if __name__ == "__main__":
