@@ -20,7 +20,6 @@ from . import build
 
 PARALLEL_BATCH = 64  # batches at least this large are split over threads
 PAIR_WORK = 20_000   # steps x per-step cost above which two candidates run on two threads
-_VJP_FIELDS = ("theta", "acts", "last", "S", "Js", "Ja")
 
 
 class Unsupported(Exception):
@@ -48,7 +47,8 @@ class NumbaEngine:
             raise Unsupported(f"no compiled kernels for {type(controller).__name__}")
         self._theta0 = parameters_to_vector(controller.parameters()).detach().to(torch.float64).clone()
         self.work = build.make_work(self.n, self.m)
-        self.work2 = build.make_work(self.n, self.m)
+        self.work2 = build.make_work(self.n, self.m)  # the helper thread's
+        self._pool = None
         # rough per-step cost (sub-steps x state size x parameters) to decide when threads pay off
         self.cost = max(1, dynamics.substeps) * self.n + (self.n_params if self.kind == 0 else 0)
         t0 = time.perf_counter()
@@ -86,12 +86,6 @@ class NumbaEngine:
         self.k.replay_jacobians(s0[0], ac[0], K, nz[0], False, S, Js, Ja, build.make_work(self.n, self.m))
         self.k.vjp_kernel(theta, self.widths, self.kind, self.tmode, self.tscale, S, Js, Ja,
                           np.ones((1, K), dtype=np.bool_), np.zeros((1, K + 1, self.n)), K, np.zeros_like(theta))
-        if self._paired():  # training will run the two candidates on two threads
-            th = torch.from_numpy(theta)
-            pairs = self.simulate_many([th, th], torch.from_numpy(s0), None)
-            cot = torch.ones(1, self.steps + 1, self.n, dtype=torch.float64)
-            live = torch.ones(1, self.steps, dtype=torch.bool)
-            self.vjp_many([(th, torch.from_numpy(s0), ac[0], live, cot, None) for _, ac in pairs])
 
     @staticmethod
     def _np(x: torch.Tensor | None) -> np.ndarray | None:
@@ -110,57 +104,33 @@ class NumbaEngine:
                nz, noise is not None, states, actions)
         return torch.from_numpy(states), torch.from_numpy(actions)
 
-    # -- two candidates at once (Algorithm 1's critical and waypoint candidates are independent)
+    # -- two candidates at once (Algorithm 1's critical and waypoint candidates are independent):
+    # the kernels release the GIL, so the second runs on a helper thread beside the first
     def _paired(self) -> bool:
         import numba
         return self.steps * self.cost >= PAIR_WORK and numba.get_num_threads() >= 2
 
+    def _helper(self):
+        if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="stlsynth-candidate")
+        return self._pool
+
     def simulate_many(self, thetas, s0, noise=None):
-        """[(states, actions)] of several parameter vectors from one start s0 [1, n]."""
+        """[(states, actions)] of several parameter vectors from one start."""
         if len(thetas) != 2 or not self._paired():
             return [self.simulate(th, s0, noise) for th in thetas]
-        s0n = self._np(s0).reshape(1, self.n)
-        K = self.steps
-        out = [(np.empty((1, K + 1, self.n)), np.empty((1, K, self.m))) for _ in thetas]
-        nz = self._np(noise)
-        nz = np.zeros((1, 1, self.n)) if nz is None else nz.reshape(1, K, self.n)
-        self.k.rollout_two(self._np(thetas[0]), self._np(thetas[1]), self.widths, self.kind, self.tmode,
-                           self.tscale, s0n, K, nz, noise is not None, *out[0], *out[1])
-        return [(torch.from_numpy(a), torch.from_numpy(b)) for a, b in out]
+        second = self._helper().submit(self.simulate, thetas[1], s0, noise)
+        return [self.simulate(thetas[0], s0, noise), second.result()]
 
     def vjp_many(self, jobs):
-        """[vjp(*job)] for jobs (theta, s0, actions, live, cotangent, noise) sharing s0 and noise."""
+        """[vjp(*job)] for independent jobs (theta, s0, actions, live, cotangent, noise)."""
         if len(jobs) != 2 or not self._paired():
             return [self.vjp(*job) for job in jobs]
-        prep = [self._vjp_args(*job) for job in jobs]
-        if any(p is None for p in prep):  # nothing to propagate for one of them
-            return [self.vjp(*job) for job in jobs]
-        (a, b) = prep
-        self.k.vjp_two(self.widths, self.kind, self.tmode, self.tscale, a["s0"], a["nz"], a["has_noise"],
-                       *(a[k] for k in _VJP_FIELDS), self.work,
-                       *(a[k] for k in ("live", "cot", "grad")),
-                       *(b[k] for k in _VJP_FIELDS), self.work2,
-                       *(b[k] for k in ("live", "cot", "grad")))
-        return [torch.from_numpy(a["grad"]), torch.from_numpy(b["grad"])]
+        second = self._helper().submit(self.vjp, *jobs[1], work=self.work2)
+        return [self.vjp(*jobs[0]), second.result()]
 
-    def _vjp_args(self, theta, s0, actions, live, cotangent, noise=None):
-        cot = self._np(cotangent)
-        nzt = np.abs(cot).sum(axis=(0, 2)) > 0
-        if not nzt.any():
-            return None
-        last = int(np.flatnonzero(nzt)[-1])
-        if last == 0:
-            return None
-        nz = self._np(noise)
-        return {"theta": self._np(theta), "acts": self._np(actions).reshape(-1, self.m), "last": last,
-                "S": np.empty((last + 1, self.n)), "Js": np.empty((last, self.n, self.n)),
-                "Ja": np.empty((last, self.n, self.m)), "s0": self._np(s0).reshape(-1),
-                "nz": np.zeros((1, self.n)) if nz is None else nz.reshape(-1, self.n),
-                "has_noise": nz is not None,
-                "live": np.ascontiguousarray(live.detach().cpu().numpy(), dtype=np.bool_), "cot": cot,
-                "grad": np.zeros(self.n_params)}
-
-    def vjp(self, theta, s0, actions, live, cotangent, noise=None) -> torch.Tensor:
+    def vjp(self, theta, s0, actions, live, cotangent, noise=None, work=None) -> torch.Tensor:
         cot = self._np(cotangent)
         nzt = np.abs(cot).sum(axis=(0, 2)) > 0
         grad = np.zeros(self.n_params)
@@ -176,7 +146,8 @@ class NumbaEngine:
         S = np.empty((last + 1, self.n))
         Js = np.empty((last, self.n, self.n))
         Ja = np.empty((last, self.n, self.m))
-        self.k.replay_jacobians(self._np(s0).reshape(-1), acts, last, nz, has_noise, S, Js, Ja, self.work)
+        self.k.replay_jacobians(self._np(s0).reshape(-1), acts, last, nz, has_noise, S, Js, Ja,
+                                self.work if work is None else work)
         lv = np.ascontiguousarray(live.detach().cpu().numpy(), dtype=np.bool_)
         self.k.vjp_kernel(self._np(theta), self.widths, self.kind, self.tmode, self.tscale, S, Js, Ja,
                           lv, cot, last, grad)

@@ -178,7 +178,7 @@ def mlp_vjp(theta, widths, offs, acts, mu, grad, dx, d0, d1):
 
 # ------------------------------------------------------------------------------- kernels
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)  # nogil: two candidates may run on two Python threads
 def rollout_kernel(theta, widths, kind, tmode, tscale, s0, K, noise, has_noise, states, actions):
     """states [B, K+1, n], actions [B, K, m] of the closed loop from s0 [B, n]."""
     B = s0.shape[0]
@@ -294,7 +294,7 @@ def rollout_batch_kernel(theta, widths, kind, tmode, tscale, s0, K, noise, has_n
                     states[lo + b, k + 1, i] = v
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def replay_jacobians(s0, actions, last, noise, has_noise, S, Js, Ja, w):
     """Re-run the recorded actions to step `last`, keeping states and per-step Jacobians."""
     for i in range(N_STATE):
@@ -306,7 +306,7 @@ def replay_jacobians(s0, actions, last, noise, has_noise, S, Js, Ja, w):
                 S[k + 1, i] += noise[k, i]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def vjp_kernel(theta, widths, kind, tmode, tscale, S, Js, Ja, live, cot, last, grad):
     """grad += sum_q cot[q] . d states / d theta of the sampled trajectories (adjoint sweep).
 
@@ -353,28 +353,3 @@ def vjp_kernel(theta, widths, kind, tmode, tscale, S, Js, Ja, live, cot, last, g
             for i in range(n):
                 lam[i] = new[i] + cot[q, k, i]
 
-
-# ------------------------------------------------- two independent candidates at once (threads)
-
-@njit(cache=True, parallel=True)
-def rollout_two(ta, tb, widths, kind, tmode, tscale, s0, K, noise, has_noise, sa, aa, sb, ab):
-    """The rollouts of two parameter vectors from the same start, one per thread."""
-    for c in prange(2):
-        if c == 0:
-            rollout_kernel(ta, widths, kind, tmode, tscale, s0, K, noise, has_noise, sa, aa)
-        else:
-            rollout_kernel(tb, widths, kind, tmode, tscale, s0, K, noise, has_noise, sb, ab)
-
-
-@njit(cache=True, parallel=True)
-def vjp_two(widths, kind, tmode, tscale, s0, noise, has_noise,
-            ta, acta, lasta, Sa, Jsa, Jaa, wa, livea, cota, ga,
-            tb, actb, lastb, Sb, Jsb, Jab, wb, liveb, cotb, gb):
-    """Two sampled-trajectory VJPs (replay + adjoint sweep), one per thread."""
-    for c in prange(2):
-        if c == 0:
-            replay_jacobians(s0, acta, lasta, noise, has_noise, Sa, Jsa, Jaa, wa)
-            vjp_kernel(ta, widths, kind, tmode, tscale, Sa, Jsa, Jaa, livea, cota, lasta, ga)
-        else:
-            replay_jacobians(s0, actb, lastb, noise, has_noise, Sb, Jsb, Jab, wb)
-            vjp_kernel(tb, widths, kind, tmode, tscale, Sb, Jsb, Jab, liveb, cotb, lastb, gb)
