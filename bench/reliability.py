@@ -6,7 +6,7 @@ optional ablations), on the same tasks, seeds and iteration cap, in the same run
 
 Modes: default (stlsynth's defaults), faithful (--faithful: the paper's algorithm, lr 1e-3),
 fast (lr 3e-3 with the guarded smooth phase), and the single switches lr3e-3, guard, ownmoments,
-stall200.  Prints, per task and
+stall200, acceptall, guard+all.  Prints, per task and
 mode, the success count and the median / 90th percentile of iterations and seconds (over all
 runs; a run that hits the cap counts with the cap).  Each run is single-threaded; `--workers`
 runs that many at once (2 on this machine).
@@ -34,6 +34,8 @@ MODES = {
     "guard": {"smooth_guard": True},
     "ownmoments": {"smooth_moments": "own"},
     "stall200": {"stall_iterations": 200},
+    "acceptall": {"accept_all": True},          # candidates judged by the min over all training states
+    "guard+all": {"smooth_guard": True, "accept_all": True},
 }
 
 
