@@ -8,8 +8,8 @@ Modes: default (stlsynth's defaults), faithful (--faithful: the paper's algorith
 fast (lr 3e-3 with the guarded smooth phase), and the single switches lr3e-3, guard, ownmoments,
 stall200, acceptall, guard+all.  Prints, per task and
 mode, the success count and the median / 90th percentile of iterations and seconds (over all
-runs; a run that hits the cap counts with the cap).  Each run is single-threaded; `--workers`
-runs that many at once (2 on this machine).
+runs; a run that hits the cap counts with the cap). `--workers`
+runs that many at once, each with cores / workers threads (so --workers 1 lets a run use both).
 """
 
 from __future__ import annotations
@@ -40,10 +40,10 @@ MODES = {
 
 
 def one(args) -> dict:
-    task, mode, seed, cap, out = args
-    os.environ["NUMBA_NUM_THREADS"] = "1"
+    task, mode, seed, cap, out, threads = args
+    os.environ["NUMBA_NUM_THREADS"] = str(threads)
     import torch
-    torch.set_num_threads(1)
+    torch.set_num_threads(threads)
     from stlsynth.train.run import train
     over = {"train": {"seed": seed, "max_iterations": cap, **MODES[mode]}}
     s = train(ROOT / "specs" / task / "task.toml", Path(out) / f"{task}_{mode}_{seed}", overrides=over, force=True)
@@ -60,7 +60,8 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
     out = tempfile.mkdtemp(prefix="stlsynth-reliability-")
-    jobs = [(t, m, s, args.cap, out) for t in args.tasks.split(",") for m in args.modes.split(",")
+    threads = max(1, (os.cpu_count() or 1) // args.workers)  # one worker alone may use both cores
+    jobs = [(t, m, s, args.cap, out, threads) for t in args.tasks.split(",") for m in args.modes.split(",")
             for s in range(args.seeds)]
     results = []
     with ProcessPoolExecutor(max_workers=args.workers) as pool:

@@ -182,7 +182,7 @@ def test_two_candidates_on_two_threads_equal_one_after_the_other(monkeypatch):
     from stlsynth.fast import engine as fe
     if numba.get_num_threads() < 2:
         pytest.skip("one thread: pairing is off")
-    monkeypatch.setattr(fe, "PAIR_WORK", 0)
+    monkeypatch.setattr(fe, "PAIR_ROLLOUT_S", 0.0)
     task = load_task(ROOT / "specs" / "quad_landing" / "task.toml")
     steps = 50
     ctrl = build_controller_for(task, seed=2)
@@ -213,7 +213,7 @@ def test_paired_training_is_identical(monkeypatch, tmp_path):
         pytest.skip("one thread: pairing is off")
     over = {"train": {"max_iterations": 4, "N1": 5}, "params": {}}
     a = train(ROOT / "specs" / "dubins_100" / "task.toml", tmp_path / "a", overrides=over, force=True)
-    monkeypatch.setattr(fe, "PAIR_WORK", 0)
+    monkeypatch.setattr(fe, "PAIR_ROLLOUT_S", 0.0)
     b = train(ROOT / "specs" / "dubins_100" / "task.toml", tmp_path / "b", overrides=over, force=True)
     import json
 

@@ -8,6 +8,7 @@ set; the controller's parameter and input Jacobians are applied only at live ste
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -19,7 +20,8 @@ from . import build
 
 
 PARALLEL_BATCH = 64  # batches at least this large are split over threads
-PAIR_WORK = 20_000   # steps x per-step cost above which two candidates run on two threads
+PAIR_ROLLOUT_S = 2.5e-4  # two candidates go to two threads when one rollout takes longer than this
+                       # (measured: handing work to a thread costs ~0.3 ms; bench/fast_path.py)
 
 
 class Unsupported(Exception):
@@ -49,8 +51,6 @@ class NumbaEngine:
         self.work = build.make_work(self.n, self.m)
         self.work2 = build.make_work(self.n, self.m)  # the helper thread's
         self._pool = None
-        # rough per-step cost (sub-steps x state size x parameters) to decide when threads pay off
-        self.cost = max(1, dynamics.substeps) * self.n + (self.n_params if self.kind == 0 else 0)
         t0 = time.perf_counter()
         self.k = build.load(dynamics)
         try:
@@ -63,6 +63,11 @@ class NumbaEngine:
             except Exception as exc:
                 raise Unsupported(f"the compiled kernels could not be built ({type(exc).__name__}: {exc})") from None
         self.compile_s = time.perf_counter() - t0
+        self.rollout_s = math.inf  # a full-horizon rollout (best of 3), to decide whether pairing pays
+        for _ in range(3):
+            t1 = time.perf_counter()
+            self.simulate(self._theta0, torch.zeros(1, self.n, dtype=torch.float64))
+            self.rollout_s = min(self.rollout_s, time.perf_counter() - t1)
 
     @property
     def n_params(self) -> int:
@@ -108,7 +113,7 @@ class NumbaEngine:
     # the kernels release the GIL, so the second runs on a helper thread beside the first
     def _paired(self) -> bool:
         import numba
-        return self.steps * self.cost >= PAIR_WORK and numba.get_num_threads() >= 2
+        return self.rollout_s >= PAIR_ROLLOUT_S and numba.get_num_threads() >= 2
 
     def _helper(self):
         if self._pool is None:
