@@ -201,3 +201,23 @@ def test_logsumexp_is_not_a_lower_bound():
     assert v == pytest.approx(1.0 + LN2 / 10.0, rel=1e-12)  # over-estimates the max
     lb = smooth(f, x, sem="lb4tl", b=10.0).item()
     assert lb <= 1.0
+
+
+@settings(max_examples=60)
+@given(S.formula_and_trace(discrete=None, constants=False), B_VALUES)
+def test_fused_and_tree_reductions_agree(ft, b):
+    """Fused windows/lists (one log-sum-exp for LB4TL's associative smin) equal the balanced
+    binary tree of smin nodes they replace, which large windows still use (FUSE_LIMIT)."""
+    import importlib
+    R = importlib.import_module("stlsynth.semantics.robustness")  # the module, not the function
+    f, (tr,) = ft
+    cs = compile_spec(f)
+    x = S.to_tensor([tr])
+    fused = robustness(cs, x, S.SIGNALS, "lb4tl", b)
+    saved = R.FUSE_LIMIT
+    try:
+        R.FUSE_LIMIT = -1
+        tree = robustness(cs, x, S.SIGNALS, "lb4tl", b)
+    finally:
+        R.FUSE_LIMIT = saved
+    assert torch.allclose(fused, tree, rtol=1e-12, atol=1e-12), (fused, tree)
