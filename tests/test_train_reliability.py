@@ -4,8 +4,10 @@ the restarts portfolio."""
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
+import pytest
 import torch
 
 from .cli_util import history, invoke
@@ -81,3 +83,33 @@ def test_stall_escape_lets_one_smooth_phase_through(tmp_path):
     escapes = [h for h in hist if h.get("escape")]
     assert escapes and not any(h.get("restart") for h in hist)
     assert all("rho_smooth" not in h for h in escapes)  # the guard was bypassed there
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for p in os.listdir("/proc"):
+        if p.isdigit():
+            try:
+                stat = Path(f"/proc/{p}/stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(p))
+    return out
+
+
+@pytest.mark.skipif(not Path("/proc").exists(), reason="needs /proc")
+def test_portfolio_stops_the_rest_and_leaves_no_processes(tmp_path):
+    """4 attempts on 2 workers: once one satisfies the spec the queued attempts do not train, and
+    no worker or manager process outlives the call."""
+    import multiprocessing as mp
+    before = set(_children(os.getpid()))
+    r = invoke("train", ROOT / "specs" / "dubins_10" / "task.toml", "--out", tmp_path, "--json",
+               "--restarts", "4", "--workers", "2")
+    assert r.exit_code == 0, r.stderr
+    attempts = json.loads((tmp_path / "report.json").read_text())["portfolio"]["attempts"]
+    assert len(attempts) == 4 and any(a["satisfied"] for a in attempts)
+    assert [a.get("skipped", False) for a in attempts[2:]] == [True, True]
+    assert not (tmp_path / "attempts" / "3" / "controller.pt").exists()
+    assert not mp.active_children()
+    assert set(_children(os.getpid())) <= before

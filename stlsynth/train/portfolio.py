@@ -59,7 +59,13 @@ def train_portfolio(task_path: Path, out: Path, restarts: int, workers: int, *, 
     if (out / "attempts").exists():
         shutil.rmtree(out / "attempts")
     ctx = mp.get_context("spawn")
-    manager = ctx.Manager()
+    with ctx.Manager() as manager:  # shut down on the way out, so no process outlives the call
+        return _run_attempts(manager, ctx, task_path, out, restarts, workers, params, overrides, device,
+                             engine_name, max_iterations, seed, on_event)
+
+
+def _run_attempts(manager, ctx, task_path, out, restarts, workers, params, overrides, device, engine_name,
+                  max_iterations, seed, on_event) -> dict:
     stop, events = manager.Event(), manager.Queue()
     t0 = time.perf_counter()
     from concurrent.futures import ProcessPoolExecutor
