@@ -189,3 +189,16 @@ def test_engines_train_the_same_run(tmp_path):
     assert [h["method"] for h in a] == [h["method"] for h in b]
     for x, y in zip(a, b):
         assert x["robustness"] == pytest.approx(y["robustness"], rel=1e-9, abs=1e-12)
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has CUDA")
+@pytest.mark.parametrize("cmd", ["train", "verify", "simulate"])
+def test_device_cuda_without_cuda_is_a_clear_error(tmp_path, cmd):
+    target = DUBINS10
+    if cmd == "verify":
+        r0 = train(tmp_path / "run", "--max-iterations", "1")
+        target = tmp_path / "run" / "controller.pt"
+        assert r0.exit_code in (0, 2), r0.stderr
+    extra = ["--out", tmp_path / "out"] if cmd != "simulate" else []
+    r = invoke(cmd, target, "--device", "cuda", *extra)
+    assert r.exit_code == 1 and "CUDA is not available" in r.stderr and "Traceback" not in r.stderr
