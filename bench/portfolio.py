@@ -21,7 +21,8 @@ sys.path.insert(0, str(ROOT))
 
 from stlsynth.train.portfolio import train_portfolio  # noqa: E402
 
-TASKS = "dubins_10,dubins_50,dubins_100,dubins_500,dubins_1000,quad_landing,multi_dubins10,quad12_hoops"
+TASKS = ("dubins_10,dubins_50,dubins_100,dubins_500,dubins_1000,quad_landing,multi_dubins10,quad12_hoops,"
+         "linear2d_noisefree,linear2d_noisy")
 
 
 def main() -> None:
