@@ -11,7 +11,6 @@ actually receives.
 from __future__ import annotations
 
 import contextlib
-import json
 import logging
 import sys
 import warnings

@@ -11,13 +11,12 @@ import torch
 from hypothesis import HealthCheck, given, settings
 
 from stlsynth.semantics import compile_spec, critical
-from stlsynth.spec import ast as A
 from stlsynth.task import load_task
 
 from . import strategies as S
 
 pytest.importorskip("numba")
-from stlsynth.fast.spec_engine import FastCritical, fast_critical  # noqa: E402
+from stlsynth.fast.spec_engine import FastCritical  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -63,11 +63,7 @@ class NumbaEngine:
             except Exception as exc:
                 raise Unsupported(f"the compiled kernels could not be built ({type(exc).__name__}: {exc})") from None
         self.compile_s = time.perf_counter() - t0
-        self.rollout_s = math.inf  # a full-horizon rollout (best of 3), to decide whether pairing pays
-        for _ in range(3):
-            t1 = time.perf_counter()
-            self.simulate(self._theta0, torch.zeros(1, self.n, dtype=torch.float64))
-            self.rollout_s = min(self.rollout_s, time.perf_counter() - t1)
+        self._rollout_s: float | None = None  # timed on first need (see _paired)
 
     @property
     def n_params(self) -> int:
@@ -111,9 +107,21 @@ class NumbaEngine:
 
     # -- two candidates at once (Algorithm 1's critical and waypoint candidates are independent):
     # the kernels release the GIL, so the second runs on a helper thread beside the first
+    @property
+    def rollout_s(self) -> float:
+        """One full-horizon rollout's time (best of 3), measured once: does pairing pay off?"""
+        if self._rollout_s is None:
+            best = math.inf
+            for _ in range(3):
+                t1 = time.perf_counter()
+                self.simulate(self._theta0, torch.zeros(1, self.n, dtype=torch.float64))
+                best = min(best, time.perf_counter() - t1)
+            self._rollout_s = best
+        return self._rollout_s
+
     def _paired(self) -> bool:
         import numba
-        return self.rollout_s >= PAIR_ROLLOUT_S and numba.get_num_threads() >= 2
+        return numba.get_num_threads() >= 2 and self.rollout_s >= PAIR_ROLLOUT_S
 
     def _helper(self):
         if self._pool is None:

@@ -99,8 +99,7 @@ def _reduce_list(alg, items: list, kind: str):
     fused = getattr(alg, f"{kind}_many", None)
     if fused is None or len(items) < 3:
         return reduce_list(items, getattr(alg, kind))
-    length = min(tlen(s) for s in items)
-    return fused(torch.stack([s[:, :length] for s in items], dim=-1))
+    return fused(torch.stack(items, dim=-1))  # operands share the time range they were asked for
 
 
 def _reduce_window(alg, sig, n: int, kind: str):
