@@ -6,7 +6,8 @@ optional ablations), on the same tasks, seeds and iteration cap, in the same run
 
 Modes: default (stlsynth's defaults), faithful (--faithful: the paper's algorithm, lr 1e-3),
 fast (lr 3e-3 with the guarded smooth phase), and the single switches lr3e-3, guard, ownmoments,
-stall200, acceptall, guard+all.  Prints, per task and
+stall200, acceptall, guard+all, or any `key=value[+key=value]` [train] overrides
+(e.g. tie_tolerance=0.1+lr=0.002).  Prints, per task and
 mode, the success count and the median / 90th percentile of iterations and seconds (over all
 runs; a run that hits the cap counts with the cap). `--workers`
 runs that many at once, each with cores / workers threads (so --workers 1 lets a run use both).
@@ -39,13 +40,26 @@ MODES = {
 }
 
 
+def mode_overrides(mode: str) -> dict:
+    """A named mode, or `key=value[+key=value...]` [train] overrides (e.g. tie_tolerance=0.1)."""
+    if mode in MODES:
+        return MODES[mode]
+    out = {}
+    for part in mode.split("+"):
+        key, _, value = part.partition("=")
+        if not value:
+            raise SystemExit(f"unknown mode {mode!r}: use one of {', '.join(MODES)} or key=value")
+        out[key] = value.lower() == "true" if value.lower() in ("true", "false") else float(value)
+    return out
+
+
 def one(args) -> dict:
     task, mode, seed, cap, out, threads = args
     os.environ["NUMBA_NUM_THREADS"] = str(threads)
     import torch
     torch.set_num_threads(threads)
     from stlsynth.train.run import train
-    over = {"train": {"seed": seed, "max_iterations": cap, **MODES[mode]}}
+    over = {"train": {"seed": seed, "max_iterations": cap, **mode_overrides(mode)}}
     s = train(ROOT / "specs" / task / "task.toml", Path(out) / f"{task}_{mode}_{seed}", overrides=over, force=True)
     return {"task": task, "mode": mode, "seed": seed, "ok": s["satisfied"], "it": s["iterations"],
             "s": s["runtime_s"], "rho": s["robustness"]}

@@ -154,6 +154,10 @@ class TrainConfig(_Frozen):
     stall_iterations: int | None = Field(None, ge=0)  # iterations without progress that count as a stall
     stall_action: Literal["escape", "restart"] = "escape"  # unguarded smooth step | back to the best iterate
     accept_all: bool | None = None          # judge candidates by the min over all training states
+    # critical steps from every training state within tie_tolerance of the worst (min-norm
+    # combination of their critical gradients), candidates judged by the min over all states;
+    # 0 = the paper (s0* alone)
+    tie_tolerance: float | None = Field(None, ge=0)
     perturbation: float = Field(0.0, ge=0)  # gradients from s0 + U[-p, p]^n each iteration (multi-agent)
     waypoints: Waypoints = Waypoints(enabled=False)
 

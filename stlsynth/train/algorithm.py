@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 from .adam import Moments, adam_ascent
+from .minnorm import min_norm_weights
 from .objectives import Objectives
 from .sampling import critical_times, live_steps, random_times, smooth_subsets
 
@@ -40,6 +41,7 @@ DEFAULT_SMOOTH_GUARD = False  # the guard sped up Dubins but trapped the multi-a
 DEFAULT_SMOOTH_MOMENTS = "shared"
 DEFAULT_STALL = 0
 DEFAULT_ACCEPT_ALL = False  # measured: 9x the evaluation cost on quad_landing for no gain
+DEFAULT_TIE_TOLERANCE = 0.0
 STALL_DELTA = 1e-6
 SMOOTH_BACKOFF_HALVINGS = 10  # guarded smooth phase: try steps 1/2 .. 1/1024 before refusing it  # an improvement smaller than this does not reset the stall counter
 
@@ -75,6 +77,7 @@ class Settings:
     accept_all: bool = False
     perturbation: float = 0.0
     stall_action: str = "escape"
+    tie_tolerance: float = 0.0
 
     @staticmethod
     def from_task(task, objectives: Objectives) -> "Settings":
@@ -92,7 +95,8 @@ class Settings:
                         pick(t.smooth_guard, DEFAULT_SMOOTH_GUARD, False), t.smooth_tolerance,
                         pick(t.smooth_moments, DEFAULT_SMOOTH_MOMENTS, "shared"),
                         pick(t.stall_iterations, DEFAULT_STALL, 0),
-                        pick(t.accept_all, DEFAULT_ACCEPT_ALL, False), t.perturbation, t.stall_action)
+                        pick(t.accept_all, DEFAULT_ACCEPT_ALL, False), t.perturbation, t.stall_action,
+                        pick(t.tie_tolerance, DEFAULT_TIE_TOLERANCE, 0.0))
 
 
 @dataclass
@@ -126,6 +130,7 @@ class Trainer:
         self.initial_sampler = initial_sampler  # rng -> s0 [n] (random initial states)
         self.noise_sampler = noise_sampler      # rng -> (s0 perturbation [n], process noise [K, n]) or None
         self._worst: int | None = None          # index of s0* in S0 this iteration (None: s0 not from S0)
+        self._tied: list[int] = []              # training states tied with s0* (tie_tolerance), s0* first
         self._escape = False                    # this iteration's smooth phase bypasses the guard
 
     # ----------------------------------------------------------------- helpers
@@ -135,7 +140,7 @@ class Trainer:
         Faithful: from s0* alone.  Default (accept_all): the min over all training initial states,
         so an update that helps s0* but breaks another state is not progress.
         """
-        if self.cfg.accept_all and noise is None and self._worst is not None:
+        if (self.cfg.accept_all or self.cfg.tie_tolerance > 0) and noise is None and self._worst is not None:
             states, _ = self.engine.simulate(theta, self.S0)
             return float(self.obj.exact(states).min()), states[self._worst:self._worst + 1]
         states, _ = self.engine.simulate(theta, s0.reshape(1, -1), noise=None if noise is None else noise[None])
@@ -169,11 +174,29 @@ class Trainer:
             cots.append(G * mask)
         return self._vjp(theta, s0, actions, lives, cots, noise)
 
-    def _smooth_phase(self, theta, mom, t, s0, noise, state: State):
+    def _smooth_phase(self, theta, mom, t, s0, noise, state: State, starts=None):
+        """N2 Adam steps on LB4TL from s0 (or the min-norm step over several tied starts)."""
         for _ in range(self.cfg.N2):
-            g = self._smooth_grad(theta, s0, noise, state.rng)
+            if starts is not None and len(starts) > 1:
+                g = self._combine([self._smooth_grad(theta, s, noise, state.rng) for s in starts])
+            else:
+                g = self._smooth_grad(theta, s0, noise, state.rng)
             theta, mom = self._adam(theta, g, mom, t, self.cfg.N2, state)
         return theta, mom
+
+    @staticmethod
+    def _combine(grads: list[torch.Tensor]) -> torch.Tensor:
+        """The min-norm point of the gradients' hull (raises every tied objective); the first
+        (s0*'s) gradient where no direction raises them all."""
+        if len(grads) == 1:
+            return grads[0]
+        G = torch.stack(grads)
+        if not bool(torch.isfinite(G).all()):
+            return grads[0]
+        lam = min_norm_weights(G.cpu().numpy())
+        if lam is None:
+            return grads[0]
+        return torch.as_tensor(lam, dtype=G.dtype, device=G.device) @ G
 
     # ------------------------------------------------------------------- one iteration
     def evaluate(self, theta) -> torch.Tensor:
@@ -245,6 +268,12 @@ class Trainer:
             worst = int(torch.argmin(worst_rho))
         from_S0 = cfg.initial_state == "worst" or self.initial_sampler is None
         self._worst = worst if from_S0 else None
+        self._tied = []
+        if cfg.tie_tolerance > 0 and from_S0 and self.noise_sampler is None and len(self.S0) > 1:
+            rho_now = rho_all if not record.get("restart") else worst_rho
+            order = torch.argsort(rho_now).tolist()
+            self._tied = [i for i in order if float(rho_now[i]) <= float(rho_now[worst]) + cfg.tie_tolerance]
+            record["tied"] = len(self._tied)
         s0 = self.S0[worst] if from_S0 else self.initial_sampler(rng)
         noise = None
         if self.noise_sampler is not None:
@@ -289,34 +318,44 @@ class Trainer:
         nz = None if noise is None else noise[None]
         both = cfg.critical and cfg.waypoints
         start = s0g.reshape(1, -1)
+        # tied training states (s0* first): the critical candidate climbs all of them at once
+        tied = self.S0[self._tied] + (s0g - s0) if cfg.critical and len(self._tied) > 1 else None
         for _ in range(cfg.N1 if cfg.critical or cfg.waypoints else 0):
             # the two candidates are independent: their rollouts and VJPs go to the engine
             # together (two threads in the compiled engine); the random stream is used in the
             # same order as one candidate after the other
-            if both:
+            if both and tied is None:
                 (st_c, ac_c), (st_w, ac_w) = self.engine.simulate_many([th_c, th_w], start, nz)
             jobs, owners = [], []
             T1 = extra = None
             if cfg.critical:
-                if not both:
+                if tied is not None:
+                    st_m, ac_m = self.engine.simulate(th_c, tied)
+                elif not both:
                     st_c, ac_c = self.engine.simulate(th_c, start, nz)
-                crit = self.obj.critical(st_c)
-                T1, extra = critical_times(crit.time, cfg.N, K, rng)
-                if len(T1):
-                    G = self.obj.critical_cotangent(st_c, crit)
-                    jobs.append(self._vjp_job(th_c, s0g, ac_c, [live_steps(T1, K)], [G], noise))
-                    owners.append("critical")
+                for i in range(1 if tied is None else len(tied)):
+                    st_i, ac_i, s_i = (st_c, ac_c, s0g) if tied is None else (st_m[i:i + 1], ac_m[i:i + 1], tied[i])
+                    crit = self.obj.critical(st_i)
+                    Ti, ex = critical_times(crit.time, cfg.N, K, rng)
+                    if i == 0:
+                        T1, extra = Ti, ex
+                    if len(Ti):
+                        G = self.obj.critical_cotangent(st_i, crit)
+                        jobs.append(self._vjp_job(th_c, s_i, ac_i, [live_steps(Ti, K)], [G], noise))
+                        owners.append("critical")
             if cfg.waypoints:
                 T2 = np.sort(np.concatenate([T1, extra])) if T1 is not None else random_times(cfg.N, K, rng)
-                if not both:
+                if not both or tied is not None:
                     st_w, ac_w = self.engine.simulate(th_w, start, nz)
                 G = self.obj.waypoint_cotangent(st_w, T2)
                 jobs.append(self._vjp_job(th_w, s0g, ac_w, [live_steps(T2, K)], [G], noise))
                 owners.append("waypoint")
-            for owner, g in zip(owners, self.engine.vjp_many(jobs)):
-                if owner == "critical":
-                    th_c, m_c = self._adam(th_c, g, m_c, j, cfg.N1, state)
-                else:
+            grads = self.engine.vjp_many(jobs)
+            g_crit = [g for owner, g in zip(owners, grads) if owner == "critical"]
+            if g_crit:
+                th_c, m_c = self._adam(th_c, self._combine(g_crit), m_c, j, cfg.N1, state)
+            for owner, g in zip(owners, grads):
+                if owner == "waypoint":
                     th_w, m_w = self._adam(th_w, g, m_w, j, cfg.N1, state)
 
         # choose
@@ -353,7 +392,7 @@ class Trainer:
                     return "critical"
         own = cfg.smooth_moments == "own"
         start_mom = (state.smooth_moments or Moments.zeros_like(theta)) if own else mom
-        th_s, m_s = self._smooth_phase(theta, start_mom, j, s0g, noise, state)
+        th_s, m_s = self._smooth_phase(theta, start_mom, j, s0g, noise, state, starts=tied)
         if cfg.smooth_guard and not self._escape:
             rho_s, _ = self._rho(th_s, s0, noise)
             record["rho_smooth"] = rho_s

@@ -1,0 +1,48 @@
+"""The min-norm point of the convex hull of a few gradients: one step that raises all of them.
+
+When several training initial states are (nearly) tied for the worst robustness, the gradient of
+one of them may lower another, and Algorithm 1 then see-saws between them (docs/results.md).  The
+minimum over tied objectives h_1..h_k has, as its steepest-ascent direction, the point of
+conv{g_1..g_k} nearest to the origin (the multiple-gradient descent direction):
+
+    d = sum_i lam_i g_i,   lam = argmin_{lam >= 0, sum lam = 1} || sum_i lam_i g_i ||^2,
+
+and by optimality g_i . d >= ||d||^2 for every i: a short step along d raises every h_i.  The
+weights come from one non-negative least-squares solve (Lawson and Hanson's reduction of the
+nearest-point problem): mu = argmin_{mu >= 0} || [G^T; 1^T] mu - e ||, lam = mu / sum(mu).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import nnls
+
+
+def min_norm_weights(G: np.ndarray) -> np.ndarray | None:
+    """Simplex weights [k] of the min-norm point of the rows of G [k, P]; None if that point is 0
+    (no direction raises every row: the tied objectives are Pareto-stationary)."""
+    G = np.asarray(G, dtype=np.float64)
+    k = G.shape[0]
+    if k == 1:
+        return np.ones(1)
+    scale = float(np.abs(G).max())
+    if not np.isfinite(scale) or scale == 0.0:
+        return None
+    A = np.vstack([G.T / scale, np.ones((1, k))])
+    b = np.zeros(A.shape[0])
+    b[-1] = 1.0
+    mu, _ = nnls(A, b)
+    total = float(mu.sum())
+    if total <= 0.0:
+        return None
+    lam = mu / total
+    d = lam @ (G / scale)
+    if float(np.linalg.norm(d)) <= 1e-12 * np.sqrt(G.shape[1]):
+        return None
+    return lam
+
+
+def min_norm_direction(G: np.ndarray) -> np.ndarray | None:
+    """The min-norm point of conv(rows of G), or None when it is (numerically) the origin."""
+    lam = min_norm_weights(G)
+    return None if lam is None else lam @ np.asarray(G, dtype=np.float64)
