@@ -1,4 +1,5 @@
-"""Pure AST rewrites and queries: positive normal form, constant folding, horizon, signals, predicates.
+"""Pure AST rewrites and queries: positive normal form, constant folding, horizon, signals,
+predicates, top-level conjuncts.
 
 * `nnf` pushes negations down to predicates (`not (x >= 3)` becomes `x < 3`, whose robustness
   `3 - x` is exactly the negation), eliminates `implies`, and swaps always/eventually and
@@ -116,3 +117,21 @@ def evaluation_form(f: Formula) -> Formula:
     Predicate ids everywhere (monitor, check, training) index `predicates(evaluation_form(f))`.
     """
     return simplify(nnf(f))
+
+
+def conjuncts(f: Formula) -> list[Formula]:
+    """The top-level conjuncts of f, with `always` distributed over `and`:
+
+        conjuncts(a and b) = conjuncts(a) + conjuncts(b),
+        conjuncts(G[a,b] (p and q)) = [G[a,b] c for c in conjuncts(p and q)],
+
+    so that rho(f) = min over the conjuncts (exact semantics, bit for bit).  The trainer's tie
+    mode climbs the near-minimal conjuncts together (train/minnorm.py).
+    """
+    if isinstance(f, And):
+        return [c for arg in f.args for c in conjuncts(arg)]
+    if isinstance(f, Always) and isinstance(f.arg, (And, Always)):
+        inner = conjuncts(f.arg)
+        if len(inner) > 1:
+            return [Always(f.a, f.b, c, f.span) for c in inner]
+    return [f]

@@ -43,6 +43,7 @@ DEFAULT_STALL = 0
 DEFAULT_ACCEPT_ALL = False  # measured: 9x the evaluation cost on quad_landing for no gain
 DEFAULT_TIE_TOLERANCE = 0.0
 STALL_DELTA = 1e-6
+TIE_LIMIT = 10              # tie mode: at most this many (state, conjunct) pairs climbed together
 SMOOTH_BACKOFF_HALVINGS = 10  # guarded smooth phase: try steps 1/2 .. 1/1024 before refusing it  # an improvement smaller than this does not reset the stall counter
 
 
@@ -130,7 +131,7 @@ class Trainer:
         self.initial_sampler = initial_sampler  # rng -> s0 [n] (random initial states)
         self.noise_sampler = noise_sampler      # rng -> (s0 perturbation [n], process noise [K, n]) or None
         self._worst: int | None = None          # index of s0* in S0 this iteration (None: s0 not from S0)
-        self._tied: list[int] = []              # training states tied with s0* (tie_tolerance), s0* first
+        self._tied: list[tuple[int, int]] = []  # (training state, conjunct) pairs tied with the worst, worst first
         self._escape = False                    # this iteration's smooth phase bypasses the guard
 
     # ----------------------------------------------------------------- helpers
@@ -203,6 +204,19 @@ class Trainer:
         states, _ = self.engine.simulate(theta, self.S0)
         return self.obj.exact(states)
 
+    def tie_pairs(self, theta) -> list[tuple[int, int]]:
+        """(training state, conjunct) pairs whose exact robustness is within tie_tolerance of the
+        minimum, lowest first, at most TIE_LIMIT; conjunct -1 is the whole spec (one conjunct)."""
+        states, _ = self.engine.simulate(theta, self.S0)
+        P = self.obj.part_exact(states)  # [S, C]
+        flat = P.reshape(-1)
+        order = torch.argsort(flat, stable=True).tolist()
+        lowest = float(flat[order[0]])
+        C = P.shape[1]
+        pairs = [(k // C, k % C if self.obj.parts else -1) for k in order
+                 if float(flat[k]) <= lowest + self.cfg.tie_tolerance]
+        return pairs[:TIE_LIMIT]
+
     def success_rate(self, theta, rng) -> float:
         """Fraction of check_samples fresh random (noisy) rollouts with exact robustness > target."""
         n = self.cfg.check_samples
@@ -269,10 +283,9 @@ class Trainer:
         from_S0 = cfg.initial_state == "worst" or self.initial_sampler is None
         self._worst = worst if from_S0 else None
         self._tied = []
-        if cfg.tie_tolerance > 0 and from_S0 and self.noise_sampler is None and len(self.S0) > 1:
-            rho_now = rho_all if not record.get("restart") else worst_rho
-            order = torch.argsort(rho_now).tolist()
-            self._tied = [i for i in order if float(rho_now[i]) <= float(rho_now[worst]) + cfg.tie_tolerance]
+        if cfg.tie_tolerance > 0 and from_S0 and self.noise_sampler is None and \
+                (len(self.S0) > 1 or self.obj.parts):
+            self._tied = self.tie_pairs(state.theta)
             record["tied"] = len(self._tied)
         s0 = self.S0[worst] if from_S0 else self.initial_sampler(rng)
         noise = None
@@ -318,8 +331,13 @@ class Trainer:
         nz = None if noise is None else noise[None]
         both = cfg.critical and cfg.waypoints
         start = s0g.reshape(1, -1)
-        # tied training states (s0* first): the critical candidate climbs all of them at once
-        tied = self.S0[self._tied] + (s0g - s0) if cfg.critical and len(self._tied) > 1 else None
+        # tied (state, conjunct) pairs, the worst first: the critical candidate climbs them at once
+        pairs = self._tied if cfg.critical and len(self._tied) > 1 else None
+        tied = rows = None
+        if pairs is not None:
+            idx = list(dict.fromkeys(i for i, _ in pairs))  # the tied training states, in order
+            rows = {i: r for r, i in enumerate(idx)}
+            tied = self.S0[idx] + (s0g - s0)
         for _ in range(cfg.N1 if cfg.critical or cfg.waypoints else 0):
             # the two candidates are independent: their rollouts and VJPs go to the engine
             # together (two threads in the compiled engine); the random stream is used in the
@@ -333,11 +351,12 @@ class Trainer:
                     st_m, ac_m = self.engine.simulate(th_c, tied)
                 elif not both:
                     st_c, ac_c = self.engine.simulate(th_c, start, nz)
-                for i in range(1 if tied is None else len(tied)):
-                    st_i, ac_i, s_i = (st_c, ac_c, s0g) if tied is None else (st_m[i:i + 1], ac_m[i:i + 1], tied[i])
-                    crit = self.obj.critical(st_i)
+                for n, (i, part) in enumerate([(None, -1)] if pairs is None else pairs):
+                    r = 0 if pairs is None else rows[i]
+                    st_i, ac_i, s_i = (st_c, ac_c, s0g) if pairs is None else (st_m[r:r + 1], ac_m[r:r + 1], tied[r])
+                    crit = self.obj.critical(st_i, part)
                     Ti, ex = critical_times(crit.time, cfg.N, K, rng)
-                    if i == 0:
+                    if n == 0:
                         T1, extra = Ti, ex
                     if len(Ti):
                         G = self.obj.critical_cotangent(st_i, crit)

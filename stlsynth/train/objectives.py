@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from ..semantics import compile_spec, critical, robustness
+from ..spec.rewrite import conjuncts
 
 
 @dataclass(frozen=True)
@@ -25,6 +26,7 @@ class Critical:
     value: float
     pred: int
     time: int
+    part: int = -1  # the conjunct whose predicate this is (-1: the whole spec)
 
 
 class Objectives:
@@ -34,6 +36,15 @@ class Objectives:
         if compiled:
             from ..fast.spec_engine import fast_critical
             self.fast = fast_critical(self.cs, task.states)
+        # the top-level conjuncts (rho = their min), for the trainer's tie mode
+        parts = conjuncts(self.cs.formula)
+        self.parts = [compile_spec(f) for f in parts] if len(parts) > 1 else []
+        self.parts_fast = []
+        if compiled and self.fast is not None and self.parts:
+            from ..fast.spec_engine import fast_critical
+            self.parts_fast = [fast_critical(cs, task.states) for cs in self.parts]
+            if any(f is None for f in self.parts_fast):
+                self.parts_fast = []
         self.names = task.states
         self.K = task.steps
         self.b = b
@@ -55,22 +66,37 @@ class Objectives:
         rho = torch.from_numpy(fast[0]) if fast is not None else robustness(self.cs, states, self.names)
         return torch.nan_to_num(rho, nan=float("-inf"))
 
-    def critical(self, states: torch.Tensor) -> Critical:
-        """Critical predicate and time of one trajectory [1, K+1, n]."""
-        fast = self._fast(states)
+    def part_exact(self, states: torch.Tensor) -> torch.Tensor:
+        """Exact robustness [B, C] of each top-level conjunct ([B, 1]: the spec is one conjunct)."""
+        if not self.parts:
+            return self.exact(states)[:, None]
+        if self.parts_fast and self._fast(states) is not None:
+            X = states.detach().numpy()
+            cols = [torch.from_numpy(f(X)[0]) for f in self.parts_fast]
+        else:
+            cols = [robustness(cs, states, self.names) for cs in self.parts]
+        return torch.nan_to_num(torch.stack(cols, dim=1), nan=float("-inf"))
+
+    def critical(self, states: torch.Tensor, part: int = -1) -> Critical:
+        """Critical predicate and time of one trajectory [1, K+1, n] (of conjunct `part`)."""
+        cs = self.cs if part < 0 else self.parts[part]
+        fast = self._fast(states) if part < 0 else (
+            self.parts_fast[part](states.detach().numpy())
+            if self.parts_fast and states.device.type == "cpu" and states.dtype == torch.float64 else None)
         if fast is not None:
-            return Critical(float(fast[0][0]), int(fast[1][0]), int(fast[2][0]))
-        r = critical(self.cs, states, self.names)
-        return Critical(float(r.value[0]), int(r.pred[0]), int(r.time[0]))
+            return Critical(float(fast[0][0]), int(fast[1][0]), int(fast[2][0]), part)
+        r = critical(cs, states, self.names)
+        return Critical(float(r.value[0]), int(r.pred[0]), int(r.time[0]), part)
 
     def critical_cotangent(self, states: torch.Tensor, crit: Critical) -> torch.Tensor:
         """G [K+1, n]: the gradient of the critical predicate at s_k* (zero elsewhere)."""
         G = torch.zeros(states.shape[-2:], dtype=states.dtype, device=states.device)
         if crit.pred < 0:
             return G
+        cs = self.cs if crit.part < 0 else self.parts[crit.part]
         s = states.reshape(-1, states.shape[-1])[crit.time].detach().clone().requires_grad_(True)
         env = {n: s[i:i + 1] for i, n in enumerate(self.names)}
-        value = self.cs.predicate_value(crit.pred, env).sum()
+        value = cs.predicate_value(crit.pred, env).sum()
         if value.requires_grad:
             (g,) = torch.autograd.grad(value, s)
             G[crit.time] = g
