@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from stlsynth.spec import ast as A
 from stlsynth.spec import parse_formula
 from stlsynth.spec.printer import formula as to_text
-from stlsynth.spec.rewrite import horizon, nnf, predicates, simplify
+from stlsynth.spec.rewrite import conjuncts, horizon, nnf, predicates, simplify
 from stlsynth.semantics import compile_spec, critical, robustness, robustness_signal
 
 from . import reference as ref
@@ -223,3 +223,24 @@ def test_trace_of_exactly_horizon_plus_one_steps_is_accepted(f):
         short = {"x": [0.5] * h, "y": [-1.0] * h}
         with pytest.raises(StlsynthError):
             robustness(cs, S.to_tensor([short]), NAMES)
+
+
+@settings(max_examples=150)
+@given(S.formula_and_trace(discrete=None))
+def test_conjuncts_split_robustness_exactly(ft):
+    """rho(f) = min over conjuncts(f) (always distributed over and), by the brute-force evaluator."""
+    f, (tr,) = ft
+    g = simplify(nnf(f))
+    parts = conjuncts(g)
+    assert parts and all(ref.horizon(p) <= ref.horizon(g) for p in parts)
+    assert not any(isinstance(p, A.And) for p in parts)
+    if isinstance(g, A.Const):
+        return
+    assert min(ref.rob(p, tr) for p in parts) == ref.rob(g, tr), (to_text(g), tr)
+
+
+def test_conjuncts_distribute_always():
+    f = parse_formula("always[0, 5] (x > 1 and always[1, 2] (y > 0 and z > 0)) and eventually[0, 3] x > 2")
+    assert [to_text(p) for p in conjuncts(f)] == [
+        "always[0, 5] (x > 1)", "always[0, 5] always[1, 2] (y > 0)",
+        "always[0, 5] always[1, 2] (z > 0)", "eventually[0, 3] (x > 2)"]
