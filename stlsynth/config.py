@@ -158,6 +158,10 @@ class TrainConfig(_Frozen):
     # combination of their critical gradients), candidates judged by the min over all states;
     # 0 = the paper (s0* alone)
     tie_tolerance: float | None = Field(None, ge=0)
+    tie_limit: int = Field(10, ge=2)        # at most this many tied (state, conjunct) pairs, lowest first
+    # when the back-off along the critical candidate fails, back off along the critical gradient
+    # at theta_j itself (an ascent direction; the candidate's carries old Adam momentum)
+    gradient_backoff: bool | None = None
     perturbation: float = Field(0.0, ge=0)  # gradients from s0 + U[-p, p]^n each iteration (multi-agent)
     waypoints: Waypoints = Waypoints(enabled=False)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 from hypothesis import given, settings, strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -63,12 +64,15 @@ def test_min_norm_point_is_optimal(G):
     assert np.sqrt(n2) <= ref_norm + 1e-7 * max(1.0, float(np.abs(G).max()))
 
 
-def test_tie_mode_trains_several_states_and_never_loses_robustness(tmp_path):
+@pytest.mark.parametrize("backoff", ["false", "true"])
+def test_tie_mode_trains_several_states_and_never_loses_robustness(tmp_path, backoff):
     """Five training states (a box's corners and centre) tied within the tolerance: the critical
-    candidate climbs them together and, with the guard, the min over all states never drops."""
+    candidate climbs them together and, with the guard, the min over all states never drops
+    (a gradient back-off is accepted only on strict improvement, too)."""
     r = invoke("train", ROOT / "specs" / "dubins_10" / "task.toml", "--out", tmp_path, "--json",
                "--max-iterations", "40", "--set", "initial.high.x=0.05", "--set", "initial.high.y=0.05",
-               "--set", "train.tie_tolerance=100", "--set", "train.smooth_guard=true")
+               "--set", "train.tie_tolerance=100", "--set", "train.smooth_guard=true",
+               "--set", f"train.gradient_backoff={backoff}", "--set", "train.lr=0.01")
     assert r.exit_code in (0, 2), r.stderr
     hist = history(tmp_path)
     assert any(h.get("tied", 0) > 1 for h in hist)

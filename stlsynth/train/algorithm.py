@@ -42,8 +42,8 @@ DEFAULT_SMOOTH_MOMENTS = "shared"
 DEFAULT_STALL = 0
 DEFAULT_ACCEPT_ALL = False  # measured: 9x the evaluation cost on quad_landing for no gain
 DEFAULT_TIE_TOLERANCE = 0.0
+DEFAULT_GRADIENT_BACKOFF = False
 STALL_DELTA = 1e-6
-TIE_LIMIT = 10              # tie mode: at most this many (state, conjunct) pairs climbed together
 SMOOTH_BACKOFF_HALVINGS = 10  # guarded smooth phase: try steps 1/2 .. 1/1024 before refusing it  # an improvement smaller than this does not reset the stall counter
 
 
@@ -79,6 +79,8 @@ class Settings:
     perturbation: float = 0.0
     stall_action: str = "escape"
     tie_tolerance: float = 0.0
+    tie_limit: int = 10
+    gradient_backoff: bool = False
 
     @staticmethod
     def from_task(task, objectives: Objectives) -> "Settings":
@@ -97,7 +99,8 @@ class Settings:
                         pick(t.smooth_moments, DEFAULT_SMOOTH_MOMENTS, "shared"),
                         pick(t.stall_iterations, DEFAULT_STALL, 0),
                         pick(t.accept_all, DEFAULT_ACCEPT_ALL, False), t.perturbation, t.stall_action,
-                        pick(t.tie_tolerance, DEFAULT_TIE_TOLERANCE, 0.0))
+                        pick(t.tie_tolerance, DEFAULT_TIE_TOLERANCE, 0.0), t.tie_limit,
+                        pick(t.gradient_backoff, DEFAULT_GRADIENT_BACKOFF, False))
 
 
 @dataclass
@@ -206,7 +209,7 @@ class Trainer:
 
     def tie_pairs(self, theta) -> list[tuple[int, int]]:
         """(training state, conjunct) pairs whose exact robustness is within tie_tolerance of the
-        minimum, lowest first, at most TIE_LIMIT; conjunct -1 is the whole spec (one conjunct)."""
+        minimum, lowest first, at most tie_limit; conjunct -1 is the whole spec (one conjunct)."""
         states, _ = self.engine.simulate(theta, self.S0)
         P = self.obj.part_exact(states)  # [S, C]
         flat = P.reshape(-1)
@@ -215,7 +218,7 @@ class Trainer:
         C = P.shape[1]
         pairs = [(k // C, k % C if self.obj.parts else -1) for k in order
                  if float(flat[k]) <= lowest + self.cfg.tie_tolerance]
-        return pairs[:TIE_LIMIT]
+        return pairs[:self.cfg.tie_limit]
 
     def success_rate(self, theta, rng) -> float:
         """Fraction of check_samples fresh random (noisy) rollouts with exact robustness > target."""
@@ -338,6 +341,7 @@ class Trainer:
             idx = list(dict.fromkeys(i for i, _ in pairs))  # the tied training states, in order
             rows = {i: r for r, i in enumerate(idx)}
             tied = self.S0[idx] + (s0g - s0)
+        g_first = None
         for _ in range(cfg.N1 if cfg.critical or cfg.waypoints else 0):
             # the two candidates are independent: their rollouts and VJPs go to the engine
             # together (two threads in the compiled engine); the random stream is used in the
@@ -372,7 +376,10 @@ class Trainer:
             grads = self.engine.vjp_many(jobs)
             g_crit = [g for owner, g in zip(owners, grads) if owner == "critical"]
             if g_crit:
-                th_c, m_c = self._adam(th_c, self._combine(g_crit), m_c, j, cfg.N1, state)
+                g = self._combine(g_crit)
+                if g_first is None:
+                    g_first = g  # the ascent direction at theta_j itself (gradient back-off)
+                th_c, m_c = self._adam(th_c, g, m_c, j, cfg.N1, state)
             for owner, g in zip(owners, grads):
                 if owner == "waypoint":
                     th_w, m_w = self._adam(th_w, g, m_w, j, cfg.N1, state)
@@ -409,6 +416,20 @@ class Trainer:
                     record["backoff_scale"] = scale
                     state.theta, state.moments = cand, mom.blend(m_c, 1 / scale)
                     return "critical"
+            gsize = float(g_first.abs().max()) if cfg.gradient_backoff and g_first is not None else 0.0
+            if math.isfinite(size) and size > 0 and math.isfinite(gsize) and gsize > 0:
+                # the candidate's direction carries the Adam momentum of earlier iterations and
+                # need not climb at theta_j; the (min-norm) critical gradient at theta_j does
+                direction = g_first * (size / gsize)
+                scale = 1.0
+                while size / scale > cfg.epsilon:
+                    scale *= 2
+                    cand = theta + direction / scale
+                    rho, _ = self._rho(cand, s0, noise)
+                    if rho > rho_cur:
+                        record["gradient_backoff_scale"] = scale
+                        state.theta = cand
+                        return "critical"
         own = cfg.smooth_moments == "own"
         start_mom = (state.smooth_moments or Moments.zeros_like(theta)) if own else mom
         th_s, m_s = self._smooth_phase(theta, start_mom, j, s0g, noise, state, starts=tied)
