@@ -207,10 +207,10 @@ class Trainer:
         states, _ = self.engine.simulate(theta, self.S0)
         return self.obj.exact(states)
 
-    def tie_pairs(self, theta) -> list[tuple[int, int]]:
-        """(training state, conjunct) pairs whose exact robustness is within tie_tolerance of the
-        minimum, lowest first, at most tie_limit; conjunct -1 is the whole spec (one conjunct)."""
-        states, _ = self.engine.simulate(theta, self.S0)
+    def tie_pairs(self, states) -> list[tuple[int, int]]:
+        """(training state, conjunct) pairs whose exact robustness (trajectories [S, K+1, n] from
+        the training states) is within tie_tolerance of the minimum, lowest first, at most
+        tie_limit; conjunct -1 is the whole spec (when it is one conjunct)."""
         P = self.obj.part_exact(states)  # [S, C]
         flat = P.reshape(-1)
         order = torch.argsort(flat, stable=True).tolist()
@@ -237,7 +237,8 @@ class Trainer:
         t0 = time.perf_counter()
         cfg, rng = self.cfg, state.rng
         j = state.iteration + 1
-        rho_all = self.evaluate(state.theta)
+        states_all, _ = self.engine.simulate(state.theta, self.S0)
+        rho_all = self.obj.exact(states_all)
         worst = int(torch.argmin(rho_all))
         rho_cur = float(rho_all[worst])
         state.iteration, state.robustness = j, rho_cur
@@ -281,14 +282,14 @@ class Trainer:
             state.restarts += 1
             state.since_best = 0
             record["restart"] = True
-            worst_rho = self.evaluate(state.theta)
-            worst = int(torch.argmin(worst_rho))
+            states_all, _ = self.engine.simulate(state.theta, self.S0)
+            worst = int(torch.argmin(self.obj.exact(states_all)))
         from_S0 = cfg.initial_state == "worst" or self.initial_sampler is None
         self._worst = worst if from_S0 else None
         self._tied = []
         if cfg.tie_tolerance > 0 and from_S0 and self.noise_sampler is None and \
                 (len(self.S0) > 1 or self.obj.parts):
-            self._tied = self.tie_pairs(state.theta)
+            self._tied = self.tie_pairs(states_all)
             record["tied"] = len(self._tied)
         s0 = self.S0[worst] if from_S0 else self.initial_sampler(rng)
         noise = None
