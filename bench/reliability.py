@@ -69,6 +69,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--tasks", default="dubins_500,dubins_1000,quad_landing")
     ap.add_argument("--seeds", type=int, default=8)
+    ap.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed + seeds - 1")
     ap.add_argument("--modes", default="default,faithful")
     ap.add_argument("--cap", type=int, default=5000)
     ap.add_argument("--workers", type=int, default=2)
@@ -76,7 +77,7 @@ def main() -> None:
     out = tempfile.mkdtemp(prefix="stlsynth-reliability-")
     threads = max(1, (os.cpu_count() or 1) // args.workers)  # one worker alone may use both cores
     jobs = [(t, m, s, args.cap, out, threads) for t in args.tasks.split(",") for m in args.modes.split(",")
-            for s in range(args.seeds)]
+            for s in range(args.first_seed, args.first_seed + args.seeds)]
     results = []
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
         for r in pool.map(one, jobs):

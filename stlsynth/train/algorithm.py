@@ -14,6 +14,12 @@ trajectories:
    improvement, blending the moments); else the smooth phase: N2 Adam steps on LB4TL, each over M
    disjoint random subsets of 1..K (time sampling) or the whole trajectory, accepted as is.
 
+Tie mode (tie_tolerance > 0, beyond the paper): every (training state, top-level conjunct) pair
+within the tolerance of the worst gets a critical gradient in step 2, and the critical candidate
+follows the min-norm point of their hull (minnorm.py), which raises all of them; candidates are
+judged by the min over all training states.  gradient_backoff adds, before the smooth phase, a
+back-off along that gradient at theta_j itself.
+
 Algorithm 2 is the smooth phase alone, every iteration: full BPTT of LB4TL (one step), or with time
 sampling N2 steps over M subsets.  All randomness comes from one numpy Generator whose state is
 part of the checkpoint, so a resumed run continues the same sequence.
@@ -141,8 +147,8 @@ class Trainer:
     def _rho(self, theta, s0, noise=None) -> tuple[float, torch.Tensor]:
         """The robustness a candidate is judged by, and its trajectory from s0 [1, K+1, n].
 
-        Faithful: from s0* alone.  Default (accept_all): the min over all training initial states,
-        so an update that helps s0* but breaks another state is not progress.
+        The paper: from s0* alone.  accept_all or tie mode: the min over all training initial
+        states, so an update that helps s0* but breaks another state is not progress.
         """
         if (self.cfg.accept_all or self.cfg.tie_tolerance > 0) and noise is None and self._worst is not None:
             states, _ = self.engine.simulate(theta, self.S0)
