@@ -159,6 +159,7 @@ class TrainConfig(_Frozen):
     # 0 = the paper (s0* alone)
     tie_tolerance: float | None = Field(None, ge=0)
     tie_limit: int = Field(10, ge=2)        # at most this many tied (state, conjunct) pairs, lowest first
+    tie_conjuncts: bool = False             # ties between top-level conjuncts too (measured: no gain)
     # when the back-off along the critical candidate fails, back off along the critical gradient
     # at theta_j itself (an ascent direction; the candidate's carries old Adam momentum)
     gradient_backoff: bool | None = None

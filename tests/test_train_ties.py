@@ -64,18 +64,20 @@ def test_min_norm_point_is_optimal(G):
     assert np.sqrt(n2) <= ref_norm + 1e-7 * max(1.0, float(np.abs(G).max()))
 
 
-@pytest.mark.parametrize("backoff", ["false", "true"])
-def test_tie_mode_trains_several_states_and_never_loses_robustness(tmp_path, backoff):
+@pytest.mark.parametrize("backoff,conjuncts", [("false", "true"), ("true", "true"), ("true", "false")])
+def test_tie_mode_trains_several_states_and_never_loses_robustness(tmp_path, backoff, conjuncts):
     """Five training states (a box's corners and centre) tied within the tolerance: the critical
     candidate climbs them together and, with the guard, the min over all states never drops
     (a gradient back-off is accepted only on strict improvement, too)."""
     r = invoke("train", ROOT / "specs" / "dubins_10" / "task.toml", "--out", tmp_path, "--json",
                "--max-iterations", "40", "--set", "initial.high.x=0.05", "--set", "initial.high.y=0.05",
                "--set", "train.tie_tolerance=100", "--set", "train.smooth_guard=true",
+               "--set", f"train.tie_conjuncts={conjuncts}",
                "--set", f"train.gradient_backoff={backoff}", "--set", "train.lr=0.01")
     assert r.exit_code in (0, 2), r.stderr
     hist = history(tmp_path)
-    assert any(h.get("tied", 0) > 1 for h in hist)
+    # 5 states x 2 conjuncts (reach the goal, avoid the obstacle), or the 5 states alone
+    assert max(h.get("tied", 0) for h in hist) == (10 if conjuncts == "true" else 5)
     rho = [h["robustness"] for h in hist]
     assert all(b >= a - 1e-12 for a, b in zip(rho, rho[1:])), rho
 

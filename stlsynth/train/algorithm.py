@@ -14,8 +14,8 @@ trajectories:
    improvement, blending the moments); else the smooth phase: N2 Adam steps on LB4TL, each over M
    disjoint random subsets of 1..K (time sampling) or the whole trajectory, accepted as is.
 
-Tie mode (tie_tolerance > 0, beyond the paper): every (training state, top-level conjunct) pair
-within the tolerance of the worst gets a critical gradient in step 2, and the critical candidate
+Tie mode (tie_tolerance > 0, beyond the paper): every training state (with tie_conjuncts: every
+(training state, top-level conjunct) pair) within the tolerance of the worst gets a critical gradient in step 2, and the critical candidate
 follows the min-norm point of their hull (minnorm.py), which raises all of them; candidates are
 judged by the min over all training states.  gradient_backoff adds, before the smooth phase, a
 back-off along that gradient at theta_j itself.
@@ -87,6 +87,7 @@ class Settings:
     tie_tolerance: float = 0.0
     tie_limit: int = 10
     gradient_backoff: bool = False
+    tie_conjuncts: bool = False
 
     @staticmethod
     def from_task(task, objectives: Objectives) -> "Settings":
@@ -106,7 +107,7 @@ class Settings:
                         pick(t.stall_iterations, DEFAULT_STALL, 0),
                         pick(t.accept_all, DEFAULT_ACCEPT_ALL, False), t.perturbation, t.stall_action,
                         pick(t.tie_tolerance, DEFAULT_TIE_TOLERANCE, 0.0), t.tie_limit,
-                        pick(t.gradient_backoff, DEFAULT_GRADIENT_BACKOFF, False))
+                        pick(t.gradient_backoff, DEFAULT_GRADIENT_BACKOFF, False), t.tie_conjuncts)
 
 
 @dataclass
@@ -216,13 +217,14 @@ class Trainer:
     def tie_pairs(self, states) -> list[tuple[int, int]]:
         """(training state, conjunct) pairs whose exact robustness (trajectories [S, K+1, n] from
         the training states) is within tie_tolerance of the minimum, lowest first, at most
-        tie_limit; conjunct -1 is the whole spec (when it is one conjunct)."""
-        P = self.obj.part_exact(states)  # [S, C]
+        tie_limit; conjunct -1 is the whole spec (tie_conjuncts off, or one conjunct)."""
+        split = self.cfg.tie_conjuncts and bool(self.obj.parts)
+        P = self.obj.part_exact(states) if split else self.obj.exact(states)[:, None]  # [S, C]
         flat = P.reshape(-1)
         order = torch.argsort(flat, stable=True).tolist()
         lowest = float(flat[order[0]])
         C = P.shape[1]
-        pairs = [(k // C, k % C if self.obj.parts else -1) for k in order
+        pairs = [(k // C, k % C if split else -1) for k in order
                  if float(flat[k]) <= lowest + self.cfg.tie_tolerance]
         return pairs[:self.cfg.tie_limit]
 
@@ -294,7 +296,7 @@ class Trainer:
         self._worst = worst if from_S0 else None
         self._tied = []
         if cfg.tie_tolerance > 0 and from_S0 and self.noise_sampler is None and \
-                (len(self.S0) > 1 or self.obj.parts):
+                (len(self.S0) > 1 or (cfg.tie_conjuncts and self.obj.parts)):
             self._tied = self.tie_pairs(states_all)
             record["tied"] = len(self._tied)
         s0 = self.S0[worst] if from_S0 else self.initial_sampler(rng)
