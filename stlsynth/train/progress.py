@@ -31,7 +31,9 @@ class Progress:
         self._t0 = time.monotonic()
         self._max = settings.max_iterations
         head = (f"training {task.path.parent.name} ({settings.algorithm}, K = {task.steps}, "
-                f"{len(task.states)} states, lr {settings.lr:g}, seed {settings.seed}; {engine})")
+                f"{len(task.states)} states, lr {settings.lr:g}, seed {settings.seed}"
+                + (f", tie mode {settings.tie_tolerance:g}" if settings.tie_tolerance > 0 else "")
+                + f"; {engine})")
         if self.quiet:
             print(head, file=sys.stderr)
             return
