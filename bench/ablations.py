@@ -50,8 +50,11 @@ def cell(s) -> str:
     return f"DNF[{s['robustness']:.3g}] ({s['runtime_s']:.1f})"
 
 
+TIE_TOLERANCE = 0.0  # the paper's algorithm (the tables in docs/results.md), whatever the task file says
+
+
 def run(task: str, over: dict, cap: int, seed: int, faithful: bool, out: Path) -> dict:
-    t = {"seed": seed, "max_iterations": cap, **over}
+    t = {"seed": seed, "max_iterations": cap, "tie_tolerance": TIE_TOLERANCE, **over}
     if faithful:
         t["faithful"] = True
     return train(ROOT / "specs" / task / "task.toml", out, overrides={"train": t}, force=True)
@@ -63,7 +66,11 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--faithful", action="store_true")
     ap.add_argument("--ks", default="10,50,100,500,1000")
+    ap.add_argument("--tie-tolerance", type=float, default=0.0,
+                    help="tie mode for every run (default 0: the paper's algorithm; quad_landing ships with 0.1)")
     args = ap.parse_args()
+    global TIE_TOLERANCE
+    TIE_TOLERANCE = args.tie_tolerance
     root = Path(tempfile.mkdtemp(prefix="stlsynth-ablation-"))
     if args.table in ("dubins", "both"):
         print("| K | " + " | ".join(f"{c} (paper) | {c} (stlsynth)" for c in DUBINS_COLUMNS) + " |")
