@@ -49,8 +49,8 @@ DEFAULT_STALL = 0
 DEFAULT_ACCEPT_ALL = False  # measured: 9x the evaluation cost on quad_landing for no gain
 DEFAULT_TIE_TOLERANCE = 0.0
 DEFAULT_GRADIENT_BACKOFF = False
-STALL_DELTA = 1e-6
-SMOOTH_BACKOFF_HALVINGS = 10  # guarded smooth phase: try steps 1/2 .. 1/1024 before refusing it  # an improvement smaller than this does not reset the stall counter
+STALL_DELTA = 1e-6          # an improvement smaller than this does not reset the stall counter
+SMOOTH_BACKOFF_HALVINGS = 10  # guarded smooth phase: try steps 1/2 .. 1/1024 before refusing it
 
 
 @dataclass(frozen=True)
@@ -156,6 +156,26 @@ class Trainer:
             return float(self.obj.exact(states).min()), states[self._worst:self._worst + 1]
         states, _ = self.engine.simulate(theta, s0.reshape(1, -1), noise=None if noise is None else noise[None])
         return float(self.obj.exact(states)[0]), states
+
+    def _backoff(self, theta, delta, halvings: int, rho_cur: float, s0, noise):
+        """(theta + delta / scale, scale) for the first scale = 2, 4, ... (at most `halvings`
+        tries) whose robustness strictly beats rho_cur; None if none does."""
+        scale = 1.0
+        for _ in range(halvings):
+            scale *= 2
+            cand = theta + delta / scale
+            rho, _ = self._rho(cand, s0, noise)
+            if rho > rho_cur:
+                return cand, scale
+        return None
+
+    @staticmethod
+    def _halvings(size: float, epsilon: float) -> int:
+        """Tries of the paper's back-off: halve a step of inf-norm `size` while it exceeds epsilon."""
+        n = 0
+        while math.isfinite(size) and size / 2.0 ** n > epsilon:
+            n += 1
+        return n
 
     def _adam(self, theta, grad, mom, t, scale, state: State):
         if not bool(torch.isfinite(grad).all()):
@@ -416,29 +436,21 @@ class Trainer:
         if cfg.critical:
             delta = th_c - theta
             size = float(delta.abs().max()) if delta.numel() else 0.0
-            scale = 1.0
-            while math.isfinite(size) and size / scale > cfg.epsilon:
-                scale *= 2
-                cand = theta + delta / scale
-                rho, _ = self._rho(cand, s0, noise)
-                if rho > rho_cur:
-                    record["backoff_scale"] = scale
-                    state.theta, state.moments = cand, mom.blend(m_c, 1 / scale)
-                    return "critical"
+            halvings = self._halvings(size, cfg.epsilon)
+            found = self._backoff(theta, delta, halvings, rho_cur, s0, noise)
+            if found is not None:
+                record["backoff_scale"] = found[1]
+                state.theta, state.moments = found[0], mom.blend(m_c, 1 / found[1])
+                return "critical"
             gsize = float(g_first.abs().max()) if cfg.gradient_backoff and g_first is not None else 0.0
-            if math.isfinite(size) and size > 0 and math.isfinite(gsize) and gsize > 0:
+            if halvings and math.isfinite(gsize) and gsize > 0:
                 # the candidate's direction carries the Adam momentum of earlier iterations and
                 # need not climb at theta_j; the (min-norm) critical gradient at theta_j does
-                direction = g_first * (size / gsize)
-                scale = 1.0
-                while size / scale > cfg.epsilon:
-                    scale *= 2
-                    cand = theta + direction / scale
-                    rho, _ = self._rho(cand, s0, noise)
-                    if rho > rho_cur:
-                        record["gradient_backoff_scale"] = scale
-                        state.theta = cand
-                        return "critical"
+                found = self._backoff(theta, g_first * (size / gsize), halvings, rho_cur, s0, noise)
+                if found is not None:
+                    record["gradient_backoff_scale"] = found[1]
+                    state.theta = found[0]
+                    return "critical"
         own = cfg.smooth_moments == "own"
         start_mom = (state.smooth_moments or Moments.zeros_like(theta)) if own else mom
         th_s, m_s = self._smooth_phase(theta, start_mom, j, s0g, noise, state, starts=tied)
@@ -448,20 +460,16 @@ class Trainer:
             if not rho_s >= rho_cur - cfg.smooth_tolerance:
                 # back off along the smooth direction too: near a tie of critical predicates a
                 # short LB4TL step raises all of them, where the critical direction cannot
-                delta = th_s - theta
-                scale = 1.0
-                for _ in range(SMOOTH_BACKOFF_HALVINGS):
-                    scale *= 2
-                    cand = theta + delta / scale
-                    rho, _ = self._rho(cand, s0, noise)
-                    if rho > rho_cur:
-                        record["smooth_backoff_scale"] = scale
-                        state.theta = cand
-                        if own:
-                            state.smooth_moments = start_mom.blend(m_s, 1 / scale)
-                        else:
-                            state.moments = mom.blend(m_s, 1 / scale)
-                        return "smooth"
+                found = self._backoff(theta, th_s - theta, SMOOTH_BACKOFF_HALVINGS, rho_cur, s0, noise)
+                if found is not None:
+                    cand, scale = found
+                    record["smooth_backoff_scale"] = scale
+                    state.theta = cand
+                    if own:
+                        state.smooth_moments = start_mom.blend(m_s, 1 / scale)
+                    else:
+                        state.moments = mom.blend(m_s, 1 / scale)
+                    return "smooth"
                 state.rejected_smooth += 1
                 return "rejected"
         state.theta = th_s

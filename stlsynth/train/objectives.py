@@ -13,6 +13,7 @@ engine contracts with the sampled trajectory's sensitivities:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import torch
@@ -36,15 +37,6 @@ class Objectives:
         if compiled:
             from ..fast.spec_engine import fast_critical
             self.fast = fast_critical(self.cs, task.states)
-        # the top-level conjuncts (rho = their min), for the trainer's tie mode
-        parts = conjuncts(self.cs.formula)
-        self.parts = [compile_spec(f) for f in parts] if len(parts) > 1 else []
-        self.parts_fast = []
-        if compiled and self.fast is not None and self.parts:
-            from ..fast.spec_engine import fast_critical
-            self.parts_fast = [fast_critical(cs, task.states) for cs in self.parts]
-            if any(f is None for f in self.parts_fast):
-                self.parts_fast = []
         self.names = task.states
         self.K = task.steps
         self.b = b
@@ -53,6 +45,22 @@ class Objectives:
         self.wp_points = torch.tensor(wp.points, dtype=dtype, device=device).reshape(len(wp.points), len(wp.coordinates))
         self.wp_scale = wp.scale
         self.has_waypoints = wp.enabled and len(wp.points) > 0
+
+    # -- the top-level conjuncts (rho = their min), built on first use by the trainer's tie mode
+    @cached_property
+    def parts(self) -> list:
+        """Compiled conjuncts; [] when the spec is a single conjunct."""
+        fs = conjuncts(self.cs.formula)
+        return [compile_spec(f) for f in fs] if len(fs) > 1 else []
+
+    @cached_property
+    def parts_fast(self) -> list:
+        """Their compiled evaluators ([] where the compiled path does not apply)."""
+        if self.fast is None or not self.parts:
+            return []
+        from ..fast.spec_engine import fast_critical
+        fast = [fast_critical(cs, self.names) for cs in self.parts]
+        return [] if any(f is None for f in fast) else fast
 
     # -- exact robustness
     def _fast(self, states: torch.Tensor):
