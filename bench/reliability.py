@@ -7,7 +7,8 @@ optional ablations), on the same tasks, seeds and iteration cap, in the same run
 Modes: default (stlsynth's defaults), faithful (--faithful: the paper's algorithm, lr 1e-3),
 fast (lr 3e-3 with the guarded smooth phase), and the single switches lr3e-3, guard, ownmoments,
 stall200, acceptall, guard+all, or any `key=value[+key=value]` [train] overrides
-(e.g. tie_tolerance=0.1+lr=0.002).  Prints, per task and
+(e.g. tie_tolerance=0.1+lr=0.002).  A task is a shipped name (specs/NAME/task.toml) or a path
+to a task file (e.g. bench/reference_tasks/multi_dubins10_37pairs/task.toml).  Prints, per task and
 mode, the success count and the median / 90th percentile of iterations and seconds (over all
 runs; a run that hits the cap counts with the cap). `--workers`
 runs that many at once, each with cores / workers threads (so --workers 1 lets a run use both).
@@ -60,8 +61,10 @@ def one(args) -> dict:
     torch.set_num_threads(threads)
     from stlsynth.train.run import train
     over = {"train": {"seed": seed, "max_iterations": cap, **mode_overrides(mode)}}
-    s = train(ROOT / "specs" / task / "task.toml", Path(out) / f"{task}_{mode}_{seed}", overrides=over, force=True)
-    return {"task": task, "mode": mode, "seed": seed, "ok": s["satisfied"], "it": s["iterations"],
+    path = Path(task) if task.endswith(".toml") else ROOT / "specs" / task / "task.toml"
+    name = path.parent.name
+    s = train(path, Path(out) / f"{name}_{mode}_{seed}", overrides=over, force=True)
+    return {"task": name, "mode": mode, "seed": seed, "ok": s["satisfied"], "it": s["iterations"],
             "s": s["runtime_s"], "rho": s["robustness"]}
 
 
@@ -89,10 +92,11 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|")
     for t in args.tasks.split(","):
         for m in args.modes.split(","):
-            rs = [r for r in results if r["task"] == t and r["mode"] == m]
+            name = Path(t).parent.name if t.endswith(".toml") else t
+            rs = [r for r in results if r["task"] == name and r["mode"] == m]
             its = np.array([r["it"] for r in rs])
             secs = np.array([r["s"] for r in rs])
-            print(f"| {t} | {m} | {sum(r['ok'] for r in rs)}/{len(rs)} | {np.median(its):.0f} | "
+            print(f"| {name} | {m} | {sum(r['ok'] for r in rs)}/{len(rs)} | {np.median(its):.0f} | "
                   f"{np.percentile(its, 90):.0f} | {np.median(secs):.1f} | {np.percentile(secs, 90):.1f} |")
 
 
