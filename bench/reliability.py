@@ -50,8 +50,22 @@ def mode_overrides(mode: str) -> dict:
         key, _, value = part.partition("=")
         if not value:
             raise SystemExit(f"unknown mode {mode!r}: use one of {', '.join(MODES)} or key=value")
-        out[key] = value.lower() == "true" if value.lower() in ("true", "false") else float(value)
+        out[key] = _value(value)
     return out
+
+
+def _value(text: str):
+    """A mode value as TOML would read it: true/false, a number, else the string."""
+    if text.lower() in ("true", "false"):
+        return text.lower() == "true"
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    try:
+        return float(text)
+    except ValueError:
+        return text
 
 
 def one(args) -> dict:
