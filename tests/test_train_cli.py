@@ -25,8 +25,8 @@ JSON_KEYS = {"robustness", "iterations", "runtime_s", "controller", "updates"}
 
 
 def train(out, *extra):
-    """Train dubins_10; at the paper's lr = 1e-3 it needs ~30 iterations, so short caps stop early."""
-    lr = [] if any("train.lr" in str(e) for e in extra) else ["--set", "train.lr=1e-3"]
+    """Train dubins_10; at lr = 1e-4 it needs ~20 iterations, so short caps stop early."""
+    lr = [] if any("train.lr" in str(e) for e in extra) else ["--set", "train.lr=1e-4"]
     return invoke("train", DUBINS10, "--out", out, "--json", *lr, *extra)
 
 
