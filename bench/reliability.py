@@ -7,8 +7,9 @@ optional ablations), on the same tasks, seeds and iteration cap, in the same run
 Modes: default (stlsynth's defaults), faithful (--faithful: the paper's algorithm, lr 1e-3),
 fast (lr 3e-3 with the guarded smooth phase), and the single switches lr3e-3, guard, ownmoments,
 stall200, acceptall, guard+all, or any `key=value[+key=value]` [train] overrides
-(e.g. tie_tolerance=0.1+lr=0.002).  A task is a shipped name (specs/NAME/task.toml) or a path
-to a task file (e.g. bench/reference_tasks/multi_dubins10_37pairs/task.toml).  Prints, per task and
+(e.g. tie_tolerance=0.1+lr=0.002), with `spec=FILE` for another spec (e.g.
+spec=bench/reference_specs/multi_dubins10_37pairs.stl+N1=30).  A task is a shipped name
+(specs/NAME/task.toml) or a path to a task file.  Prints, per task and
 mode, the success count and the median / 90th percentile of iterations and seconds (over all
 runs; a run that hits the cap counts with the cap). `--workers`
 runs that many at once, each with cores / workers threads (so --workers 1 lets a run use both).
@@ -42,15 +43,19 @@ MODES = {
 
 
 def mode_overrides(mode: str) -> dict:
-    """A named mode, or `key=value[+key=value...]` [train] overrides (e.g. tie_tolerance=0.1)."""
+    """Task overrides of a named mode, or of `key=value[+key=value...]`: [train] keys (e.g.
+    tie_tolerance=0.1), and `spec=FILE` to train on another spec (path from the current directory)."""
     if mode in MODES:
-        return MODES[mode]
-    out = {}
+        return {"train": MODES[mode]}
+    out = {"train": {}}
     for part in mode.split("+"):
         key, _, value = part.partition("=")
         if not value:
             raise SystemExit(f"unknown mode {mode!r}: use one of {', '.join(MODES)} or key=value")
-        out[key] = _value(value)
+        if key == "spec":
+            out["spec"] = str(Path(value).resolve())
+        else:
+            out["train"][key] = _value(value)
     return out
 
 
@@ -74,10 +79,12 @@ def one(args) -> dict:
     import torch
     torch.set_num_threads(threads)
     from stlsynth.train.run import train
-    over = {"train": {"seed": seed, "max_iterations": cap, **mode_overrides(mode)}}
+    over = mode_overrides(mode)
+    over["train"] = {"seed": seed, "max_iterations": cap, **over["train"]}
     path = Path(task) if task.endswith(".toml") else ROOT / "specs" / task / "task.toml"
     name = path.parent.name
-    s = train(path, Path(out) / f"{name}_{mode}_{seed}", overrides=over, force=True)
+    run_dir = f"{name}_{mode}_{seed}".replace("/", "_")
+    s = train(path, Path(out) / run_dir, overrides=over, force=True)
     return {"task": name, "mode": mode, "seed": seed, "ok": s["satisfied"], "it": s["iterations"],
             "s": s["runtime_s"], "rho": s["robustness"]}
 
