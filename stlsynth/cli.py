@@ -150,7 +150,7 @@ def monitor(spec: Path = typer.Argument(..., help="The .stl spec file."),
     from .spec import load_spec
     from .traces import load_traces
     s = load_spec(spec, parse_params(param))
-    ts = load_traces(trace)
+    ts = load_traces(trace, rows=s.horizon + 1)  # robustness at time 0 reads no further
     ts.require_finite(s.signals)
 
     import torch
@@ -266,7 +266,13 @@ def simulate(target: Path = typer.Argument(..., help="A task .toml (random initi
     else:
         ctrl = build_controller(task.config.controller, n, m, task.steps, seed, dt)
     ctrl = ctrl.to(dev)
-    s0 = task.sample_initial(samples, seed, dt) if samples else task.train_states(seed, dt)
+    if samples:
+        task.check_batch(samples, "the trajectories of --samples", hint="simulate fewer --samples")
+        s0 = task.sample_initial(samples, seed, dt)
+    else:
+        s0 = task.train_states(seed, dt)
+        task.check_batch(len(s0), "the trajectories of the training states",
+                         hint="simulate --samples N instead")
     ini_std = task.initial_std(dt)
     gen = torch.Generator(device=dev).manual_seed(seed)
     if ini_std is not None:
@@ -318,6 +324,7 @@ def _train_portfolio(task_file, out, restarts, workers, overrides, param, dev, e
     from .train.portfolio import train_portfolio
     from .train.progress import PortfolioProgress
     task = load_task(task_file, parse_params(param), overrides or None)  # validate before spawning
+    task.check_training(len(task.train_states(task.config.train.seed)))
     workers = workers if workers is not None else min(restarts, os.cpu_count() or 1)
     base_seed = seed if seed is not None else task.config.train.seed
     with PortfolioProgress(restarts, max_iterations or task.config.train.max_iterations, quiet or as_json) as prog:

@@ -14,6 +14,7 @@ import torch
 
 from .config import ModelConfig, TaskConfig, _read_toml, _validate, key_line, load_task_config
 from .errors import Span, StlsynthError
+from .limits import MAX_STEPS, MAX_TRAIN_STATES, check_trajectories
 from .spec import Spec, parse_spec
 
 
@@ -54,6 +55,7 @@ class Task:
         ini = self.config.initial
         low, high = self._box(dtype)
         mode = ini.train_samples
+        self._check_train_count(low, high)
         if isinstance(mode, list):
             return torch.tensor([[float(p.get(s, 0.0)) for s in self.states] for p in mode], dtype=dtype)
         if isinstance(mode, int):
@@ -72,11 +74,45 @@ class Task:
                 out.append(centre)
         return torch.stack(out)
 
+    def _check_train_count(self, low: torch.Tensor, high: torch.Tensor) -> None:
+        """Refuse (before enumerating) more training states than MAX_TRAIN_STATES: 2^d corners grow fast."""
+        mode = self.config.initial.train_samples
+        line = key_line(self.text, ("initial", "train_samples")) or key_line(self.text, ("initial",))
+        where = dict(file=str(self.path), span=Span(line, 0) if line else None)
+        if isinstance(mode, (int, list)):
+            n = mode if isinstance(mode, int) else len(mode)
+            MAX_TRAIN_STATES.check(n, "[initial] train_samples", **where)
+        elif mode in ("corners", "corners+center"):
+            free = int((high > low).sum())
+            centre = mode == "corners+center" and free > 0
+            MAX_TRAIN_STATES.check(2 ** free + centre, f'[initial] train_samples = "{mode}" on a {free}-D box: '
+                                   f'the number of training states (2^{free} corners{" + the centre" if centre else ""})',
+                                   hint='use `train_samples = N` (N uniform samples) or "center"', **where)
+
     def sample_initial(self, n: int, seed: int = 0, dtype=torch.float64) -> torch.Tensor:
         """`n` i.i.d. initial states, uniform in the initial box."""
+        return self.initial_draws(seed, dtype)(n)
+
+    def initial_draws(self, seed: int = 0, dtype=torch.float64):
+        """`draw(n)` -> the next `n` states of the stream `sample_initial` draws from: drawing M in
+        chunks gives exactly `sample_initial(M, seed)` without holding all M at once."""
         low, high = self._box(dtype)
         gen = torch.Generator().manual_seed(seed)
-        return low + (high - low) * torch.rand((n, len(self.states)), generator=gen, dtype=dtype)
+
+        def draw(n: int) -> torch.Tensor:
+            return low + (high - low) * torch.rand((n, len(self.states)), generator=gen, dtype=dtype)
+        return draw
+
+    def check_batch(self, batch: int, what: str, hint: str | None = None) -> None:
+        """`batch` trajectories of this task (K + 1 states each) fit MAX_ELEMENTS, checked before allocating."""
+        check_trajectories(batch, self.steps, len(self.states), what, hint=hint, file=str(self.path))
+
+    def check_training(self, n_states: int) -> None:
+        """The rollouts a training iteration holds at once fit MAX_ELEMENTS."""
+        self.check_batch(n_states, "the training rollouts")
+        if self.config.train.stop == "success_rate":
+            self.check_batch(self.config.train.check_samples, "the success-rate check's rollouts",
+                             hint="lower train.check_samples")
 
     def process_std(self, dtype=torch.float64) -> torch.Tensor | None:
         noise = self.config.noise
@@ -140,6 +176,9 @@ def load_task(path: str | Path, params: dict[str, float] | None = None,
             raise StlsynthError(f"a waypoint has {len(p)} values but there are {len(wp.coordinates)} coordinates",
                                 file=str(path), span=Span(line, 0) if line else None)
     steps = cfg.steps if cfg.steps is not None else spec.horizon
+    if cfg.steps is not None:
+        line = key_line(text, ("steps",))
+        MAX_STEPS.check(steps, "steps", file=str(path), span=Span(line, 0) if line else None)
     if steps < spec.horizon:
         line = key_line(text, ("steps",))
         raise StlsynthError(f"steps = {steps} is shorter than the spec's horizon {spec.horizon}",

@@ -10,6 +10,14 @@ the negated exact robustness, sorted ascending.  For the l-th order statistic R_
 mass has rho > 0: with confidence delta2, the controller satisfies the spec with probability at
 least delta1.  The default l = ceil((M + 1)(1 - 1e-4)); M = 10^5 gives l = 99991 and
 delta2 = 0.542 at delta1 = 0.9999, 0.995 at delta1 = 0.9998 (the paper's numbers).
+
+Memory does not grow with M: initial states and noise are drawn per batch, and each batch is
+folded into running statistics -- min robustness and the first run attaining it (with its
+trajectory, to explain it), the number of satisfying runs, and for R_(l) only the
+min(l, M + 1 - l) values on the short side of it (a partial sort every time the buffer doubles;
+at most MAX_ELEMENTS of them).  Every figure equals the one from sorting all M values.  The
+histogram is drawn from all M robustness values when M <= HIST_SAMPLE, else from a uniform
+reservoir sample of HIST_SAMPLE of them (seeded), scaled to M runs.
 """
 
 from __future__ import annotations
@@ -23,7 +31,10 @@ import numpy as np
 import torch
 from scipy.special import betainc
 
+from .limits import MAX_ELEMENTS
+
 NOISE_BLOCK = 256  # noise is drawn per block of samples, so results do not depend on --batch-size
+HIST_SAMPLE = 100_000  # robustness values kept for the histogram (every value when M <= this)
 
 
 def order_level(samples: int, miss: float | str = "1e-4") -> int:
@@ -53,7 +64,7 @@ class VerifyResult:
     table: list[tuple[float, float]]
     noise: bool
     runtime_s: float
-    robustness: np.ndarray = field(repr=False)
+    robustness: np.ndarray = field(repr=False)  # all M values in order, or a HIST_SAMPLE reservoir
     simulate_s: float = 0.0    # of runtime_s: closed-loop rollouts
     robustness_s: float = 0.0  # of runtime_s: exact robustness
 
@@ -69,22 +80,77 @@ class VerifyResult:
 
 
 def _noise(task, seed: int, start: int, stop: int, dtype):
-    """(initial noise [B, n], process noise [B, K, n]) for samples start..stop-1 (None if absent)."""
+    """(initial noise [B, n], process noise [B, K, n]) for samples start..stop-1 (None if absent).
+
+    A block's draws are generated row by row (the same stream as one [NOISE_BLOCK, K, n] draw), so
+    only the rows of samples start..stop-1 are ever held."""
     std_i, std_p = task.initial_std(dtype), task.process_std(dtype)
     n, K = len(task.states), task.steps
     ini, proc = [], []
     for blk in range(start // NOISE_BLOCK, (stop - 1) // NOISE_BLOCK + 1):
         rng = np.random.default_rng([seed, 7, blk])
         zi = rng.standard_normal((NOISE_BLOCK, n))
-        zp = rng.standard_normal((NOISE_BLOCK, K, n)) if std_p is not None else None
         lo = max(start - blk * NOISE_BLOCK, 0)
         hi = min(stop - blk * NOISE_BLOCK, NOISE_BLOCK)
         ini.append(zi[lo:hi])
-        if zp is not None:
-            proc.append(zp[lo:hi])
+        if std_p is not None:
+            rows = []
+            for r in range(hi):
+                z = rng.standard_normal((K, n))  # rows before lo are drawn to advance the stream
+                if r >= lo:
+                    rows.append(z)
+            proc.append(np.stack(rows))
     d0 = None if std_i is None else std_i * torch.as_tensor(np.concatenate(ini), dtype=dtype)
     w = None if std_p is None else std_p * torch.as_tensor(np.concatenate(proc), dtype=dtype)
     return d0, w
+
+
+class _Smallest:
+    """The k-th smallest value of a stream, holding at most about 2k + one batch of values."""
+
+    def __init__(self, k: int):
+        self.k, self.kept, self.buffer, self.buffered = k, np.empty(0), [], 0
+
+    def push(self, values: np.ndarray) -> None:
+        self.buffer.append(values)
+        self.buffered += len(values)
+        if self.buffered >= max(self.k, 1024):
+            self._compact()
+
+    def _compact(self) -> None:
+        vals = np.concatenate([self.kept, *self.buffer])
+        self.kept = vals if len(vals) <= self.k else np.partition(vals, self.k - 1)[:self.k]
+        self.buffer, self.buffered = [], 0
+
+    def value(self) -> float:
+        self._compact()
+        return float(np.partition(self.kept, self.k - 1)[self.k - 1])
+
+
+class _Reservoir:
+    """A uniform sample of at most `size` values of a stream (all of them, in order, if it is shorter).
+
+    One uniform draw per value past `size` (algorithm R), so the sample does not depend on how the
+    stream is chunked."""
+
+    def __init__(self, size: int, seed: int):
+        self.size, self.seen, self.values = size, 0, np.empty(0)
+        self.rng = np.random.default_rng([seed, 13])
+
+    def push(self, values: np.ndarray) -> None:
+        fill = min(len(values), self.size - len(self.values))
+        if fill:
+            self.values = np.concatenate([self.values, values[:fill]])
+        rest = values[fill:]
+        if len(rest):
+            index = self.seen + fill + np.arange(len(rest))  # 0-based position in the stream
+            slot = np.floor(self.rng.random(len(rest)) * (index + 1)).astype(np.int64)
+            hit = np.nonzero(slot < self.size)[0]
+            # replacements happen in stream order: for a slot hit twice, the later value stays
+            _, last = np.unique(slot[hit][::-1], return_index=True)
+            pick = hit[len(hit) - 1 - last]
+            self.values[slot[pick]] = rest[pick]
+        self.seen += len(values)
 
 
 def verify(task, engine, theta: torch.Tensor, samples: int = 100_000, coverage: float = 0.9998,
@@ -96,18 +162,26 @@ def verify(task, engine, theta: torch.Tensor, samples: int = 100_000, coverage: 
     dtype = torch.float64
     has_noise = task.process_std() is not None or task.initial_std() is not None
     use_noise = has_noise if noise is None else (noise and has_noise)
+    ell = ell if ell is not None else order_level(samples, miss)
+    # R_(l) is the l-th smallest R = -rho: keep the l smallest R, or the M + 1 - l smallest rho
+    low_side = ell <= samples + 1 - ell
+    order = _Smallest(ell if low_side else samples + 1 - ell)
+    MAX_ELEMENTS.check(order.k, f"the number of values kept for R_(l), min(l, M + 1 - l) with l = {ell}, M = {samples},",
+                       hint="choose --level nearer 1 or M")
+    task.check_batch(min(batch_size, samples), "a verification batch", hint="lower --batch-size")
     cs = compile_spec(task.spec)
     fast = None
     if type(engine).__name__ == "NumbaEngine":
         from .fast.spec_engine import fast_critical
         fast = fast_critical(cs, task.states)
-    s0_all = task.sample_initial(samples, seed, dtype)
-    rho = np.empty(samples)
-    worst_states, worst_rho = None, math.inf  # the worst run, kept to explain it (no re-simulation)
+    draw = task.initial_draws(seed, dtype)
+    hist = _Reservoir(HIST_SAMPLE, seed)
+    worst_states, worst_rho, worst = None, math.inf, 0  # the worst run, kept to explain it (no re-simulation)
+    satisfied = 0
     t_sim = t_rob = 0.0
     for start in range(0, samples, batch_size):
         stop = min(start + batch_size, samples)
-        s0 = s0_all[start:stop]
+        s0 = draw(stop - start)
         w = None
         if use_noise:
             d0, w = _noise(task, seed, start, stop, dtype)
@@ -120,17 +194,17 @@ def verify(task, engine, theta: torch.Tensor, samples: int = 100_000, coverage: 
             r = torch.from_numpy(fast(states.numpy())[0])
         else:
             r = robustness(cs, states, task.states)
-        rho[start:stop] = torch.nan_to_num(r, nan=-math.inf).cpu().numpy()
+        rho = torch.nan_to_num(r, nan=-math.inf).cpu().numpy()
         t_sim, t_rob = t_sim + t2 - t1, t_rob + time.perf_counter() - t2
-        i = int(np.argmin(rho[start:stop]))
-        if worst_states is None or rho[start + i] < worst_rho:
-            worst_states, worst_rho = states[i:i + 1].clone(), rho[start + i]
+        order.push(-rho if low_side else rho)
+        hist.push(rho)
+        satisfied += int(np.count_nonzero(rho > 0))
+        i = int(np.argmin(rho))
+        if worst_states is None or rho[i] < worst_rho:
+            worst_states, worst_rho, worst = states[i:i + 1].clone(), rho[i], start + i
         if progress is not None:
             progress(stop, samples)
-    ell = ell if ell is not None else order_level(samples, miss)
-    R = np.sort(-rho)
-    R_ell = float(R[ell - 1])
-    worst = int(np.argmin(rho))
+    R_ell = order.value() if low_side else -order.value()
     s0 = worst_states[:, 0]
     c = critical(cs, worst_states, task.states)
     pid = int(c.pred[0])
@@ -143,10 +217,10 @@ def verify(task, engine, theta: torch.Tensor, samples: int = 100_000, coverage: 
     return VerifyResult(
         samples=samples, ell=ell, R_ell=R_ell, guarantee_holds=R_ell < 0, coverage=coverage,
         confidence=confidence(coverage, ell, samples),
-        empirical_satisfaction=float(np.mean(rho > 0)), min_robustness=float(rho.min()),
+        empirical_satisfaction=satisfied / samples, min_robustness=float(worst_rho),
         worst_initial_state={n: float(v) for n, v in zip(task.states, s0[0].tolist())},
         worst_index=worst, worst_critical=crit, table=table, noise=use_noise,
-        runtime_s=time.perf_counter() - t0, robustness=rho, simulate_s=t_sim, robustness_s=t_rob)
+        runtime_s=time.perf_counter() - t0, robustness=hist.values, simulate_s=t_sim, robustness_s=t_rob)
 
 
 def markdown(res: VerifyResult, controller: str) -> str:
@@ -172,7 +246,9 @@ def plot_histogram(path, res: VerifyResult) -> None:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     finite = res.robustness[np.isfinite(res.robustness)]
-    ax.hist(finite, bins=80, color="tab:blue", alpha=0.8)
+    scale = res.samples / len(res.robustness)  # 1 unless the values are a reservoir sample
+    ax.hist(finite, bins=80, color="tab:blue", alpha=0.8,
+            weights=None if scale == 1 else np.full(len(finite), scale))
     ax.axvline(0.0, color="tab:red", lw=1.0, ls="--", label="robustness 0")
     ax.axvline(-res.R_ell, color="black", lw=1.0, label=f"-R_(l), l = {res.ell}")
     ax.set_xlabel("exact robustness")

@@ -24,6 +24,7 @@ import lark
 from lark import Token, Tree
 
 from ..errors import Span, StlsynthError, Warning_
+from ..limits import MAX_STEPS
 from .expr import FUNCTIONS, constant_value, fold
 from . import ast as A
 
@@ -226,6 +227,8 @@ class _Resolver:
             raise StlsynthError(f"unknown parameter `{unknown[0]}` (the spec defines: {known})")
         self._collect_warnings(final)
         formula = self.formula(final)
+        from .rewrite import horizon
+        MAX_STEPS.check(horizon(formula), "the spec's horizon", span=formula.span)
         declared = tuple(sorted(self.declared)) if self.declared is not None else None
         return Spec(formula, dict(self.params), tuple(self.definitions), declared, self.file,
                     self.text, tuple(self.warnings))
@@ -388,6 +391,8 @@ class _Resolver:
             if not isinstance(node, A.Num):
                 raise StlsynthError("interval bound must be a constant (numbers and params only)", span=sp)
             v = constant_value(node)
+            if v > MAX_STEPS.value:  # before int(): a bound like 1e300 or inf never becomes an index
+                MAX_STEPS.check(float(v), "interval bound", span=sp)
             if not float(v).is_integer():
                 raise StlsynthError(f"interval bound {v:g} is not an integer number of steps", span=sp,
                                     hint="wrap it in floor(...) or ceil(...)")

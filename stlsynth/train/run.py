@@ -181,6 +181,8 @@ def train(task_path: Path, out: Path, *, params: dict | None = None, overrides: 
         task = load_task(Path(task_path).resolve(), params, overrides or None)
         params = dict(params or {})
     seed = task.config.train.seed
+    S0 = task.train_states(seed, dtype).to(device)  # sizes checked before anything is compiled
+    task.check_training(len(S0))
     ctrl = build_controller_for(task, seed, dtype)
     engine = make_engine(task, ctrl, dtype, device, engine_name)
     t_obj = time.perf_counter()
@@ -188,7 +190,6 @@ def train(task_path: Path, out: Path, *, params: dict | None = None, overrides: 
                             compiled=type(engine).__name__ == "NumbaEngine")
     spec_s = time.perf_counter() - t_obj
     settings = Settings.from_task(task, objectives)
-    S0 = task.train_states(seed, dtype).to(device)
     trainer = Trainer(task, engine, objectives, settings, S0,
                       initial_sampler=_initial_sampler(task, dtype, device),
                       noise_sampler=_noise_sampler(task, dtype, device))
