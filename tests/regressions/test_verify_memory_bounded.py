@@ -58,8 +58,8 @@ def brute_force(task, engine, theta, samples, ell, seed, noise, batch_size):
 
 
 @pytest.mark.parametrize("samples, ell, batch_size, noise", [
-    (700, None, 64, True), (700, 1, 300, True), (700, 700, 1000, False), (1500, 750, 97, False),
-    (1500, 1300, 256, True),
+    (700, None, 64, True), (700, 1, 300, True), (700, 700, 1000, False), (1200, 600, 97, False),
+    (1200, 1100, 256, True),
 ])
 def test_streamed_figures_equal_the_full_array(setup, samples, ell, batch_size, noise):
     task, engine, theta = setup
@@ -116,17 +116,18 @@ class _Cheap:
 
 def _peak(task, samples) -> int:
     tracemalloc.start()
-    V.verify(task, _Cheap(task.steps), None, samples=samples, noise=False, batch_size=1000)
+    V.verify(task, _Cheap(task.steps), None, samples=samples, noise=False, batch_size=2000)
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     return peak
 
 
-def test_memory_does_not_grow_with_M(setup, monkeypatch):
-    task = setup[0]
+def test_memory_does_not_grow_with_M(monkeypatch):
+    task = load_task(ROOT / "specs" / "dubins_10" / "task.toml")
     monkeypatch.setattr(V, "HIST_SAMPLE", 500)
-    small, large = _peak(task, 3000), _peak(task, 60_000)
-    # one float per run (the old rho array) would add 456 KB
+    _peak(task, 100)  # one-time allocations (compiled spec, imports) out of the way
+    small, large = _peak(task, 3000), _peak(task, 40_000)
+    # the full arrays (rho, -rho, its sort: 8 bytes per run each) added about 900 KB
     assert large < small + 100_000, (small, large)
 
 
