@@ -179,6 +179,11 @@ def load_task(path: str | Path, params: dict[str, float] | None = None,
     if cfg.steps is not None:
         line = key_line(text, ("steps",))
         MAX_STEPS.check(steps, "steps", file=str(path), span=Span(line, 0) if line else None)
+    sub = model.integrator.substeps
+    if steps * sub > MAX_STEPS.value:  # each step integrates `sub` plant steps
+        line = key_line(model_text, ("integrator", "substeps"))
+        MAX_STEPS.check(steps * sub, f"the rollout's integration steps (K = {steps} x {sub} substeps)",
+                        file=str(model_path), span=Span(line, 0) if line else None)
     if steps < spec.horizon:
         line = key_line(text, ("steps",))
         raise StlsynthError(f"steps = {steps} is shorter than the spec's horizon {spec.horizon}",

@@ -97,3 +97,13 @@ def test_rollout_batches_are_sized_before_allocating(tmp_path, monkeypatch):
     assert "STLSYNTH_MAX_ELEMENTS" in _error("train", task, "--out", tmp_path / "run", "--max-iterations", "1")
     monkeypatch.setenv("STLSYNTH_MAX_ELEMENTS", "510")
     assert invoke("simulate", task, "--json").exit_code == 0
+
+
+def test_integrator_substeps_count_towards_the_steps(tmp_path):
+    model = tmp_path / "m.toml"
+    model.write_text(MODEL.read_text().replace("substeps = 1", "substeps = 1000000000"))
+    task = _task(tmp_path, "always[0, 5] (x < 100)")
+    task.write_text(task.read_text().replace(str(MODEL), str(model)))
+    err = _error("simulate", task)
+    assert err.startswith(f"{model}:"), err
+    assert "integration steps (K = 5 x 1000000000 substeps) is 5000000000" in err and "STLSYNTH_MAX_STEPS" in err
