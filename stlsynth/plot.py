@@ -74,6 +74,21 @@ def _plt():
     return plt
 
 
+def save_figure(fig, path: str | Path) -> None:
+    """Write `fig` atomically, in the format the file name asks for (PNG without a suffix)."""
+    from .atomic import atomic_write
+    from .errors import StlsynthError
+    plt = _plt()
+    fmt = Path(path).suffix.lstrip(".").lower() or "png"
+    try:
+        if fmt not in fig.canvas.get_supported_filetypes():
+            raise StlsynthError(f"cannot write a plot as `.{fmt}` (use .png, .svg or .pdf)", file=str(path))
+        fig.tight_layout()
+        atomic_write(path, lambda p: fig.savefig(p, dpi=110, format=fmt))
+    finally:
+        plt.close(fig)
+
+
 def plot_trajectories(path: str | Path, states, state_names: list[str], formula: A.Formula,
                       x: str, y: str, title: str = "", robustness=None) -> None:
     """Trajectories [B, T, n] in the (x, y) plane, spec regions drawn, start/end marked."""
@@ -100,9 +115,7 @@ def plot_trajectories(path: str | Path, states, state_names: list[str], formula:
     ax.set_ylabel(y)
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_title(title or "trajectories (o start, x end; orange = violates)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def plot_learning_curve(path: str | Path, robustness: list[float], objectives: list[str] | None = None,
@@ -127,6 +140,4 @@ def plot_learning_curve(path: str | Path, robustness: list[float], objectives: l
     ax.set_xlabel("iteration")
     ax.set_ylabel("min exact robustness")
     ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)

@@ -120,7 +120,7 @@ def verify(task, engine, theta: torch.Tensor, samples: int = 100_000, coverage: 
             r = torch.from_numpy(fast(states.numpy())[0])
         else:
             r = robustness(cs, states, task.states)
-        rho[start:stop] = torch.nan_to_num(r, nan=-math.inf).cpu().numpy()
+        rho[start:stop] = torch.nan_to_num(r, nan=-math.inf, posinf=math.inf, neginf=-math.inf).cpu().numpy()
         t_sim, t_rob = t_sim + t2 - t1, t_rob + time.perf_counter() - t2
         i = int(np.argmin(rho[start:stop]))
         if worst_states is None or rho[start + i] < worst_rho:
@@ -168,7 +168,7 @@ def markdown(res: VerifyResult, controller: str) -> str:
 
 
 def plot_histogram(path, res: VerifyResult) -> None:
-    from .plot import _plt
+    from .plot import _plt, save_figure
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     finite = res.robustness[np.isfinite(res.robustness)]
@@ -179,6 +179,4 @@ def plot_histogram(path, res: VerifyResult) -> None:
     ax.set_ylabel("runs")
     ax.set_title(f"{res.samples} runs: {100 * res.empirical_satisfaction:.2f} % satisfy")
     ax.legend(loc="best")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)

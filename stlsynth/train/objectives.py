@@ -12,6 +12,7 @@ engine contracts with the sampled trajectory's sensitivities:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -72,7 +73,7 @@ class Objectives:
         """Exact robustness [B] of trajectories [B, K+1, n]; NaN becomes -inf (never chosen)."""
         fast = self._fast(states)
         rho = torch.from_numpy(fast[0]) if fast is not None else robustness(self.cs, states, self.names)
-        return torch.nan_to_num(rho, nan=float("-inf"))
+        return torch.nan_to_num(rho, nan=-math.inf, posinf=math.inf, neginf=-math.inf)
 
     def part_exact(self, states: torch.Tensor) -> torch.Tensor:
         """Exact robustness [B, C] of each top-level conjunct ([B, 1]: the spec is one conjunct)."""
@@ -83,7 +84,7 @@ class Objectives:
             cols = [torch.from_numpy(f(X)[0]) for f in self.parts_fast]
         else:
             cols = [robustness(cs, states, self.names) for cs in self.parts]
-        return torch.nan_to_num(torch.stack(cols, dim=1), nan=float("-inf"))
+        return torch.nan_to_num(torch.stack(cols, dim=1), nan=-math.inf, posinf=math.inf, neginf=-math.inf)
 
     def critical(self, states: torch.Tensor, part: int = -1) -> Critical:
         """Critical predicate and time of one trajectory [1, K+1, n] (of conjunct `part`)."""

@@ -5,12 +5,21 @@ Output folder (never overwritten without `force`):
                       periodically and at the end (also on Ctrl-C)
   history.jsonl       one JSON line per iteration
   report.json/.md     the summary; learning_curve.png, trajectories.png
+
+With `force`, an earlier run's files (verification reports and `attempts/` included) stay until
+the new run writes its first checkpoint: until then its history goes to a hidden temporary file,
+so a run that fails early leaves the folder as it was.  A checkpoint always holds the last
+*completed* iteration (an interrupt mid-iteration rolls back to it), so `--resume` is exact.
 """
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import json
 import math
+import os
+import shutil
 import signal
 import threading
 import time
@@ -22,17 +31,19 @@ import torch
 
 from .. import jsonout
 from .. import __version__
-from ..atomic import atomic_text
+from ..atomic import atomic_text, write_error
 from ..errors import StlsynthError
 from ..task import Task, load_task
 from .adam import Moments
 from .algorithm import Settings, State, Trainer
-from .checkpoint import load_checkpoint, save_checkpoint
+from .checkpoint import load_checkpoint, rng_from_state, save_checkpoint
 from .engine import TorchEngine
 from .objectives import Objectives
 
 OUTPUTS = ("controller.pt", "history.jsonl", "report.json", "report.md", "learning_curve.png",
            "trajectories.png")
+VERIFY_OUTPUTS = ("verify.json", "verify.md", "robustness_hist.png")
+PARTIAL_HISTORY = ".history.jsonl.partial"  # a new run's history until its first checkpoint
 CHECKPOINT_EVERY_S = 30.0
 
 
@@ -96,6 +107,10 @@ def build_controller_for_checkpoint(data: dict, task: Task, dtype):
     from ..dynamics.controller import MLPController, OpenLoopController
     info = data["controller"]
     n, m = len(task.model.states), len(task.model.actions)
+    if (list(info["states"]), list(info["actions"]), info["horizon"]) != \
+            (list(task.states), list(task.model.actions), task.steps):
+        raise StlsynthError("damaged checkpoint: its controller section does not match its task "
+                            "(states, actions or horizon)")
     if info["kind"] == "open_loop":
         return OpenLoopController(m, task.steps).to(dtype)
     return MLPController(n, m, list(info["hidden"]), info["time_input"], task.steps).to(dtype)
@@ -150,13 +165,32 @@ def prepare_out(out: Path, resume: bool, force: bool) -> None:
         if not (out / "controller.pt").exists():
             raise StlsynthError(f"nothing to resume: {out / 'controller.pt'} does not exist")
         return
-    existing = [out / f for f in OUTPUTS if (out / f).exists()]
+    existing = previous_outputs(out)
     if existing and not force:
         raise StlsynthError(f"{out} already holds a training run ({existing[0].name}); pass --force to "
                             f"overwrite it, --resume to continue it, or choose another --out")
-    for f in existing:
-        f.unlink()
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise write_error(out, exc) from None
+
+
+def previous_outputs(out: Path) -> list[Path]:
+    """What an earlier run (and its verification) left in `out`; `--force` replaces all of it."""
+    return [out / f for f in (*OUTPUTS, *VERIFY_OUTPUTS, "attempts") if (out / f).exists()]
+
+
+def remove_previous(out: Path, keep: tuple[str, ...] = ()) -> None:
+    """Remove an earlier run's files (the checkpoint first, so no moment pairs an old checkpoint
+    with a new history); called once the new run has produced its own."""
+    try:
+        for f in ("controller.pt", *OUTPUTS[1:], *VERIFY_OUTPUTS):
+            if f not in keep:
+                (out / f).unlink(missing_ok=True)
+        if "attempts" not in keep and (out / "attempts").is_dir():
+            shutil.rmtree(out / "attempts")
+    except OSError as exc:
+        raise write_error(out, exc) from None
 
 
 def train(task_path: Path, out: Path, *, params: dict | None = None, overrides: dict | None = None,
@@ -217,40 +251,118 @@ def train(task_path: Path, out: Path, *, params: dict | None = None, overrides: 
         if objectives.fast is not None:
             desc += f", compiled spec evaluator ready in {spec_s:.1f} s"
         on_start(task, settings, state, desc)
+    hist_path = out / "history.jsonl"
+    history = _History(out, resume)
+
+    def checkpoint(final: bool) -> None:
+        save_checkpoint(ckpt_path, payload(final), before_replace=history.publish)
+
     last_save = time.monotonic()
-    history = open(out / "history.jsonl", "a")
     interrupted = False
+    diverged = None
+    committed = _snapshot(state)  # the state after the last iteration in history.jsonl
     previous = _sigterm_as_interrupt()
     try:
-        while not state.done and state.iteration < settings.max_iterations:
-            record = trainer.step(state)
-            record["updates"] = dict(state.updates)
-            history.write(jsonout.dumps(record) + "\n")
-            history.flush()
-            if on_record is not None:
-                on_record(record, state)
-            if time.monotonic() - last_save > checkpoint_every_s:
-                save_checkpoint(ckpt_path, payload(False))
-                last_save = time.monotonic()
-        if not state.done and state.iteration >= settings.max_iterations:
-            # the last update was never evaluated: evaluate it so the report is about theta_final
-            rho = trainer.evaluate(state.theta)
-            state.robustness = float(rho.min())
-            if state.robustness > state.best_robustness:
-                state.best_robustness, state.best_theta = state.robustness, state.theta.clone()
-            if settings.stop == "samples":
-                state.done = state.robustness > settings.target
-    except KeyboardInterrupt:
-        interrupted = True
+        try:
+            while not state.done and state.iteration < settings.max_iterations:
+                record = trainer.step(state)
+                if not _finite(state):
+                    diverged = record["iteration"]
+                    break
+                record["updates"] = dict(state.updates)
+                history.write(jsonout.dumps(record) + "\n")
+                committed = _snapshot(state)
+                if on_record is not None:
+                    on_record(record, state)
+                if time.monotonic() - last_save > checkpoint_every_s:
+                    checkpoint(False)
+                    last_save = time.monotonic()
+            if diverged is None and not state.done and state.iteration >= settings.max_iterations:
+                # the last update was never evaluated: evaluate it so the report is about theta_final
+                rho = trainer.evaluate(state.theta)
+                state.robustness = float(rho.min())
+                if state.robustness > state.best_robustness:
+                    state.best_robustness, state.best_theta = state.robustness, state.theta.clone()
+                if settings.stop == "samples":
+                    state.done = state.robustness > settings.target
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
+            history.close()
+        if interrupted or diverged is not None:
+            state = committed  # mid-iteration: back to the last completed iteration
+        checkpoint(True)
+        if interrupted:
+            _truncate_history(hist_path, state.iteration)
     finally:
-        history.close()
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
-    save_checkpoint(ckpt_path, payload(True))
+        history.discard()  # a run that never checkpointed leaves the folder as it was
+    if diverged is not None:
+        raise StlsynthError(f"training diverged: the update of iteration {diverged} made the weights or "
+                            f"their Adam moments non-finite; {ckpt_path} holds iteration {state.iteration}, "
+                            f"the last finite one (try a smaller train.lr)")
     summary = write_reports(out, task, trainer, state, settings, device, interrupted)
     if interrupted:
         raise Interrupted(summary)
     return summary
+
+
+class _History:
+    """history.jsonl as the run appends to it.  A new run writes a hidden temporary file that
+    replaces an earlier run's history (and its other files) at the first checkpoint."""
+
+    def __init__(self, out: Path, resume: bool):
+        self.out, self.path = out, out / "history.jsonl"
+        self.pending = None if resume else out / PARTIAL_HISTORY
+        try:
+            self.fh = open(self.path if resume else self.pending, "a" if resume else "w")
+        except OSError as exc:
+            raise write_error(self.pending or self.path, exc) from None
+
+    def write(self, line: str) -> None:
+        try:
+            self.fh.write(line)
+            self.fh.flush()
+        except OSError as exc:
+            raise write_error(self.path, exc) from None
+
+    def publish(self) -> None:
+        """Just before the first checkpoint lands: the earlier run's files go, this history stays
+        (the open file follows the rename)."""
+        if self.pending is not None:
+            remove_previous(self.out)
+            try:
+                os.replace(self.pending, self.path)
+            except OSError as exc:
+                raise write_error(self.path, exc) from None
+            self.pending = None
+
+    def close(self) -> None:
+        self.fh.close()
+
+    def discard(self) -> None:
+        if self.pending is not None:
+            self.pending.unlink(missing_ok=True)
+
+
+def _snapshot(state: State) -> State:
+    """An independent copy of the training state (tensors, counters and the RNG)."""
+    def c(t):
+        return None if t is None else t.clone()
+    return dataclasses.replace(
+        state, theta=c(state.theta), moments=Moments(c(state.moments.m), c(state.moments.v)),
+        best_theta=c(state.best_theta), updates=dict(state.updates), rng=copy.deepcopy(state.rng),
+        smooth_moments=None if state.smooth_moments is None else
+        Moments(c(state.smooth_moments.m), c(state.smooth_moments.v)))
+
+
+def _finite(state: State) -> bool:
+    """Whether every tensor of the state is finite (a checkpoint may hold no NaN or infinity)."""
+    ts = [state.theta, state.moments.m, state.moments.v, state.best_theta]
+    if state.smooth_moments is not None:
+        ts += [state.smooth_moments.m, state.smooth_moments.v]
+    return all(bool(torch.isfinite(t).all()) for t in ts if t is not None)
 
 
 def _sigterm_as_interrupt():
@@ -282,10 +394,9 @@ def _state_dict(state: State, settings: Settings, final: bool) -> dict:
 
 def _restore_state(data: dict, device, dtype) -> State:
     t = data.get("training")
-    if not isinstance(t, dict) or "theta_current" not in t:
+    if not isinstance(t, dict):
         raise StlsynthError("the checkpoint has no training state to resume")
-    rng = np.random.default_rng()
-    rng.bit_generator.state = json.loads(t["rng"])
+    rng = rng_from_state(t["rng"])  # validated by load_checkpoint
     init = t["initial_robustness"]
     return State(theta=t["theta_current"].to(device, dtype),
                  moments=Moments(t["adam_m"].to(device, dtype), t["adam_v"].to(device, dtype)),
@@ -311,7 +422,7 @@ def _truncate_history(path: Path, iteration: int) -> None:
                 keep.append(line)
         except (ValueError, KeyError, TypeError):
             continue
-    path.write_text("".join(l + "\n" for l in keep))
+    atomic_text(path, "".join(l + "\n" for l in keep))
 
 
 # ------------------------------------------------------------------------ reports
