@@ -280,14 +280,14 @@ def simulate(target: Path = typer.Argument(..., help="A task .toml (random initi
         crit = critical(cs, states, task.states)
     rob = crit.value.cpu()
     states_np, actions_np = states.cpu().numpy(), actions.cpu().numpy()
+    if plot is not None and task.config.plot is None:
+        raise StlsynthError("the task has no [plot] section (x = ..., y = ...)", file=str(task.path))
     if csv is not None:
         _write_csvs(csv, task, states_np, actions_np, force)
-    if plot is not None and task.config.plot is not None:
+    if plot is not None:
         from .plot import plot_trajectories
         plot_trajectories(plot, states_np, task.states, task.spec.formula, task.config.plot.x,
                           task.config.plot.y, f"{task.path.parent.name}: {len(rob)} trajectories", rob)
-    elif plot is not None:
-        raise StlsynthError("the task has no [plot] section (x = ..., y = ...)", file=str(task.path))
     if as_json:
         print(jsonout.dumps({"robustness": [float(r) for r in rob], "min_robustness": float(rob.min()),
                           "initial_states": s0.cpu().tolist()}))
@@ -320,10 +320,15 @@ def _train_portfolio(task_file, out, restarts, workers, overrides, param, dev, e
     task = load_task(task_file, parse_params(param), overrides or None)  # validate before spawning
     workers = workers if workers is not None else min(restarts, os.cpu_count() or 1)
     base_seed = seed if seed is not None else task.config.train.seed
-    with PortfolioProgress(restarts, max_iterations or task.config.train.max_iterations, quiet or as_json) as prog:
-        report = train_portfolio(task_file, out, restarts, workers, params=parse_params(param),
-                                 overrides=overrides, device=dev, engine_name=engine, force=force,
-                                 max_iterations=max_iterations, seed=base_seed, on_event=prog.update)
+    try:
+        with PortfolioProgress(restarts, max_iterations or task.config.train.max_iterations, quiet or as_json) as prog:
+            report = train_portfolio(task_file, out, restarts, workers, params=parse_params(param),
+                                     overrides=overrides, device=dev, engine_name=engine, force=force,
+                                     max_iterations=max_iterations, seed=base_seed, on_event=prog.update)
+    except KeyboardInterrupt:  # the attempts checkpoint themselves, like a single run
+        print(f"stlsynth: interrupted; each attempt's checkpoint is in {out / 'attempts'}/N "
+              f"(continue one with --resume --out {out / 'attempts'}/N)", file=sys.stderr)
+        raise typer.Exit(130)
     pf = report["portfolio"]
     if as_json:
         print(jsonout.dumps({**{k: report[k] for k in ("robustness", "iterations", "runtime_s", "controller",
@@ -476,7 +481,6 @@ def verify(controller: Path = typer.Argument(..., metavar="CONTROLLER.pt", help=
         res = run_verify(task, eng, theta, samples=samples, coverage=coverage, ell=level, seed=seed,
                          noise=noise, batch_size=batch_size,
                          progress=lambda done, total: bar.update(job, completed=done))
-    out.mkdir(parents=True, exist_ok=True)
     from .atomic import atomic_text
     atomic_text(out / "verify.json", jsonout.dumps(res.to_json(), indent=2) + "\n")
     atomic_text(out / "verify.md", markdown(res, str(controller)))
@@ -535,19 +539,24 @@ def export_cmd(controller: Path = typer.Argument(..., metavar="CONTROLLER.pt", h
 
 
 def _write_csvs(folder: Path, task, states, actions, force: bool) -> None:
-    folder.mkdir(parents=True, exist_ok=True)
+    """One CSV per trajectory; every target is checked before any is written, each written atomically."""
+    from .atomic import atomic_text, write_error
+    paths = [folder / f"trajectory_{b:04d}.csv" for b in range(states.shape[0])]
+    if not force:
+        for path in paths:
+            if path.exists():
+                raise StlsynthError(f"{path} exists; pass --force to overwrite it")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise write_error(folder, exc) from None
     header = ["k", *task.states, *task.model.actions]
-    for b in range(states.shape[0]):
-        path = folder / f"trajectory_{b:04d}.csv"
-        if path.exists() and not force:
-            raise StlsynthError(f"{path} exists; pass --force to overwrite it")
+    for b, path in enumerate(paths):
         rows = [",".join(header)]
         for k in range(states.shape[1]):
             acts = [repr(float(a)) for a in actions[b, k]] if k < actions.shape[1] else [""] * actions.shape[2]
             rows.append(",".join([str(k), *(repr(float(v)) for v in states[b, k]), *acts]))
-        tmp = path.with_suffix(".csv.tmp")
-        tmp.write_text("\n".join(rows) + "\n")
-        tmp.replace(path)
+        atomic_text(path, "\n".join(rows) + "\n")
 
 
 def main() -> None:

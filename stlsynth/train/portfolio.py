@@ -4,6 +4,10 @@ Attempt i trains with seed + i into DIR/attempts/i (a complete run of its own). 
 attempt to satisfy the spec stops the others (they checkpoint and exit cleanly); the winner --
 the satisfying attempt with the best robustness, else the best attempt -- is copied to DIR/controller.pt and DIR's reports,
 and its checkpoint records which attempt won.
+
+With `force`, an earlier portfolio's files are replaced only by what this one produces: attempt
+i's folder at its own first checkpoint, the top level once a winner is chosen; leftover
+attempts of the earlier run (more restarts, or not run this time) go at the end.
 """
 
 from __future__ import annotations
@@ -17,8 +21,9 @@ import time
 from pathlib import Path
 
 from .. import jsonout
+from ..atomic import atomic_copy, atomic_text, write_error
 from ..errors import StlsynthError
-from .run import OUTPUTS, prepare_out
+from .run import OUTPUTS, VERIFY_OUTPUTS, prepare_out
 
 
 def _attempt(i: int, seed: int, task_path: str, out: str, params, overrides, device, engine_name,
@@ -56,8 +61,6 @@ def train_portfolio(task_path: Path, out: Path, restarts: int, workers: int, *, 
     if restarts < 1 or workers < 1:
         raise StlsynthError("--restarts and --workers must be >= 1")
     prepare_out(out, resume=False, force=force)
-    if (out / "attempts").exists():
-        shutil.rmtree(out / "attempts")
     ctx = mp.get_context("spawn")
     with ctx.Manager() as manager:  # shut down on the way out, so no process outlives the call
         return _run_attempts(manager, ctx, task_path, out, restarts, workers, params, overrides, device,
@@ -99,22 +102,42 @@ def _run_attempts(manager, ctx, task_path, out, restarts, workers, params, overr
     ok = [r for r in ran if r["satisfied"]]
     winner = max(ok or ran, key=lambda r: r["robustness"])  # the best satisfying attempt, else the best
     src = out / "attempts" / str(winner["attempt"])
-    for f in OUTPUTS:
-        if (src / f).exists():
-            shutil.copy2(src / f, out / f)
-    _mark_winner(out / "controller.pt", winner, restarts)
-    report = json.loads((out / "report.json").read_text())
+    _mark_winner(src / "controller.pt", out / "controller.pt", winner, restarts)
+    report = json.loads((src / "report.json").read_text())
     report.update(controller=str(out / "controller.pt"),
                   portfolio={"winner": winner["attempt"], "seed": winner["seed"], "restarts": restarts,
                              "workers": workers, "wall_s": round(time.perf_counter() - t0, 3), "attempts": results})
-    (out / "report.json").write_text(jsonout.dumps(report, indent=2) + "\n")
+    atomic_text(out / "report.json", jsonout.dumps(report, indent=2) + "\n")
+    for f in OUTPUTS:
+        if f not in ("controller.pt", "report.json") and (src / f).exists():
+            atomic_copy(src / f, out / f)
+    _remove_stale(out, src, {str(r["attempt"]) for r in ran})
     return report
 
 
-def _mark_winner(path: Path, winner: dict, restarts: int) -> None:
+def _remove_stale(out: Path, src: Path, fresh: set[str]) -> None:
+    """An earlier run's files that this portfolio did not replace: top-level outputs the winner
+    lacks, verification reports, and attempt folders this run did not train."""
+    try:
+        for f in (*OUTPUTS, *VERIFY_OUTPUTS):
+            if not (src / f).exists() or f in VERIFY_OUTPUTS:
+                (out / f).unlink(missing_ok=True)
+        for d in (out / "attempts").iterdir():
+            if d.name in fresh:
+                continue
+            if d.is_dir() and not d.is_symlink():
+                shutil.rmtree(d)
+            else:
+                d.unlink()
+    except OSError as exc:
+        raise write_error(out, exc) from None
+
+
+def _mark_winner(src: Path, dst: Path, winner: dict, restarts: int) -> None:
+    """The winner's checkpoint at `dst`, recording which attempt it is."""
     from .checkpoint import load_checkpoint, save_checkpoint
-    data = load_checkpoint(path)
+    data = load_checkpoint(src)
     data["portfolio"] = {"winner": int(winner["attempt"]), "seed": int(winner["seed"]), "restarts": int(restarts)}
     for k in ("format", "version", "stlsynth_version", "torch_version"):
         data.pop(k, None)
-    save_checkpoint(path, data)
+    save_checkpoint(dst, data)
