@@ -461,6 +461,11 @@ def verify(controller: Path = typer.Argument(..., metavar="CONTROLLER.pt", help=
     files = [out / "verify.json", out / "verify.md", out / "robustness_hist.png"]
     if not force and any(f.exists() for f in files):
         raise StlsynthError(f"{next(f for f in files if f.exists())} exists; pass --force to overwrite it")
+    from .atomic import write_error
+    try:  # before the runs: a folder that cannot be written fails fast
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise write_error(out, exc) from None
     import torch
     from .train.checkpoint import load_checkpoint
     from .train.run import controller_from_checkpoint, make_engine, task_from_checkpoint
