@@ -180,14 +180,13 @@ def previous_outputs(out: Path) -> list[Path]:
     return [out / f for f in (*OUTPUTS, *VERIFY_OUTPUTS, "attempts") if (out / f).exists()]
 
 
-def remove_previous(out: Path, keep: tuple[str, ...] = ()) -> None:
+def remove_previous(out: Path) -> None:
     """Remove an earlier run's files (the checkpoint first, so no moment pairs an old checkpoint
     with a new history); called once the new run has produced its own."""
     try:
-        for f in ("controller.pt", *OUTPUTS[1:], *VERIFY_OUTPUTS):
-            if f not in keep:
-                (out / f).unlink(missing_ok=True)
-        if "attempts" not in keep and (out / "attempts").is_dir():
+        for f in (*OUTPUTS, *VERIFY_OUTPUTS):  # OUTPUTS[0] is controller.pt
+            (out / f).unlink(missing_ok=True)
+        if (out / "attempts").is_dir():
             shutil.rmtree(out / "attempts")
     except OSError as exc:
         raise write_error(out, exc) from None
