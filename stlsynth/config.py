@@ -11,18 +11,24 @@ pydantic dump or a traceback.
 
 from __future__ import annotations
 
+import json
 import re
 import tomllib
 from pathlib import Path
-from typing import Literal, Union
+from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .errors import Span, StlsynthError
+from .spec.names import check_name, show
+
+#: a state, action, input or parameter name (the spec language's identifier rule)
+Name = Annotated[str, AfterValidator(check_name)]
 
 
 class _Frozen(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # every number in a model or task file is finite (TOML allows nan and inf)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 # --------------------------------------------------------------------------- model
@@ -37,13 +43,13 @@ class ModelConfig(_Frozen):
 
     name: str
     dt: float = Field(gt=0)
-    states: list[str] = Field(min_length=1)
-    actions: list[str] = Field(min_length=1)
-    inputs: dict[str, str] = {}
-    derivatives: dict[str, str] | None = None
-    update: dict[str, str] | None = None
+    states: list[Name] = Field(min_length=1)
+    actions: list[Name] = Field(min_length=1)
+    inputs: dict[Name, str] = {}
+    derivatives: dict[Name, str] | None = None
+    update: dict[Name, str] | None = None
     integrator: Integrator = Integrator()
-    parameters: dict[str, float] = {}
+    parameters: dict[Name, float] = {}
 
     @model_validator(mode="after")
     def _equations(self) -> "ModelConfig":
@@ -66,7 +72,7 @@ class ModelConfig(_Frozen):
 
 # ---------------------------------------------------------------------------- task
 
-Point = dict[str, float]
+Point = dict[Name, float]
 
 
 class InitialSet(_Frozen):
@@ -117,7 +123,7 @@ class Waypoints(_Frozen):
     """J^wp = sum_i exp(-||p(s) - w_i||^2 / scale^2) over the listed coordinates."""
 
     enabled: bool = True
-    coordinates: list[str] = []
+    coordinates: list[Name] = []
     points: list[list[float]] = []
     scale: float = Field(1.0, gt=0)
 
@@ -168,14 +174,14 @@ class TrainConfig(_Frozen):
 
 
 class PlotConfig(_Frozen):
-    x: str
-    y: str
+    x: Name
+    y: Name
 
 
 class TaskConfig(_Frozen):
     model: str
     spec: str
-    params: dict[str, float] = {}
+    params: dict[Name, float] = {}
     steps: int | None = Field(None, ge=1)  # rollout length K; default: the spec's horizon
     initial: InitialSet
     noise: Noise | None = None
@@ -227,21 +233,61 @@ def key_line(text: str, loc: tuple) -> int | None:
     return best
 
 
+def _data_loc(data: dict, loc: tuple) -> tuple:
+    """pydantic's `loc` as a path through `data`: without union-member labels and `[key]`."""
+    out, cur = [], data
+    for k in loc:
+        if k == "[key]":
+            continue
+        if isinstance(cur, dict):
+            out.append(k)
+            cur = cur.get(k)
+        elif isinstance(cur, list) and isinstance(k, int):
+            out.append(k)
+            cur = cur[k] if 0 <= k < len(cur) else None
+        # else: the label of a union member (e.g. train_samples' list form), not a key
+    return tuple(out)
+
+
+def _quoted_key_line(text: str, key: str) -> int | None:
+    """The first line that starts with `key` as a quoted TOML key (a name key_line cannot match)."""
+    spellings = (json.dumps(key, ensure_ascii=False), f"'{key}'", key)
+    for i, raw in enumerate(text.splitlines(), 1):
+        line = raw.lstrip()
+        if any(line.startswith(q) and line[len(q):].lstrip().startswith("=") for q in spellings):
+            return i
+    return None
+
+
+def _first_error(exc: ValidationError) -> dict:
+    """The first failing field's most specific error (for a union: the member that got furthest)."""
+    errors = exc.errors()
+    top = errors[0]["loc"][:1]
+    return max((e for e in errors if e["loc"][:1] == top), key=lambda e: len(e["loc"]))
+
+
 def _validate(cls, data: dict, path: Path, text: str):
     try:
         return cls.model_validate(data)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        loc = tuple(err["loc"])
-        where = ".".join(str(x) for x in loc)
+        err = _first_error(exc)
+        loc = _data_loc(data, tuple(err["loc"]))
+        of_key = bool(err["loc"]) and err["loc"][-1] == "[key]"  # the key itself is wrong
+        where = show(".".join(str(x) for x in (loc[:-1] if of_key else loc)), limit=80)
         msg = err["msg"].removeprefix("Value error, ")
         if err["type"] == "extra_forbidden":
             msg = f"unknown key `{where}`"
         elif err["type"] == "missing":
             msg = f"missing key `{where}`"
+        elif err["type"] == "finite_number":
+            msg = f"`{where}`: must be a finite number, got {err['input']}"
+        elif of_key:
+            msg = f"in `{where}`: {msg}" if where else msg
         elif where:
             msg = f"`{where}`: {msg}"
         line = key_line(text, loc) if loc else None
+        if line is None and of_key and loc:
+            line = _quoted_key_line(text, str(loc[-1])) or (key_line(text, loc[:-1]) if len(loc) > 1 else None)
         raise StlsynthError(msg, file=str(path), span=Span(line, 0) if line else None) from None
 
 

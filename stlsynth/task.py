@@ -7,6 +7,7 @@ trajectory `s_0 .. s_K` is the trace); the rollout length K defaults to the spec
 from __future__ import annotations
 
 import itertools
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -103,21 +104,21 @@ def load_task(path: str | Path, params: dict[str, float] | None = None,
               overrides: dict | None = None, texts: dict[str, str] | None = None) -> Task:
     """Load and cross-check a task file; `params` override spec params (after the task's own).
 
-    `texts` maps (resolved) file paths to their contents, to rebuild a task from a checkpoint
-    without touching the disk; files not in it are read as usual.
+    `texts` maps (resolved) file paths to their contents, to rebuild a task from a checkpoint:
+    then nothing is read from disk, and a file missing from it is an error (the same checks
+    apply to the texts as to the files).
     """
     path = Path(path)
-    texts = texts or {}
-    cfg, text = load_task_config(path, texts.get(str(path)))
+    cfg, text = load_task_config(path, _embedded(texts, path))
     if overrides:
         cfg = _validate(TaskConfig, _deep_merge(cfg.model_dump(), overrides), path, text)
     base = path.parent
-    model_path = (base / cfg.model).resolve()
-    model_text, model_data = _read_toml(model_path, texts.get(str(model_path)))
+    model_path = _file(base, cfg.model, texts)
+    model_text, model_data = _read_toml(model_path, _embedded(texts, model_path))
     model = _validate(ModelConfig, model_data, model_path, model_text)
-    spec_path = (base / cfg.spec).resolve()
+    spec_path = _file(base, cfg.spec, texts)
     try:
-        spec_text = texts[str(spec_path)] if str(spec_path) in texts else spec_path.read_text()
+        spec_text = _embedded(texts, spec_path) if texts is not None else spec_path.read_text()
     except OSError:
         line = key_line(text, ("spec",))
         raise StlsynthError(f"spec file not found: {spec_path}", file=str(path),
@@ -145,6 +146,27 @@ def load_task(path: str | Path, params: dict[str, float] | None = None,
         raise StlsynthError(f"steps = {steps} is shorter than the spec's horizon {spec.horizon}",
                             file=str(path), span=Span(line, 0) if line else None)
     return Task(path, cfg, text, model, model_path, model_text, spec, spec_path, spec_text, steps)
+
+
+def _file(base: Path, rel: str, texts: dict[str, str] | None) -> Path:
+    """The path of a file named in a task; with `texts`, the key it is stored under (the path as
+    resolved when the checkpoint was written, symlinks included)."""
+    if texts is None:
+        return (base / rel).resolve()
+    plain = Path(os.path.normpath(base / rel))
+    if str(plain) not in texts and str((base / rel).resolve()) in texts:
+        return (base / rel).resolve()
+    return plain
+
+
+def _embedded(texts: dict[str, str] | None, path: Path) -> str | None:
+    """The embedded text of `path` (None: read the file); never falls back to the disk."""
+    if texts is None:
+        return None
+    text = texts.get(str(path))
+    if not isinstance(text, str):
+        raise StlsynthError(f"damaged checkpoint: it holds no text for {path}")
+    return text
 
 
 def _deep_merge(a: dict, b: dict) -> dict:

@@ -92,6 +92,8 @@ def load_weights_json(path: str | Path, n_state: int, n_action: int, horizon: in
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise StlsynthError(f"not a controller weights file ({type(exc).__name__}: {exc})",
                             file=str(path)) from None
+    if not all(bool(torch.isfinite(t).all()) for t in weights + biases):
+        raise StlsynthError("the weights are not all finite numbers (NaN or infinity)", file=str(path))
     tin = str(data.get("time_input", "raw"))
     time_input = "raw" if tin.startswith("raw") else tin
     if time_input not in ("raw", "normalized", "none"):

@@ -9,15 +9,24 @@ actions it actually depends on, so `rhs_jac` writes just the structurally nonzer
 
 Exact derivatives (no finite differences); `abs`, `min`, `max` take the derivative of the active
 branch (0 for abs at 0), `floor`/`ceil` have zero derivative.
+
+Only positional identifiers (`s0_`, `a1_`, `t7`), float literals and operators appear in the
+source: no text of a model file ever becomes code.
 """
 
 from __future__ import annotations
+
+import math
 
 from ..spec.ast import BinOp, Call, Expr, Neg, Num, Var
 
 
 def _num(v: float) -> str:
-    return repr(float(v))
+    """A float literal (parameters and constants are validated finite; keep the source valid anyway)."""
+    v = float(v)
+    if math.isfinite(v):
+        return repr(v)
+    return "math.nan" if math.isnan(v) else ("math.inf" if v > 0 else "(-math.inf)")
 
 
 class _Emitter:
@@ -134,12 +143,13 @@ def _body(dynamics, tangents: bool) -> tuple[list[str], list[tuple[str, dict]]]:
     em = _Emitter(tangents)
     n = len(dynamics.states)
     env: dict = {}
+    # positional identifiers: the user's names are keys of `env`, never text of the source
     for i, s in enumerate(dynamics.states):
-        em.lines.append(f"{s}_ = s[{i}]")
-        env[s] = (f"{s}_", {i: "1.0"} if tangents else {})
+        em.lines.append(f"s{i}_ = s[{i}]")
+        env[s] = (f"s{i}_", {i: "1.0"} if tangents else {})
     for i, a in enumerate(dynamics.actions):
-        em.lines.append(f"{a}_ = a[{i}]")
-        env[a] = (f"{a}_", {n + i: "1.0"} if tangents else {})
+        em.lines.append(f"a{i}_ = a[{i}]")
+        env[a] = (f"a{i}_", {n + i: "1.0"} if tangents else {})
     for name, e in dynamics.input_exprs:
         env[name] = em.expr(e, env)
     outs = [em.expr(e, env) for e in dynamics.equation_exprs]

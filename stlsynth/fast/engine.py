@@ -15,6 +15,7 @@ import numpy as np
 import torch
 from torch.nn.utils import parameters_to_vector
 
+from ..cache import UnsafeCache
 from ..dynamics.controller import MLPController, OpenLoopController
 from . import build
 
@@ -52,7 +53,12 @@ class NumbaEngine:
         self.work2 = build.make_work(self.n, self.m)  # the helper thread's
         self._pool = None
         t0 = time.perf_counter()
-        self.k = build.load(dynamics)
+        try:
+            self.k = build.load(dynamics)
+        except UnsafeCache as exc:
+            raise Unsupported(exc.message) from None
+        except (OSError, ValueError, SyntaxError) as exc:
+            raise Unsupported(f"the compiled kernels could not be generated ({type(exc).__name__}: {exc})") from None
         try:
             self._warmup()
         except Exception:  # a stale or foreign numba cache: rebuild once, then give up cleanly

@@ -25,18 +25,25 @@ from lark import Token, Tree
 
 from ..errors import Span, StlsynthError, Warning_
 from .expr import FUNCTIONS, constant_value, fold
+from .names import RESERVED
 from . import ast as A
 
 GRAMMAR = Path(__file__).with_name("grammar.lark")
-RESERVED = {"param", "let", "signal", "signals", "and", "or", "not", "implies", "in", "true",
-            "false", "always", "eventually", "until", "release"}
 
 
 @lru_cache(maxsize=1)
 def _parser() -> lark.Lark:
-    # cache=True keeps the LALR tables in a temp file, so later processes start faster.
+    # Lark unpickles its cached LALR tables (~70 ms saved per start), so the cache lives in
+    # stlsynth's private folder -- never a predictable file in the shared temp directory -- and
+    # is skipped when that folder is not private.
+    import sys
+    from ..cache import UnsafeCache, private_dir
+    try:
+        cache: str | bool = str(private_dir() / f"spec_grammar_py{sys.version_info[0]}{sys.version_info[1]}.lark")
+    except UnsafeCache:
+        cache = False
     return lark.Lark(GRAMMAR.read_text(), parser="lalr", propagate_positions=True,
-                     maybe_placeholders=False, cache=True)
+                     maybe_placeholders=False, cache=cache)
 
 
 @dataclass(frozen=True)

@@ -112,13 +112,17 @@ def make_engine(task: Task, ctrl, dtype, device: str, name: str = "auto"):
         except Unsupported as exc:
             if name == "numba":
                 raise StlsynthError(f"--engine numba: {exc}") from None
+            engine = TorchEngine(task.dynamics(), ctrl, task.steps, dtype=dtype, device=device)
+            engine.fallback = str(exc)  # never silent: engine_description says why
+            return engine
     return TorchEngine(task.dynamics(), ctrl, task.steps, dtype=dtype, device=device)
 
 
 def engine_description(engine) -> str:
     if type(engine).__name__ == "NumbaEngine":
         return f"numba engine, kernels ready in {engine.compile_s:.1f} s"
-    return f"torch engine on {engine.device}"
+    why = getattr(engine, "fallback", None)
+    return f"torch engine on {engine.device}" + (f" (compiled engine unavailable: {why})" if why else "")
 
 
 def _noise_sampler(task: Task, dtype, device):
@@ -181,7 +185,8 @@ def train(task_path: Path, out: Path, *, params: dict | None = None, overrides: 
         task = load_task(Path(task_path).resolve(), params, overrides or None)
         params = dict(params or {})
     seed = task.config.train.seed
-    ctrl = build_controller_for(task, seed, dtype)
+    # on resume the weights come from the checkpoint: never read `[controller] weights` from disk
+    ctrl = build_controller_for(task, seed, dtype) if data is None else build_controller_for_checkpoint(data, task, dtype)
     engine = make_engine(task, ctrl, dtype, device, engine_name)
     t_obj = time.perf_counter()
     objectives = Objectives(task, task.config.train.b, dtype=dtype, device=device,
