@@ -3,7 +3,8 @@
 A *model* file describes a plant: states, raw controller actions, derived inputs (saturations),
 and either continuous-time `[derivatives]` (integrated with Euler or RK4, optionally sub-stepped)
 or a discrete `[update]`.  A *task* file joins a model, a spec and a controller, and holds the
-training settings.  Paths inside a task are relative to the task file.
+training settings.  Paths inside a task are relative to the task file.  Every name in either
+file follows the spec language's identifier rule (spec/names.py) and every number is finite.
 
 Errors are `FILE:LINE: message` (the line of the offending key when it can be found), never a
 pydantic dump or a traceback.
