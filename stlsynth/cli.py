@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Optional
@@ -27,8 +28,25 @@ def _fail(message: str) -> None:
     raise typer.Exit(1)
 
 
+INTERNAL_ERROR = 70  # EX_SOFTWARE: a bug in stlsynth, never the user's input
+
+
+def internal_error(exc: BaseException) -> None:
+    """The last resort: one line (the traceback only with STLSYNTH_DEBUG=1) and exit 70."""
+    if os.environ.get("STLSYNTH_DEBUG", "") not in ("", "0"):
+        import traceback
+        traceback.print_exception(exc, file=sys.stderr)
+    message = " ".join(str(exc).split())  # one line, whatever the exception says
+    print(f"stlsynth: internal error: {type(exc).__name__}: {message} "
+          "(set STLSYNTH_DEBUG=1 for the traceback)", file=sys.stderr)
+    raise typer.Exit(INTERNAL_ERROR)
+
+
 def user_errors(fn):
-    """Turn user errors (and Ctrl-C) into a one-line message and a non-zero exit."""
+    """Turn user errors (and Ctrl-C) into a one-line message and a non-zero exit.
+
+    Anything else is a bug: it becomes `internal_error`'s one line rather than a traceback.
+    """
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
@@ -38,6 +56,10 @@ def user_errors(fn):
             _fail(str(exc))
         except KeyboardInterrupt:
             _fail("interrupted")
+        except (typer.Exit, typer.Abort, typer.TyperException):
+            raise  # click's own control flow (typer.Exit is a RuntimeError)
+        except Exception as exc:
+            internal_error(exc)
     return wrapper
 
 
@@ -103,21 +125,22 @@ def check(spec: Path = typer.Argument(..., help="The .stl spec file."),
     for w in warnings:
         print(w, file=sys.stderr)
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
     con = Console(highlight=False)
-    con.print(f"[bold]{spec}[/bold]: ok")
+    con.print(f"[bold]{escape(str(spec))}[/bold]: ok")
     if defs:
         t = Table("name", "kind", "line", "definition", box=None, pad_edge=False)
         for d in defs:
-            t.add_row(d["name"], d["kind"], str(d["line"]), d["text"])
+            t.add_row(escape(d["name"]), d["kind"], str(d["line"]), escape(d["text"]))
         con.print(t)
-    con.print(f"[bold]formula (positive normal form):[/bold] {ftext(nnf, digits=12)}", soft_wrap=True)
+    con.print(f"[bold]formula (positive normal form):[/bold] {escape(ftext(nnf, digits=12))}", soft_wrap=True)
     con.print(f"[bold]horizon:[/bold] {s.horizon} steps (traces need at least {s.horizon + 1})")
-    con.print(f"[bold]signals:[/bold] {', '.join(s.signals) or '(none)'}")
+    con.print(f"[bold]signals:[/bold] {escape(', '.join(s.signals)) or '(none)'}")
     t = Table("id", "predicate", "line", box=None, pad_edge=False, title_justify="left",
               title="[bold]predicates[/bold]")
     for p in preds:
-        t.add_row(str(p["id"]), p["text"], str(p["line"]))
+        t.add_row(str(p["id"]), escape(p["text"]), str(p["line"]))
     con.print(t)
 
 
@@ -293,22 +316,23 @@ def simulate(target: Path = typer.Argument(..., help="A task .toml (random initi
                           "initial_states": s0.cpu().tolist()}))
         return
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
     con = Console(highlight=False)
     t = Table("#", "initial state", "robustness", "", "critical predicate (step)",
-              title=f"{task.path} ({len(rob)} initial states, K = {task.steps})")
+              title=f"{escape(str(task.path))} ({len(rob)} initial states, K = {task.steps})")
     for i in range(len(rob)):
         init = ", ".join(f"{v:.4g}" for v in s0[i].cpu().tolist())
         r = float(rob[i])
         pid = int(crit.pred[i])
         t.add_row(str(i), init, f"{r:.6g}", "[green]ok[/green]" if r > 0 else "[red]violated[/red]",
-                  f"{cs.predicate_text(pid)} ({int(crit.time[i])})")
+                  f"{escape(cs.predicate_text(pid))} ({int(crit.time[i])})")
     con.print(t)
     con.print(f"min robustness {float(rob.min()):.6g}; {int((rob > 0).sum())}/{len(rob)} satisfy the spec")
     if plot is not None:
-        con.print(f"plot: {plot}")
+        con.print(f"plot: {escape(str(plot))}")
     if csv is not None:
-        con.print(f"CSV traces: {csv}/")
+        con.print(f"CSV traces: {escape(str(csv))}/")
 
 
 def _train_portfolio(task_file, out, restarts, workers, overrides, param, dev, engine, force,
@@ -331,11 +355,12 @@ def _train_portfolio(task_file, out, restarts, workers, overrides, param, dev, e
                           "attempt": pf["winner"], "seed": pf["seed"], "restarts": restarts}))
     else:
         from rich.console import Console
+        from rich.markup import escape
         con = Console(stderr=True, highlight=False)
         mark = "[green]satisfied[/green]" if report["satisfied"] else "[red]NOT satisfied[/red]"
         con.print(f"{mark}: attempt {pf['winner']} (seed {pf['seed']}) of {restarts}: min robustness "
                   f"{report['robustness']:.6g} after {report['iterations']} iterations; wall {pf['wall_s']:.1f} s")
-        con.print(f"controller: {report['controller']}\nattempts:   {out}/attempts/")
+        con.print(f"controller: {escape(str(report['controller']))}\nattempts:   {escape(str(out))}/attempts/")
     if not report["satisfied"]:
         raise typer.Exit(2)
 
@@ -432,7 +457,7 @@ def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
 @user_errors
 def verify(controller: Path = typer.Argument(..., metavar="CONTROLLER.pt", help="A checkpoint from `stlsynth train`."),
            samples: int = typer.Option(100_000, "--samples", help="M, the number of i.i.d. initial states."),
-           coverage: float = typer.Option(0.9998, help="delta1 of the guarantee Pr[Pr[satisfy] >= delta1] >= delta2."),
+           coverage: float = typer.Option(0.9998, help="delta1 of the guarantee Pr\\[Pr\\[satisfy] >= delta1] >= delta2."),
            level: Optional[int] = typer.Option(None, "--level", help="The order statistic l (default ceil((M+1)(1-1e-4)))."),
            seed: int = typer.Option(0, help="Seed of the initial states and noise."),
            noise: Optional[bool] = typer.Option(None, "--noise/--no-noise", help="Simulate the task's noise (default: if it has any)."),
@@ -484,6 +509,7 @@ def verify(controller: Path = typer.Argument(..., metavar="CONTROLLER.pt", help=
     if as_json:
         print(jsonout.dumps(res.to_json()))
     else:
+        from rich.markup import escape
         from rich.table import Table
         pr = Console(highlight=False)
         t = Table("coverage delta1", "confidence delta2", title=f"l = {res.ell} of M = {res.samples}, R_(l) = {res.R_ell:.6g}")
@@ -499,8 +525,10 @@ def verify(controller: Path = typer.Argument(..., metavar="CONTROLLER.pt", help=
         init = ", ".join(f"{k} = {v:.6g}" for k, v in res.worst_initial_state.items())
         cr = res.worst_critical
         where = "" if cr["line"] is None else f" (line {cr['line']})"
-        pr.print(f"worst run #{res.worst_index} from ({init}): `{cr['predicate']}` at step {cr['time']}{where}")
-        pr.print(f"reports: {out}/verify.md, {out}/verify.json, {out}/robustness_hist.png ({res.runtime_s:.1f} s)")
+        pr.print(f"worst run #{res.worst_index} from ({escape(init)}): `{escape(cr['predicate'])}` "
+                 f"at step {cr['time']}{where}")
+        o = escape(str(out))
+        pr.print(f"reports: {o}/verify.md, {o}/verify.json, {o}/robustness_hist.png ({res.runtime_s:.1f} s)")
     if not res.guarantee_holds:
         raise typer.Exit(2)
 
@@ -512,7 +540,7 @@ def export_cmd(controller: Path = typer.Argument(..., metavar="CONTROLLER.pt", h
                out: Path = typer.Option(..., "--out", help="The file to write."),
                dtype: str = typer.Option("float32", help="float32 | float64 (onnx, torchscript)."),
                include_inputs: bool = typer.Option(False, "--include-inputs",
-                                                   help="Also output the model's derived [inputs] (saturations)."),
+                                                   help="Also output the model's derived \\[inputs] (saturations)."),
                force: bool = typer.Option(False, "--force", help="Overwrite FILE.")) -> None:
     """Export the trained controller for deployment or verification tools."""
     if out.exists() and not force:
@@ -551,7 +579,13 @@ def _write_csvs(folder: Path, task, states, actions, force: bool) -> None:
 
 
 def main() -> None:
-    app()
+    try:
+        app()
+    except Exception as exc:  # raised outside a command (argument conversion, click itself)
+        try:
+            internal_error(exc)
+        except typer.Exit as stop:
+            sys.exit(stop.exit_code)
 
 
 if __name__ == "__main__":

@@ -7,16 +7,17 @@ from pathlib import Path
 
 from typer.testing import CliRunner
 
-from stlsynth.cli import app
+from stlsynth.cli import INTERNAL_ERROR, app
 
 runner = CliRunner()
 
 
 def invoke(*args):
-    """Run the CLI in process; any exception other than a clean exit would be a traceback."""
+    """Run the CLI in process; a traceback or the internal-error guard (exit 70) fails the test."""
     result = runner.invoke(app, [str(a) for a in args])
     assert result.exception is None or isinstance(result.exception, SystemExit), (
         f"uncaught {type(result.exception).__name__}: {result.exception}")
+    assert result.exit_code != INTERNAL_ERROR, f"internal error (a bug): {result.stderr.strip()}"
     return result
 
 

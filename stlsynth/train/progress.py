@@ -6,6 +6,7 @@ import sys
 import time
 
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, Progress as RichProgress, TextColumn, TimeElapsedColumn
 
 LOG_EVERY = 50
@@ -37,7 +38,7 @@ class Progress:
         if self.quiet:
             print(head, file=sys.stderr)
             return
-        self.console.print(head)
+        self.console.print(escape(head))
         self._bar = RichProgress(
             TextColumn("it {task.completed:>5.0f}/{task.total:.0f}"), BarColumn(bar_width=24),
             TextColumn("rho {task.fields[rho]:>10}"), TextColumn("{task.fields[method]:<9}"),
@@ -67,8 +68,9 @@ class Progress:
                            f"initial states after {s['iterations']} iterations, {s['runtime_s']:.1f} s "
                            f"(updates: waypoint {s['updates']['waypoint']}, critical {s['updates']['critical']}, "
                            f"smooth {s['updates']['smooth']})")
-        self.console.print(f"controller: {s['controller']}\nreports:    {out}/report.md, {out}/learning_curve.png, "
-                           f"{out}/trajectories.png")
+        o = escape(str(out))
+        self.console.print(f"controller: {escape(str(s['controller']))}\nreports:    {o}/report.md, "
+                           f"{o}/learning_curve.png, {o}/trajectories.png")
 
 
 class PortfolioProgress:
