@@ -18,6 +18,7 @@ import typer
 
 from . import __version__, jsonout
 from .errors import StlsynthError
+from .files import os_error
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Synthesize neural-network feedback controllers for DT-STL tasks.")
@@ -45,7 +46,8 @@ def internal_error(exc: BaseException) -> None:
 def user_errors(fn):
     """Turn user errors (and Ctrl-C) into a one-line message and a non-zero exit.
 
-    Anything else is a bug: it becomes `internal_error`'s one line rather than a traceback.
+    An OSError the commands did not report themselves (a read-only folder, a full disk) names
+    its file and exits 1 too; anything else is a bug: `internal_error`'s one line.
     """
 
     @functools.wraps(fn)
@@ -54,6 +56,8 @@ def user_errors(fn):
             return fn(*args, **kwargs)
         except StlsynthError as exc:
             _fail(str(exc))
+        except OSError as exc:
+            _fail(str(os_error(exc)))
         except KeyboardInterrupt:
             _fail("interrupted")
         except (typer.Exit, typer.Abort, typer.TyperException):

@@ -19,6 +19,7 @@ from typing import Literal, Union
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .errors import Span, StlsynthError
+from .files import read_text
 
 
 class _Frozen(BaseModel):
@@ -187,15 +188,13 @@ class TaskConfig(_Frozen):
 # ------------------------------------------------------------------------- loading
 
 def _read_toml(path: Path, text: str | None = None) -> tuple[str, dict]:
-    try:
-        if text is None:
-            text = path.read_text()
-    except FileNotFoundError:
-        raise StlsynthError("no such file", file=str(path)) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise StlsynthError(f"cannot read: {exc}", file=str(path)) from None
+    if text is None:
+        text = read_text(path)
     try:
         return text, tomllib.loads(text)
+    except RecursionError:  # tomllib recurses per nested array or inline table
+        raise StlsynthError("invalid TOML: arrays or inline tables nested too deeply",
+                            file=str(path)) from None
     except tomllib.TOMLDecodeError as exc:
         m = re.search(r"\(at line (\d+), column (\d+)\)", str(exc))
         msg = re.sub(r"\s*\(at line \d+, column \d+\)", "", str(exc))

@@ -14,6 +14,7 @@ import torch
 
 from .config import ModelConfig, TaskConfig, _read_toml, _validate, key_line, load_task_config
 from .errors import Span, StlsynthError
+from .files import read_text
 from .spec import Spec, parse_spec
 
 
@@ -99,6 +100,18 @@ def _check_names(path: Path, text: str, section: tuple, names, allowed: list[str
                                 file=str(path), span=Span(line, 0) if line else None)
 
 
+def _named_path(path: Path, text: str, key: tuple, value: str) -> Path:
+    """A file named in the task at `key`, resolved against the task's folder."""
+    line = key_line(text, key)
+    where = dict(file=str(path), span=Span(line, 0) if line else None)
+    if "\0" in value or "\0" in str(path):
+        raise StlsynthError(f"`{'.'.join(key)}`: a path cannot contain a NUL byte", **where)
+    try:
+        return (path.parent / value).resolve()
+    except (OSError, RuntimeError) as exc:  # RuntimeError: a symlink loop
+        raise StlsynthError(f"`{'.'.join(key)}`: cannot resolve `{value}`: {exc}", **where) from None
+
+
 def load_task(path: str | Path, params: dict[str, float] | None = None,
               overrides: dict | None = None, texts: dict[str, str] | None = None) -> Task:
     """Load and cross-check a task file; `params` override spec params (after the task's own).
@@ -111,17 +124,20 @@ def load_task(path: str | Path, params: dict[str, float] | None = None,
     cfg, text = load_task_config(path, texts.get(str(path)))
     if overrides:
         cfg = _validate(TaskConfig, _deep_merge(cfg.model_dump(), overrides), path, text)
-    base = path.parent
-    model_path = (base / cfg.model).resolve()
+    model_path = _named_path(path, text, ("model",), cfg.model)
     model_text, model_data = _read_toml(model_path, texts.get(str(model_path)))
     model = _validate(ModelConfig, model_data, model_path, model_text)
-    spec_path = (base / cfg.spec).resolve()
-    try:
-        spec_text = texts[str(spec_path)] if str(spec_path) in texts else spec_path.read_text()
-    except OSError:
+    spec_path = _named_path(path, text, ("spec",), cfg.spec)
+    if cfg.controller.weights is not None:
+        _named_path(path, text, ("controller", "weights"), cfg.controller.weights)
+    if str(spec_path) in texts:
+        spec_text = texts[str(spec_path)]
+    elif not spec_path.exists():
         line = key_line(text, ("spec",))
         raise StlsynthError(f"spec file not found: {spec_path}", file=str(path),
-                            span=Span(line, 0) if line else None) from None
+                            span=Span(line, 0) if line else None)
+    else:
+        spec_text = read_text(spec_path, "spec")
     merged = {**cfg.params, **(params or {})}
     spec = parse_spec(spec_text, str(spec_path), merged, signals=list(model.states))
     states = list(model.states)

@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import csv
 import math
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from .errors import Span, StlsynthError
+from .files import os_reason
 
 
 @dataclass(frozen=True)
@@ -51,7 +53,9 @@ def read_csv(path: Path) -> tuple[list[str], np.ndarray, list[int]]:
             rows = list(csv.reader(fh))
     except FileNotFoundError:
         raise StlsynthError("no such file", file=str(path)) from None
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+    except OSError as exc:
+        raise StlsynthError(f"cannot read CSV: {os_reason(exc)}", file=str(path)) from None
+    except (UnicodeDecodeError, csv.Error, ValueError) as exc:
         raise StlsynthError(f"cannot read CSV: {exc}", file=str(path)) from None
     rows = [(i + 1, r) for i, r in enumerate(rows) if r and any(c.strip() for c in r)]
     if not rows:
@@ -84,6 +88,52 @@ def read_csv(path: Path) -> tuple[list[str], np.ndarray, list[int]]:
     return header, values, [line for line, _ in rows[1:]]
 
 
+# What a damaged archive can raise from zipfile/numpy (bad CRC, truncation, odd zip features).
+_NPZ_ERRORS = (OSError, ValueError, TypeError, KeyError, EOFError, zipfile.BadZipFile,
+               NotImplementedError, RuntimeError)
+
+
+def _load_npz(path: Path) -> TraceSet:
+    try:
+        z = np.load(path, allow_pickle=False)
+        if not isinstance(z, np.lib.npyio.NpzFile):
+            raise StlsynthError("not an .npz archive (expected arrays `traces` and `signals`)",
+                                file=str(path))
+        with z:
+            if "traces" not in z or "signals" not in z:
+                raise StlsynthError("an .npz trace batch needs arrays `traces` [batch, time, signal] "
+                                    "and `signals` (column names)", file=str(path))
+            raw = z["traces"]
+            if raw.dtype.kind not in "biuf":
+                raise StlsynthError(f"`traces` must hold real numbers, not {raw.dtype}", file=str(path))
+            data = np.asarray(raw, dtype=np.float64)
+            signals = _names(z["signals"], "signals", path)
+            names = _names(z["names"], "names", path) if "names" in z else None
+    except StlsynthError:
+        raise
+    except FileNotFoundError:
+        raise StlsynthError("no such file", file=str(path)) from None
+    except _NPZ_ERRORS as exc:
+        raise StlsynthError(f"cannot read .npz: {exc or type(exc).__name__}", file=str(path)) from None
+    if data.ndim != 3 or data.shape[2] != len(signals) or data.shape[0] == 0:
+        raise StlsynthError(f"`traces` must be [batch >= 1, time, {len(signals)}], got {data.shape}",
+                            file=str(path))
+    if len(set(signals)) != len(signals):
+        dup = next(s for s in signals if signals.count(s) > 1)
+        raise StlsynthError(f"duplicate signal `{dup}` in `signals`", file=str(path))
+    if names is not None and len(names) != data.shape[0]:
+        raise StlsynthError(f"`names` has {len(names)} entries for {data.shape[0]} traces", file=str(path))
+    names = names or [f"{path.name}[{i}]" for i in range(data.shape[0])]
+    return TraceSet(names, signals, data, None, [f"{path}[{i}]" for i in range(data.shape[0])],
+                    batch=True)
+
+
+def _names(arr: np.ndarray, what: str, path: Path) -> list[str]:
+    if arr.ndim != 1:
+        raise StlsynthError(f"`{what}` must be a 1-D array of names, got shape {arr.shape}", file=str(path))
+    return [str(s) for s in arr]
+
+
 def load_traces(path: str | Path) -> TraceSet:
     """Load a CSV file, a directory of CSV files (sorted by name) or an `.npz` batch."""
     path = Path(path)
@@ -104,28 +154,7 @@ def load_traces(path: str | Path) -> TraceSet:
         return TraceSet([f.name for f in files], signals, data, [l for *_, l in loaded],
                         [str(f) for f in files], batch=True)
     if path.suffix == ".npz":
-        try:
-            z = np.load(path, allow_pickle=False)
-            if not isinstance(z, np.lib.npyio.NpzFile):
-                raise StlsynthError("not an .npz archive (expected arrays `traces` and `signals`)",
-                                    file=str(path))
-            with z:
-                if "traces" not in z or "signals" not in z:
-                    raise StlsynthError("an .npz trace batch needs arrays `traces` [batch, time, signal] "
-                                        "and `signals` (column names)", file=str(path))
-                data = np.asarray(z["traces"], dtype=np.float64)
-                signals = [str(s) for s in z["signals"]]
-                names = [str(n) for n in z["names"]] if "names" in z else None
-        except FileNotFoundError:
-            raise StlsynthError("no such file", file=str(path)) from None
-        except (OSError, ValueError) as exc:
-            raise StlsynthError(f"cannot read .npz: {exc}", file=str(path)) from None
-        if data.ndim != 3 or data.shape[2] != len(signals) or data.shape[0] == 0:
-            raise StlsynthError(f"`traces` must be [batch >= 1, time, {len(signals)}], got {data.shape}",
-                                file=str(path))
-        names = names or [f"{path.name}[{i}]" for i in range(data.shape[0])]
-        return TraceSet(names, signals, data, None, [f"{path}[{i}]" for i in range(data.shape[0])],
-                        batch=True)
+        return _load_npz(path)
     if not path.exists():
         raise StlsynthError("no such file", file=str(path))
     header, values, lines = read_csv(path)

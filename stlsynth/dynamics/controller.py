@@ -15,6 +15,7 @@ import torch
 from torch import nn
 
 from ..errors import StlsynthError
+from ..files import read_text
 
 
 class MLPController(nn.Module):
@@ -82,14 +83,17 @@ def load_weights_json(path: str | Path, n_state: int, n_action: int, horizon: in
     [{"weight", "bias"}]} (tanh hidden, linear output, raw k).
     """
     path = Path(path)
+    text = read_text(path, "weights")
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(text)
         layers = data["layers"]
         weights = [torch.tensor(l["weight"], dtype=dtype) for l in layers]
         biases = [torch.tensor(l["bias"], dtype=dtype) for l in layers]
-    except FileNotFoundError:
-        raise StlsynthError("no such file", file=str(path)) from None
-    except (OSError, ValueError, KeyError, TypeError) as exc:
+        if not weights or not isinstance(data, dict):
+            raise ValueError("no layers")
+        if any(w.ndim != 2 for w in weights) or any(b.ndim != 1 for b in biases):
+            raise ValueError("every weight must be a matrix and every bias a vector")
+    except (ValueError, KeyError, TypeError, IndexError, RecursionError) as exc:
         raise StlsynthError(f"not a controller weights file ({type(exc).__name__}: {exc})",
                             file=str(path)) from None
     tin = str(data.get("time_input", "raw"))

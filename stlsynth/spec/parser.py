@@ -24,6 +24,7 @@ import lark
 from lark import Token, Tree
 
 from ..errors import Span, StlsynthError, Warning_
+from ..files import read_text
 from .expr import FUNCTIONS, constant_value, fold
 from . import ast as A
 
@@ -97,13 +98,7 @@ def load_spec(path: str | Path, params: Mapping[str, float] | None = None,
               signals: list[str] | None = None) -> Spec:
     """Read and resolve a `.stl` file."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise StlsynthError("no such file", file=str(path)) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise StlsynthError(f"cannot read spec: {exc}", file=str(path)) from None
-    return parse_spec(text, str(path), params, signals)
+    return parse_spec(read_text(path, "spec"), str(path), params, signals)
 
 
 def parse_formula(text: str) -> A.Formula:
