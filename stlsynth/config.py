@@ -197,21 +197,32 @@ def _read_toml(path: Path, text: str | None = None) -> tuple[str, dict]:
                             file=str(path)) from None
     except tomllib.TOMLDecodeError as exc:
         m = re.search(r"\(at line (\d+), column (\d+)\)", str(exc))
-        msg = re.sub(r"\s*\(at line \d+, column \d+\)", "", str(exc))
+        msg = str(exc)[:m.start()].rstrip() + str(exc)[m.end():] if m else str(exc)
         span = Span(int(m.group(1)), int(m.group(2))) if m else None
         raise StlsynthError(f"invalid TOML: {msg}", file=str(path), span=span, source=text) from None
 
 
+def _table_header(line: str) -> str | None:
+    """`[a.b]` or `[[a]]` -> "a.b" / "a" (string methods, not a regex: linear in the line)."""
+    if not (line.startswith("[") and line.endswith("]")):
+        return None
+    inner = line.lstrip("[").rstrip("]").strip()
+    return inner if inner and "]" not in inner else None
+
+
 def key_line(text: str, loc: tuple) -> int | None:
-    """Best-effort line of the TOML key at `loc` (e.g. ("derivatives", "x")), for error messages."""
+    """Best-effort line of the TOML key at `loc` (e.g. ("derivatives", "x")), for error messages.
+
+    Every regex here must match in linear time: a TOML line can be arbitrarily long.
+    """
     keys = [str(k) for k in loc if not isinstance(k, int)]
     table: list[str] = []
     best = None
     for i, raw in enumerate(text.splitlines(), 1):
         line = raw.split("#", 1)[0].strip()
-        m = re.match(r"^\[+\s*([^\]]+?)\s*\]+$", line)
-        if m:
-            table = [p.strip().strip('"') for p in m.group(1).split(".")]
+        header = _table_header(line)
+        if header is not None:
+            table = [p.strip().strip('"') for p in header.split(".")]
             if table == keys[:len(table)] and len(table) == len(keys):
                 best = best or i
             continue
