@@ -26,6 +26,7 @@ from lark import Token, Tree
 from ..errors import Span, StlsynthError, Warning_
 from ..files import read_text
 from .expr import FUNCTIONS, constant_value, fold
+from .limits import Measure, check_tree
 from . import ast as A
 
 GRAMMAR = Path(__file__).with_name("grammar.lark")
@@ -89,6 +90,7 @@ def parse_spec(text: str, file: str | None = None, params: Mapping[str, float] |
     except lark.exceptions.UnexpectedInput as exc:
         raise _syntax_error(exc, text, file) from None
     try:
+        check_tree(tree)
         return _Resolver(text, file, dict(params or {}), signals).resolve(tree)
     except StlsynthError as exc:
         raise exc.located(file, text) from None
@@ -114,6 +116,7 @@ def parse_expression(text: str, file: str | None = None, constants: Mapping[str,
     except lark.exceptions.UnexpectedInput as exc:
         raise _syntax_error(exc, text, file) from None
     try:
+        check_tree(tree)
         if len(tree.children) != 1:
             raise StlsynthError("expected a single expression", span=_span(tree))
         r = _Resolver(text, file, {}, sorted(names) if names is not None else None)
@@ -177,6 +180,13 @@ def _span(node: Tree | Token) -> Span | None:
     return Span(meta.line, meta.column) if not meta.empty else None
 
 
+def _unparen(t: Tree | Token) -> Tree | Token:
+    """What parentheses enclose, in a loop: any number of them costs no recursion (and no limit)."""
+    while isinstance(t, Tree) and t.data == "paren":
+        t = t.children[0]
+    return t
+
+
 _FORMULA_TREES = {"compare", "within", "not_", "always", "eventually", "until", "release", "conj",
                   "disj", "implies", "true", "false"}
 _BINOPS = {"add": "+", "sub": "-", "mul": "*", "div": "/", "pow": "^"}
@@ -195,6 +205,8 @@ class _Resolver:
         self.warnings: list[Warning_] = []
         self.defining: str | None = None
         self.later: dict[str, int] = {}  # names defined further down the file
+        self.measure = Measure()
+        self.inlined: dict[str, tuple[int, int]] = {}  # let name -> (depth, size) once inlined
 
     # -- statements
     def resolve(self, tree: Tree) -> Spec:
@@ -207,6 +219,8 @@ class _Resolver:
                 tok = item.children[0]
                 self.later.setdefault(str(tok), tok.line)
         for item in items:
+            if item.data in ("param_def", "let_def"):
+                check_tree(item.children[1], self.inlined, root=False)
             if item.data == "param_def":
                 self._param(item)
             elif item.data == "let_def":
@@ -219,6 +233,7 @@ class _Resolver:
         if unknown:
             known = ", ".join(sorted(self.params)) or "none"
             raise StlsynthError(f"unknown parameter `{unknown[0]}` (the spec defines: {known})")
+        check_tree(final, self.inlined, root=False)
         self._collect_warnings(final)
         formula = self.formula(final)
         declared = tuple(sorted(self.declared)) if self.declared is not None else None
@@ -260,12 +275,12 @@ class _Resolver:
         self.defining = None
         kind = "expression" if isinstance(node, (A.Num, A.Var, A.Neg, A.BinOp, A.Call)) else "formula"
         self.lets[name] = (kind, node)
+        self.inlined[name] = self.measure(node)
         self.definitions.append(Definition(name, kind, node, tok.line))
 
     # -- terms
     def any(self, t: Tree | Token) -> A.Formula | A.Expr:
-        if isinstance(t, Tree) and t.data == "paren":
-            return self.any(t.children[0])
+        t = _unparen(t)
         if isinstance(t, Tree) and t.data == "name":
             return self._name(t.children[0], want=None)
         if isinstance(t, Tree) and t.data in _FORMULA_TREES:
@@ -273,9 +288,8 @@ class _Resolver:
         return fold(self.expr(t))
 
     def formula(self, t: Tree) -> A.Formula:
+        t = _unparen(t)
         d, c, sp = t.data, t.children, _span(t)
-        if d == "paren":
-            return self.formula(c[0])
         if d == "name":
             return self._name(c[0], want="formula")
         if d == "true":
@@ -315,9 +329,8 @@ class _Resolver:
                             hint="compare it with something, e.g. `... > 0`")
 
     def expr(self, t: Tree) -> A.Expr:
+        t = _unparen(t)
         d, c, sp = t.data, t.children, _span(t)
-        if d == "paren":
-            return self.expr(c[0])
         if d == "number":
             v = float(c[0])
             if v == float("inf"):
@@ -396,13 +409,19 @@ class _Resolver:
         return a, b
 
     # -- diagnostics
-    def _collect_warnings(self, t: Tree | Token) -> None:
+    def _collect_warnings(self, root: Tree | Token) -> None:
         """Warn where a prefix temporal operator's unparenthesised comparison is followed by and/or."""
-        if not isinstance(t, Tree):
-            return
+        stack = [root]
+        while stack:  # pre-order, iteratively
+            t = stack.pop()
+            if isinstance(t, Tree):
+                self._warn_operands(t)
+                stack.extend(reversed(t.children))
+
+    def _warn_operands(self, t: Tree) -> None:
         if t.data in ("conj", "disj", "implies", "until", "release"):
             operands = t.children[:-1] if t.data in ("conj", "disj", "implies") else t.children[:1]
-            op = {"conj": "and", "disj": "or", "implies": "implies"}.get(t.data, str(t.children[1]))
+            op = {"conj": "and", "disj": "or", "implies": "implies"}.get(t.data) or str(t.children[1])
             for x in operands:
                 # The text right before `op` ends with x's rightmost descendant: find whether it
                 # is a comparison under a prefix temporal operator, with no parentheses between.
@@ -421,5 +440,3 @@ class _Resolver:
                         f"the operand of `{word}[...]` is not parenthesised and is followed by `{op}`: "
                         f"it is read as `({word}[...] ...) {op} ...`; other tools may differ, "
                         "add parentheses to make the scope explicit", _span(temporal)))
-        for ch in t.children:
-            self._collect_warnings(ch)
