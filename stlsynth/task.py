@@ -156,6 +156,9 @@ def load_task(path: str | Path, params: dict[str, float] | None = None,
             raise StlsynthError(f"a waypoint has {len(p)} values but there are {len(wp.coordinates)} coordinates",
                                 file=str(path), span=Span(line, 0) if line else None)
     steps = cfg.steps if cfg.steps is not None else spec.horizon
+    if steps < 1:  # a rollout needs at least one control step
+        raise StlsynthError("the spec's horizon is 0 steps, so there is nothing to control; "
+                            "give the rollout length with `steps = K` (K >= 1)", file=str(path))
     if steps < spec.horizon:
         line = key_line(text, ("steps",))
         raise StlsynthError(f"steps = {steps} is shorter than the spec's horizon {spec.horizon}",

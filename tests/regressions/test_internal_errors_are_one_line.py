@@ -60,3 +60,18 @@ def test_main_guards_exceptions_outside_the_commands(monkeypatch, capsys):
     assert exc.value.code == 70
     err = capsys.readouterr().err
     assert err.startswith("stlsynth: internal error: RuntimeError: boom") and err.count("\n") == 1
+
+
+# Inputs that once reached the guard: each must now be a user error (exit 1, one line).
+
+def test_a_task_whose_spec_has_horizon_zero(tmp_path):
+    (tmp_path / "model.toml").write_text('name = "m"\ndt = 0.1\nstates = ["x"]\nactions = ["a"]\n'
+                                         '[update]\nx = "x + a"\n')
+    (tmp_path / "spec.stl").write_text("x > -5\n")
+    task = tmp_path / "task.toml"
+    task.write_text('model = "model.toml"\nspec = "spec.stl"\n[initial]\nlow = { x = 0 }\nhigh = { x = 1 }\n')
+    for args in (["simulate", task], ["train", task, "--out", tmp_path / "o", "--engine", "torch"]):
+        r = invoke(*args)
+        assert r.exit_code == 1
+        assert r.stderr.strip().endswith(f"{task}: error: the spec's horizon is 0 steps, so there is nothing "
+                                         "to control; give the rollout length with `steps = K` (K >= 1)")
