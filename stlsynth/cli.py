@@ -38,7 +38,9 @@ def internal_error(exc: BaseException) -> None:
         import traceback
         traceback.print_exception(exc, file=sys.stderr)
     message = " ".join(str(exc).split())  # one line, whatever the exception says
-    print(f"stlsynth: internal error: {type(exc).__name__}: {message} "
+    if len(message) > 300:
+        message = message[:300] + "..."
+    print(f"stlsynth: internal error: {type(exc).__name__}{': ' + message if message else ''} "
           "(set STLSYNTH_DEBUG=1 for the traceback)", file=sys.stderr)
     raise typer.Exit(INTERNAL_ERROR)
 
