@@ -111,10 +111,10 @@ def plot_trajectories(path: str | Path, states, state_names: list[str], formula:
     uniq = dict(zip(labels, handles))
     if uniq:
         ax.legend(uniq.values(), uniq.keys(), loc="best")
-    ax.set_xlabel(x)
-    ax.set_ylabel(y)
+    ax.set_xlabel(x, parse_math=False)  # user text is never mathtext (`$\frac$` fails to draw)
+    ax.set_ylabel(y, parse_math=False)
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_title(title or "trajectories (o start, x end; orange = violates)")
+    ax.set_title(title or "trajectories (o start, x end; orange = violates)", parse_math=False)
     save_figure(fig, path)
 
 
@@ -139,5 +139,5 @@ def plot_learning_curve(path: str | Path, robustness: list[float], objectives: l
     ax.axhline(0.0, color="gray", lw=0.8, ls="--")
     ax.set_xlabel("iteration")
     ax.set_ylabel("min exact robustness")
-    ax.set_title(title)
+    ax.set_title(title, parse_math=False)
     save_figure(fig, path)

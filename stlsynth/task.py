@@ -16,6 +16,7 @@ import torch
 from .config import ModelConfig, TaskConfig, _read_toml, _validate, key_line, load_task_config
 from .errors import Span, StlsynthError
 from .limits import MAX_STEPS, MAX_TRAIN_STATES, check_trajectories
+from .files import read_text
 from .spec import Spec, parse_spec
 
 
@@ -136,6 +137,18 @@ def _check_names(path: Path, text: str, section: tuple, names, allowed: list[str
                                 file=str(path), span=Span(line, 0) if line else None)
 
 
+def _named_path(path: Path, text: str, key: tuple, value: str) -> Path:
+    """A file named in the task at `key`, resolved against the task's folder."""
+    line = key_line(text, key)
+    where = dict(file=str(path), span=Span(line, 0) if line else None)
+    if "\0" in value or "\0" in str(path):
+        raise StlsynthError(f"`{'.'.join(key)}`: a path cannot contain a NUL byte", **where)
+    try:
+        return (path.parent / value).resolve()
+    except (OSError, RuntimeError) as exc:  # RuntimeError: a symlink loop
+        raise StlsynthError(f"`{'.'.join(key)}`: cannot resolve `{value}`: {exc}", **where) from None
+
+
 def load_task(path: str | Path, params: dict[str, float] | None = None,
               overrides: dict | None = None, texts: dict[str, str] | None = None) -> Task:
     """Load and cross-check a task file; `params` override spec params (after the task's own).
@@ -148,17 +161,20 @@ def load_task(path: str | Path, params: dict[str, float] | None = None,
     cfg, text = load_task_config(path, _embedded(texts, path))
     if overrides:
         cfg = _validate(TaskConfig, _deep_merge(cfg.model_dump(), overrides), path, text)
-    base = path.parent
-    model_path = _file(base, cfg.model, texts)
+    model_path = _file(path, text, ("model",), cfg.model, texts)
     model_text, model_data = _read_toml(model_path, _embedded(texts, model_path))
     model = _validate(ModelConfig, model_data, model_path, model_text)
-    spec_path = _file(base, cfg.spec, texts)
-    try:
-        spec_text = _embedded(texts, spec_path) if texts is not None else spec_path.read_text()
-    except OSError:
+    spec_path = _file(path, text, ("spec",), cfg.spec, texts)
+    if cfg.controller.weights is not None:
+        _file(path, text, ("controller", "weights"), cfg.controller.weights, texts)
+    if texts is not None:
+        spec_text = _embedded(texts, spec_path)
+    elif not spec_path.exists():
         line = key_line(text, ("spec",))
         raise StlsynthError(f"spec file not found: {spec_path}", file=str(path),
-                            span=Span(line, 0) if line else None) from None
+                            span=Span(line, 0) if line else None)
+    else:
+        spec_text = read_text(spec_path, "spec")
     merged = {**cfg.params, **(params or {})}
     spec = parse_spec(spec_text, str(spec_path), merged, signals=list(model.states))
     states = list(model.states)
@@ -177,6 +193,9 @@ def load_task(path: str | Path, params: dict[str, float] | None = None,
             raise StlsynthError(f"a waypoint has {len(p)} values but there are {len(wp.coordinates)} coordinates",
                                 file=str(path), span=Span(line, 0) if line else None)
     steps = cfg.steps if cfg.steps is not None else spec.horizon
+    if steps < 1:  # a rollout needs at least one control step
+        raise StlsynthError("the spec's horizon is 0 steps, so there is nothing to control; "
+                            "give the rollout length with `steps = K` (K >= 1)", file=str(path))
     if cfg.steps is not None:
         line = key_line(text, ("steps",))
         MAX_STEPS.check(steps, "steps", file=str(path), span=Span(line, 0) if line else None)
@@ -192,15 +211,24 @@ def load_task(path: str | Path, params: dict[str, float] | None = None,
     return Task(path, cfg, text, model, model_path, model_text, spec, spec_path, spec_text, steps)
 
 
-def _file(base: Path, rel: str, texts: dict[str, str] | None) -> Path:
-    """The path of a file named in a task; with `texts`, the key it is stored under (the path as
-    resolved when the checkpoint was written, symlinks included)."""
-    if texts is None:
-        return (base / rel).resolve()
-    plain = Path(os.path.normpath(base / rel))
-    if str(plain) not in texts and str((base / rel).resolve()) in texts:
-        return (base / rel).resolve()
-    return plain
+def _file(path: Path, text: str, key: tuple, rel: str, texts: dict[str, str] | None) -> Path:
+    """The path of the file named at `key` in the task, resolved against the task's folder; with
+    `texts`, the key it is stored under (the path as resolved when the checkpoint was written,
+    symlinks included)."""
+    line = key_line(text, key)
+    where = dict(file=str(path), span=Span(line, 0) if line else None)
+    if "\0" in rel or "\0" in str(path):
+        raise StlsynthError(f"`{'.'.join(key)}`: a path cannot contain a NUL byte", **where)
+    base = path.parent
+    try:
+        if texts is None:
+            return (base / rel).resolve()
+        plain = Path(os.path.normpath(base / rel))
+        if str(plain) not in texts and str((base / rel).resolve()) in texts:
+            return (base / rel).resolve()
+        return plain
+    except (OSError, RuntimeError) as exc:  # RuntimeError: a symlink loop
+        raise StlsynthError(f"`{'.'.join(key)}`: cannot resolve `{rel}`: {exc}", **where) from None
 
 
 def _embedded(texts: dict[str, str] | None, path: Path) -> str | None:

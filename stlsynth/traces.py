@@ -21,6 +21,7 @@ import numpy as np
 
 from .errors import Span, StlsynthError
 from .limits import MAX_ELEMENTS
+from .files import os_reason
 
 
 @dataclass(frozen=True)
@@ -62,7 +63,9 @@ def read_csv(path: Path, rows: int | None = None,
             return _read_rows(path, csv.reader(fh), rows, count)
     except FileNotFoundError:
         raise StlsynthError("no such file", file=str(path)) from None
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+    except OSError as exc:
+        raise StlsynthError(f"cannot read CSV: {os_reason(exc)}", file=str(path)) from None
+    except (UnicodeDecodeError, csv.Error, ValueError) as exc:
         raise StlsynthError(f"cannot read CSV: {exc}", file=str(path)) from None
 
 
@@ -123,6 +126,11 @@ def _read_rows(path: Path, reader, rows: int | None, count: bool):
     return header, data, lines, total
 
 
+# What a damaged archive can raise from zipfile/numpy (bad CRC, truncation, odd zip features).
+_NPZ_ERRORS = (OSError, ValueError, TypeError, KeyError, EOFError, zipfile.BadZipFile, zlib.error,
+               NotImplementedError, RuntimeError)
+
+
 def load_traces(path: str | Path, rows: int | None = None) -> TraceSet:
     """Load a CSV file, a directory of CSV files (sorted by name) or an `.npz` batch.
 
@@ -173,10 +181,17 @@ def _load_npz(path: Path, rows: int | None) -> TraceSet:
             signals = [str(s) for s in _small_member(z, "signals", path)]
             names = [str(n) for n in _small_member(z, "names", path)] if "names" in z else None
             data = _traces_member(z, path, len(signals), rows)
+    except StlsynthError:
+        raise
     except FileNotFoundError:
         raise StlsynthError("no such file", file=str(path)) from None
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
-        raise StlsynthError(f"cannot read .npz: {exc}", file=str(path)) from None
+    except _NPZ_ERRORS as exc:
+        raise StlsynthError(f"cannot read .npz: {exc or type(exc).__name__}", file=str(path)) from None
+    if len(set(signals)) != len(signals):
+        dup = next(s for s in signals if signals.count(s) > 1)
+        raise StlsynthError(f"duplicate signal `{dup}` in `signals`", file=str(path))
+    if names is not None and len(names) != data.shape[0]:
+        raise StlsynthError(f"`names` has {len(names)} entries for {data.shape[0]} traces", file=str(path))
     names = names or [f"{path.name}[{i}]" for i in range(data.shape[0])]
     return TraceSet(names, signals, data, None, [f"{path}[{i}]" for i in range(data.shape[0])],
                     batch=True)
