@@ -31,7 +31,8 @@ def _create_tmp(path: Path) -> Path:
 
 def write_error(path: str | Path, exc: OSError) -> StlsynthError:
     """The one-line error for an OSError while writing `path`."""
-    return StlsynthError(f"cannot write {path}: {exc.strerror or exc}")
+    from .files import os_reason, shown
+    return StlsynthError(f"cannot write: {os_reason(exc)}", file=shown(path))
 
 
 def atomic_write(path: str | Path, write: Callable[[Path], None],

@@ -215,7 +215,9 @@ def _small_member(z, key: str, path: Path) -> np.ndarray:
     fh, shape, _, _ = _member_header(z, key)
     fh.close()
     MAX_ELEMENTS.check(math.prod(shape), f"the size of `{key}`", file=str(path))
-    return np.asarray(z[key]).reshape(-1)
+    if len(shape) != 1:
+        raise StlsynthError(f"`{key}` must be a 1-D array of names, got shape {tuple(shape)}", file=str(path))
+    return np.asarray(z[key])
 
 
 def _traces_member(z, path: Path, width: int, rows: int | None) -> np.ndarray:
@@ -227,7 +229,7 @@ def _traces_member(z, path: Path, width: int, rows: int | None) -> np.ndarray:
             raise StlsynthError(f"`traces` must be [batch >= 1, time, {width}], got {tuple(shape)}",
                                 file=str(path))
         if dtype.kind not in "biuf" or dtype.hasobject:
-            raise StlsynthError(f"`traces` must hold numbers, not {dtype}", file=str(path))
+            raise StlsynthError(f"`traces` must hold real numbers, not {dtype}", file=str(path))
         B, T, S = shape
         keep = T if rows is None else min(T, rows)
         MAX_ELEMENTS.check(B * (T if fortran else keep) * S,

@@ -121,5 +121,5 @@ def test_npz_headers_are_checked_before_loading(tmp_path):
         assert r.exit_code == 1 and "Traceback" not in r.stderr, r.stderr
         assert r.stderr.startswith(f"{path}: error: ") and fragment in r.stderr, r.stderr
     path = _fake_npz(tmp_path / "s.npz", (1, 6, 2), data=b"\0" * 96, descr="|S8")
-    with pytest.raises(StlsynthError, match="must hold numbers"):
+    with pytest.raises(StlsynthError, match="must hold real numbers"):
         load_traces(path, rows=6)

@@ -108,5 +108,5 @@ def test_an_output_folder_that_cannot_be_created_is_named(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("")
     assert _error("simulate", task, "--csv", blocker / "csv") == \
-        f"{blocker / 'csv'}: error: a component of the path is not a directory"
+        f"{blocker / 'csv'}: error: cannot write: a component of the path is not a directory"
     assert _error("simulate", task, "--plot", blocker / "p.png").startswith(f"{blocker / 'p.png'}: error: ")

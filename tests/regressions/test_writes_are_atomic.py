@@ -64,9 +64,9 @@ def _full_disk_after(monkeypatch, name_part: str, nbytes: int = 10):
 
 def test_full_disk_is_one_line_and_leaves_no_tmp(tmp_path, monkeypatch):
     _full_disk_after(monkeypatch, "report")
-    with pytest.raises(StlsynthError, match="No space left on device") as exc:
+    with pytest.raises(StlsynthError, match="no space left on the device") as exc:
         atomic.atomic_text(tmp_path / "report.json", "{}" * 100)
-    assert str(exc.value) == f"stlsynth: error: cannot write {tmp_path / 'report.json'}: No space left on device"
+    assert str(exc.value) == f"{tmp_path / 'report.json'}: error: cannot write: no space left on the device"
     assert list(tmp_path.iterdir()) == []
 
 
@@ -75,7 +75,7 @@ def test_simulate_csv_on_a_full_disk(tmp_path, monkeypatch):
     out = tmp_path / "csv"
     r = invoke("simulate", DUBINS10, "--samples", "5", "--csv", out)
     assert r.exit_code == 1 and len(r.stderr.splitlines()) == 1, r.stderr
-    assert f"cannot write {out / 'trajectory_0002.csv'}: No space left on device" in r.stderr
+    assert r.stderr.startswith(f"{out / 'trajectory_0002.csv'}: error: cannot write: no space left on the device")
     assert sorted(p.name for p in out.iterdir()) == ["trajectory_0000.csv", "trajectory_0001.csv"]
 
 
@@ -104,7 +104,7 @@ def test_an_output_folder_that_cannot_be_created(tmp_path, cmd):
         assert invoke("train", DUBINS10, "--out", run, "--max-iterations", "1").exit_code == 2
         r = invoke("verify", run / "controller.pt", "--samples", "10", "--out", target)
     assert r.exit_code == 1 and len(r.stderr.splitlines()) == 1, r.stderr
-    assert r.stderr.startswith("stlsynth: error: cannot write ") and str(blocker) in r.stderr
+    assert r.stderr.startswith(str(blocker)) and ": error: " in r.stderr, r.stderr
 
 
 def test_plots_are_written_through_a_temporary_file(tmp_path, monkeypatch):
