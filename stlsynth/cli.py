@@ -61,7 +61,8 @@ def user_errors(fn):
         except OSError as exc:
             _fail(str(os_error(exc)))
         except KeyboardInterrupt:
-            _fail("interrupted")
+            print("stlsynth: interrupted", file=sys.stderr)
+            raise typer.Exit(130) from None
         except (typer.Exit, typer.Abort, typer.TyperException):
             raise  # click's own control flow (typer.Exit is a RuntimeError)
         except Exception as exc:

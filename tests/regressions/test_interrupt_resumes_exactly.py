@@ -80,3 +80,22 @@ def test_ctrl_c_of_a_portfolio_exits_130(tmp_path, monkeypatch):
     monkeypatch.setattr(portfolio, "_run_attempts", interrupted)
     r = invoke("train", DUBINS10, "--out", tmp_path / "pf", "--restarts", "2", "--quiet")
     assert r.exit_code == 130 and "interrupted" in r.stderr and "--resume" in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize("cmd", ["simulate", "verify"])
+def test_ctrl_c_in_other_commands_exits_130(tmp_path, monkeypatch, cmd):
+    """Every command answers Ctrl-C alike: one line, exit 130 (not 1, which means bad input)."""
+    import stlsynth.semantics as semantics
+    import stlsynth.verify as verify
+
+    def interrupt(*args, **kwargs):
+        raise KeyboardInterrupt
+    if cmd == "simulate":
+        monkeypatch.setattr(semantics, "critical", interrupt)
+        r = invoke("simulate", DUBINS10)
+    else:
+        out = tmp_path / "run"
+        assert invoke("train", DUBINS10, "--out", out, *ARGS).exit_code == 2
+        monkeypatch.setattr(verify, "verify", interrupt)
+        r = invoke("verify", out / "controller.pt", "--samples", "10")
+    assert r.exit_code == 130 and r.stderr.strip().splitlines()[-1] == "stlsynth: interrupted", r.stderr
