@@ -43,7 +43,12 @@ class FastCritical:
 
 def fast_critical(cs, names):
     """A FastCritical for this spec, or None where the compiled path does not apply."""
+    return fast_critical_or_reason(cs, names)[0]
+
+
+def fast_critical_or_reason(cs, names) -> tuple[FastCritical | None, str | None]:
+    """(evaluator, None), or (None, why the compiled path does not apply): never silent."""
     try:
-        return FastCritical(cs, names)
-    except Unsupported:
-        return None
+        return FastCritical(cs, names), None
+    except Unsupported as exc:
+        return None, str(exc)

@@ -35,9 +35,10 @@ class Objectives:
     def __init__(self, task, b: float, dtype=torch.float64, device="cpu", compiled: bool = False):
         self.cs = compile_spec(task.spec)
         self.fast = None  # compiled exact/critical evaluator (numba), where it applies
+        self.fast_unavailable: str | None = None  # why not, when it was asked for
         if compiled:
-            from ..fast.spec_engine import fast_critical
-            self.fast = fast_critical(self.cs, task.states)
+            from ..fast.spec_engine import fast_critical_or_reason
+            self.fast, self.fast_unavailable = fast_critical_or_reason(self.cs, task.states)
         self.names = task.states
         self.K = task.steps
         self.b = b

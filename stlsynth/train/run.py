@@ -255,6 +255,8 @@ def train(task_path: Path, out: Path, *, params: dict | None = None, overrides: 
         desc = engine_description(engine)
         if objectives.fast is not None:
             desc += f", compiled spec evaluator ready in {spec_s:.1f} s"
+        elif objectives.fast_unavailable is not None:
+            desc += f", spec evaluated by torch (compiled evaluator unavailable: {objectives.fast_unavailable})"
         on_start(task, settings, state, desc)
     hist_path = out / "history.jsonl"
     history = _History(out, resume)

@@ -49,3 +49,16 @@ def test_no_reason_when_compiled_or_asked_for_torch(tmp_path):
     assert r.exit_code in (0, 2) and "numba engine, kernels ready" in header(r), r.stderr
     r = invoke("train", TASK, "--out", tmp_path / "b", "--max-iterations", "1", "--json", "--engine", "torch")
     assert r.exit_code in (0, 2) and "unavailable" not in r.stderr and "torch engine on cpu" in r.stderr
+
+
+def test_the_spec_evaluator_fallback_is_reported_too(tmp_path, monkeypatch):
+    """The compiled engine with a spec the compiled evaluator cannot take: the header says so."""
+    from stlsynth.fast import spec_engine, spec_program
+
+    def refuse(*args, **kwargs):
+        raise spec_program.Unsupported("an operator the evaluator lacks")
+    monkeypatch.setattr(spec_engine, "FastCritical", refuse)
+    r = train(tmp_path / "run")
+    assert r.exit_code in (0, 2), r.stderr
+    head = " ".join(r.stderr.split())
+    assert "spec evaluated by torch (compiled evaluator unavailable: an operator the evaluator lacks)" in head, r.stderr
