@@ -27,7 +27,7 @@ from ..errors import Span, StlsynthError, Warning_
 from ..files import read_text
 from ..limits import MAX_STEPS
 from .expr import FUNCTIONS, constant_value, fold
-from .limits import Measure, check_tree
+from .nesting import Measure, check_tree
 from .names import RESERVED
 from . import ast as A
 

@@ -2,7 +2,7 @@
 
 ~400 nested temporal operators or ~3000 parentheses used to raise RecursionError (in the
 parser's warning pass and AST builders, and downstream in NNF, horizon, the printer and the
-semantics).  Now `stlsynth.spec.limits` checks MAX_DEPTH levels (and MAX_NODES with `let`s
+semantics).  Now `stlsynth.spec.nesting` checks MAX_DEPTH levels (and MAX_NODES with `let`s
 inlined) before any recursive pass runs; specs exactly at the limit must pass through every
 pass with stack to spare.
 """
@@ -18,7 +18,7 @@ import torch
 from stlsynth.errors import StlsynthError
 from stlsynth.spec import parse_spec
 from stlsynth.spec import printer, rewrite
-from stlsynth.spec.limits import MAX_DEPTH, MAX_NODES
+from stlsynth.spec.nesting import MAX_DEPTH, MAX_NODES
 from stlsynth.semantics import compile_spec, critical, robustness
 from ..cli_util import invoke
 
