@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install test test-slow demo bench bench-noise bench-cases clean
+.PHONY: install test test-slow test-explore demo bench bench-noise bench-cases clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -24,6 +24,14 @@ test: $(STAMP)
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -m slow
+
+# Random hypothesis examples (tests/conftest.py's `explore` profile): SEED=N replays a run,
+# FACTOR scales each test's max_examples.  `make test` stays deterministic.
+SEED   ?= $(shell date +%s)
+FACTOR ?= 5
+test-explore: $(STAMP)
+	HYPOTHESIS_PROFILE=explore HYPOTHESIS_EXPLORE_FACTOR=$(FACTOR) \
+	  $(PY) -m pytest -m hypothesis --hypothesis-seed=$(SEED) -p no:cacheprovider
 
 demo: $(STAMP)
 	bash examples/demo.sh $(VENV)

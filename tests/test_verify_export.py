@@ -66,19 +66,60 @@ def noisy_untrained(tmp_path_factory) -> Path:
     return out / "controller.pt"
 
 
-def test_verify_a_satisfying_controller(satisfying, tmp_path):
-    r = invoke("verify", satisfying, "--samples", "300", "--out", tmp_path, "--json")
+@pytest.fixture(scope="module")
+def satisfying_box(tmp_path_factory) -> Path:
+    """The same controller on the box |x|, |y| <= 0.005: its corners and centre satisfy (no
+    update), and the robustness varies over the box (0.0050 .. 0.0060)."""
+    out = tmp_path_factory.mktemp("refbox")
+    r = invoke("train", ROOT / "specs" / "dubins_100" / "task.toml", "--out", out, "--json",
+               "--set", f"controller.weights='{REF_WEIGHTS}'", "--set", "controller.time_input=raw",
+               *[a for c in "xy" for a in ("--set", f"initial.low.{c}=-0.005", "--set", f"initial.high.{c}=0.005")])
+    assert r.exit_code == 0, r.stderr
+    assert json.loads(r.stdout)["iterations"] == 1
+    return out / "controller.pt"
+
+
+def _independent_robustness(ckpt: Path, samples: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """The initial states verify draws (uniform in the box) and their robustness, simulated by
+    the torch engine and evaluated by the naive reference semantics (tests/reference.py)."""
+    from . import reference as ref
+    data = load_checkpoint(ckpt)
+    task = task_from_checkpoint(data)
+    eng = make_engine(task, controller_from_checkpoint(data, task), torch.float64, "cpu", "torch")
+    s0 = task.sample_initial(samples, seed)
+    states, _ = eng.simulate(data["theta"], s0)
+    traces = states.numpy()
+    rho = np.array([ref.rob(task.spec.formula, {n: traces[i, :, j].tolist() for j, n in enumerate(task.states)})
+                    for i in range(samples)])
+    return s0.numpy(), rho
+
+
+@pytest.mark.parametrize("level", [None, 250])
+def test_verify_a_satisfying_controller_on_a_box(satisfying_box, tmp_path, level):
+    """The order statistic, the confidence and the worst run against a brute-force recomputation
+    from the raw robustness values (reference semantics, torch engine, scipy's Beta)."""
+    from scipy.stats import beta
+    M = 300
+    extra = () if level is None else ("--level", level)
+    r = invoke("verify", satisfying_box, "--samples", M, "--seed", 5, *extra, "--out", tmp_path, "--json")
     assert r.exit_code == 0, r.stderr
     res = json.loads(r.stdout)
     assert VERIFY_KEYS <= set(res)
-    assert res["guarantee_holds"] and res["R_ell"] < 0 and res["ell"] == order_level(300)
-    assert res["empirical_satisfaction"] == 1.0
-    assert res["min_robustness"] == pytest.approx(0.005570313416, abs=1e-9)
-    assert res["worst_initial_state"] == {"x": 0.0, "y": 0.0}
-    assert res["confidence"] == pytest.approx(confidence(0.9998, res["ell"], 300))
+    s0, rho = _independent_robustness(satisfying_box, M, seed=5)
+    assert rho.max() - rho.min() > 5e-4  # the runs differ: the order statistic means something
+    ell = level or min(M, -(-(M + 1) * 9999 // 10000))  # ceil((M + 1)(1 - 1e-4)), clipped to M
+    assert res["ell"] == ell
+    R_ell = np.sort(-rho)[ell - 1]  # the l-th smallest negated robustness
+    assert res["R_ell"] == pytest.approx(R_ell, abs=1e-9)
+    assert (res["R_ell"] == pytest.approx(-rho.min(), abs=1e-9)) == (ell == M)
+    assert res["guarantee_holds"] == (R_ell < 0)
+    assert res["confidence"] == pytest.approx(beta.sf(0.9998, ell, M + 1 - ell), rel=1e-9, abs=1e-15)
+    assert res["empirical_satisfaction"] == pytest.approx(float(np.mean(rho > 0)))
+    assert res["min_robustness"] == pytest.approx(rho.min(), abs=1e-9)
+    np.testing.assert_allclose(list(res["worst_initial_state"].values()), s0[np.argmin(rho)], atol=1e-12)
     for f in ("verify.json", "verify.md", "robustness_hist.png"):
         assert (tmp_path / f).stat().st_size > 0
-    again = invoke("verify", satisfying, "--samples", "300", "--out", tmp_path)
+    again = invoke("verify", satisfying_box, "--samples", "300", "--out", tmp_path)
     assert again.exit_code == 1 and "--force" in again.stderr
 
 
@@ -142,7 +183,8 @@ def test_onnx_matches_torch(satisfying, tmp_path):
     ort = pytest.importorskip("onnxruntime")
     out = tmp_path / "c.onnx"
     r = invoke("export", satisfying, "--format", "onnx", "--out", out, "--include-inputs")
-    assert r.exit_code == 0, r.stderr and r.stdout == ""
+    assert r.exit_code == 0, r.stderr
+    assert r.stdout == ""
     sess = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
     assert [i.name for i in sess.get_inputs()] == ["state", "k"]
     for batch in (1, 5, 17):

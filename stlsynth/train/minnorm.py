@@ -15,7 +15,7 @@ nearest-point problem): mu = argmin_{mu >= 0} || [G^T; 1^T] mu - e ||, lam = mu 
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import nnls
+from scipy.optimize import lsq_linear, nnls
 
 
 def min_norm_weights(G: np.ndarray) -> np.ndarray | None:
@@ -32,6 +32,12 @@ def min_norm_weights(G: np.ndarray) -> np.ndarray | None:
     b = np.zeros(A.shape[0])
     b[-1] = 1.0
     mu, _ = nnls(A, b)
+    if not _is_nearest(mu, G / scale):
+        # scipy's nnls (the 1.15+ port) can stop at a non-optimal point (scipy issue 25389,
+        # e.g. two nearly parallel rows); BVLS solves the same problem by another active set
+        alt = lsq_linear(A, b, bounds=(0.0, np.inf), method="bvls").x
+        if np.linalg.norm(A @ alt - b) < np.linalg.norm(A @ mu - b):
+            mu = alt
     total = float(mu.sum())
     if total <= 0.0:
         return None
@@ -40,6 +46,16 @@ def min_norm_weights(G: np.ndarray) -> np.ndarray | None:
     if float(np.linalg.norm(d)) <= 1e-12 * np.sqrt(G.shape[1]):
         return None
     return lam
+
+
+def _is_nearest(mu: np.ndarray, G: np.ndarray, tol: float = 1e-12) -> bool:
+    """The KKT condition of the nearest point d = lam G (lam = mu / sum mu): every row has at
+    least ||d||^2 along d (G scaled to max|G| = 1; correct solves leave ~1e-15 of slack)."""
+    total = float(mu.sum())
+    if total <= 0.0:
+        return True  # left to the caller (the origin)
+    d = (mu / total) @ G
+    return float((G @ d).min()) >= float(d @ d) - tol
 
 
 def min_norm_direction(G: np.ndarray) -> np.ndarray | None:
