@@ -355,6 +355,24 @@ def test_monitor_human_output():
     assert "satisfied" in result.stdout
 
 
+def _smooth_ok_csv(semantics: str, b: float) -> float:
+    """ok.csv's smooth robustness, by hand: always[0,2] x > 1 and eventually[0,2] y >= 0.5 over
+    x = 3, 2, 5 and y = 0, 0.7, 0.  Both flavours meet by -log sum e^{-b v} / b (associative, so
+    the and of the always's three steps and the eventually is one n-ary meet); eventually joins
+    by log sum e^{b v} / b (logsumexp) or by LB4TL's smax(a, c) = c + (a - c) sigmoid(b (a - c))
+    as a balanced tree, (step 0 with step 1) with step 2."""
+    def meet(v):
+        return -float(np.logaddexp.reduce(-b * np.asarray(v))) / b
+
+    def smax(a, c):
+        return c + (a - c) / (1 + math.exp(-b * (a - c)))
+
+    y = [-0.5, 0.2, -0.5]  # y - 0.5
+    ev = (float(np.logaddexp.reduce(b * np.asarray(y))) / b if semantics == "logsumexp"
+          else smax(smax(y[0], y[1]), y[2]))
+    return meet([2.0, 1.0, 4.0, ev])  # x - 1
+
+
 @pytest.mark.parametrize("semantics", ["lb4tl", "logsumexp"])
 def test_monitor_smooth_semantics(semantics):
     exact = ok_json("monitor", MONITOR, OK_CSV)["robustness"]
@@ -362,11 +380,12 @@ def test_monitor_smooth_semantics(semantics):
     assert set(out) == SINGLE_KEYS | {"b"}
     assert out["semantics"] == semantics
     assert out["b"] == 15.0
-    assert math.isfinite(out["robustness"])
-    assert out["robustness"] == pytest.approx(exact, abs=0.2)
+    assert out["robustness"] == pytest.approx(_smooth_ok_csv(semantics, 15.0), abs=1e-12)
     out3 = ok_json("monitor", MONITOR, OK_CSV, "--semantics", semantics, "--b", "3")
     assert out3["b"] == 3.0
-    assert out3["robustness"] != out["robustness"]
+    assert out3["robustness"] == pytest.approx(_smooth_ok_csv(semantics, 3.0), abs=1e-12)
+    # the two flavours differ visibly at b = 3 (0.0213 vs 0.2357), so neither stands in for the other
+    assert abs(out3["robustness"] - exact) > 0.01
     if semantics == "lb4tl":  # a lower bound of the exact robustness
         assert out["robustness"] <= exact + 1e-12
         assert out3["robustness"] <= exact + 1e-12
@@ -430,12 +449,8 @@ def _check_batch(out, names, robs, semantics="exact"):
     assert [r["robustness"] for r in out["results"]] == pytest.approx(robs)
     assert [r["satisfied"] for r in out["results"]] == [r > 0 for r in robs]
     assert out["min_robustness"] == pytest.approx(min(robs))
-    n_ok = sum(r > 0 for r in robs)
-    # "satisfied" of a batch: the number of satisfying traces (or, as a bool, whether all do)
-    if isinstance(out["satisfied"], bool):
-        assert out["satisfied"] == (n_ok == len(robs))
-    else:
-        assert out["satisfied"] == n_ok
+    # "satisfied" of a batch is the number of satisfying traces (README), never a bool
+    assert type(out["satisfied"]) is int and out["satisfied"] == sum(r > 0 for r in robs)
 
 
 def test_monitor_directory_of_csvs():

@@ -18,9 +18,10 @@ from stlsynth.spec.printer import formula as to_text
 from stlsynth.semantics import compile_spec, robustness
 
 from . import reference as ref
+from .deps import dev_dependency
 from . import strategies as S
 
-rtamt = pytest.importorskip("rtamt")
+rtamt = dev_dependency("rtamt")  # a dev dependency: missing fails CI
 
 NAMES = list(S.SIGNALS)
 

@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from .cli_util import invoke
+from .deps import dev_dependency
 from stlsynth.dynamics import load_weights_json
 from stlsynth.train.checkpoint import load_checkpoint
 from stlsynth.train.run import controller_from_checkpoint, make_engine, task_from_checkpoint
@@ -180,7 +181,7 @@ def random_inputs(n: int, batch: int, K: int, seed: int = 0):
 
 
 def test_onnx_matches_torch(satisfying, tmp_path):
-    ort = pytest.importorskip("onnxruntime")
+    ort = dev_dependency("onnxruntime")
     out = tmp_path / "c.onnx"
     r = invoke("export", satisfying, "--format", "onnx", "--out", out, "--include-inputs")
     assert r.exit_code == 0, r.stderr
