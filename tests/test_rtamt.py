@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 
-import pytest
 from hypothesis import given, settings
 
 from stlsynth.spec import ast as A
