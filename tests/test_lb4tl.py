@@ -157,6 +157,11 @@ def test_lb4tl_float32_extreme_magnitudes():
                 r = smooth(f, x, b=b)
                 r.sum().backward()
                 assert torch.isfinite(r).all() and torch.isfinite(x.grad).all(), (b, scale, pattern)
+                # and still the lower bound, within the analytic gap (float32 rounding aside)
+                ex = exact(f, x.detach().double())
+                r64 = r.detach().double()
+                assert (r64 <= ex + 1e-5 * scale).all(), (b, scale, pattern)
+                assert (ex - r64 <= gap_bound(nnf(f), b) + 1e-5 * scale).all(), (b, scale, pattern)
 
 
 @settings(max_examples=20)
