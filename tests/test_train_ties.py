@@ -76,7 +76,7 @@ def _check_min_norm(G: np.ndarray) -> np.ndarray | None:
     # where lam_i > 0 follows, since lam.(G d) = ||d||^2).  With slack e, every hull point has
     # squared norm >= n2 - 2e, so d is the nearest point up to that.
     # The slack is rounding (<= ~1e-15 measured), so wherever ||d||^2 exceeds it d raises every
-    # row; below that (a nearest point within ~3e-8 of the origin, rows of very different sizes)
+    # row; below that (a nearest point within ~3e-7 of the origin, rows of very different sizes)
     # the computed g_i.d may be -1e-16 although the exact nearest point raises them all.
     slack = n2 - float((G @ d).min())
     assert slack <= 1e-13, slack
@@ -121,8 +121,8 @@ def test_origin_in_the_hull_far_from_frank_wolfe():
 
 def test_nearly_parallel_rows_get_the_nearest_point():
     """scipy's nnls stops at a non-optimal point here (rows 1 and 3 nearly parallel; hypothesis
-    found it): its d = lam G is 40% longer than the nearest point, row 1 itself, and is not the
-    min-norm direction.  minnorm checks the KKT condition and re-solves by BVLS."""
+    found it): its ||lam G||^2 is 40% above the nearest point's (row 1 itself), and it reports
+    the optimum's residual.  minnorm checks the KKT condition and re-solves by BVLS."""
     c = 2.0**-8
     G = np.full((3, 11), -c)
     G[0, 2], G[1, 2] = 0.0, -2.5625
