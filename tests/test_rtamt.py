@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 
-import pytest
 from hypothesis import given, settings
 
 from stlsynth.spec import ast as A
@@ -18,9 +17,10 @@ from stlsynth.spec.printer import formula as to_text
 from stlsynth.semantics import compile_spec, robustness
 
 from . import reference as ref
+from .deps import dev_dependency
 from . import strategies as S
 
-rtamt = pytest.importorskip("rtamt")
+rtamt = dev_dependency("rtamt")  # a dev dependency: missing fails CI
 
 NAMES = list(S.SIGNALS)
 
