@@ -324,6 +324,8 @@ def _train_portfolio(task_file, out, restarts, workers, overrides, param, dev, e
     from .train.portfolio import train_portfolio
     from .train.progress import PortfolioProgress
     task = load_task(task_file, parse_params(param), overrides or None)  # validate before spawning
+    for line in task.config.notices:
+        print(line, file=sys.stderr)
     task.check_training(len(task.train_states(task.config.train.seed)))
     workers = workers if workers is not None else min(restarts, os.cpu_count() or 1)
     base_seed = seed if seed is not None else task.config.train.seed

@@ -18,7 +18,8 @@ import tomllib
 from pathlib import Path
 from typing import Annotated, Literal, Union
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (AfterValidator, BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator,
+                      model_validator)
 
 from .errors import Span, StlsynthError
 from .spec.names import check_name, show
@@ -129,49 +130,141 @@ class Waypoints(_Frozen):
     scale: float = Field(1.0, gt=0)
 
 
+# Algorithm settings ([train]).  The paper's parameters are flat keys; every behaviour beyond
+# the paper is a key whose default is the paper's behaviour, grouped in a table where it has
+# several settings.  `faithful = true` resets all of them to the paper (see TrainConfig).
+
+DEFAULT_LR = 3e-3   # beyond the paper's 1e-3 (docs/results.md)
+PAPER_LR = 1e-3     # MATLAB adamupdate's default, which the reference implementation uses
+
+
+class Ties(_Frozen):
+    """Tie mode: climb every training state within `tolerance` of the worst at once."""
+
+    tolerance: float = Field(0.0, ge=0)  # 0: the paper (the worst state s0* alone)
+    limit: int = Field(10, ge=2)         # at most this many tied states, lowest first
+
+
+class Guard(_Frozen):
+    """Guarded re-smoothing: refuse a smooth phase that loses more than `tolerance`."""
+
+    enabled: bool = False
+    tolerance: float = Field(0.0, ge=0)
+
+
+class Stall(_Frozen):
+    """Stall handling: after `iterations` iterations without progress, act."""
+
+    iterations: int = Field(0, ge=0)     # 0: off
+    action: Literal["escape", "restart"] = "escape"  # one unguarded smooth phase | back to the best iterate
+
+
+class StopRule(_Frozen):
+    """When training stops: `samples` = exact robustness > target from every training initial
+    state; `success_rate` = every `every` iterations, the fraction of `samples` random (noisy)
+    rollouts that satisfy the spec exceeds `rate` (for tasks with [noise])."""
+
+    rule: Literal["samples", "success_rate"] = "samples"
+    rate: float = Field(0.95, gt=0, le=1)
+    every: int = Field(50, ge=1)
+    samples: int = Field(100, ge=1)
+
+
 class TrainConfig(_Frozen):
-    """Algorithm settings (read by the trainer); names follow the paper."""
+    """Algorithm settings (read by the trainer); names follow the paper.
+
+    Defaults that depend on other keys are resolved by the validator: `lr`, `time_sampling`
+    (on for dropout, off for standard) and, with `faithful = true`, every beyond-the-paper key
+    (set back to the paper's value; `ignored_by_faithful` names those the task had set).  `M`
+    depends on the horizon and is resolved with the task (`with_steps`).
+    """
 
     algorithm: Literal["dropout", "standard"] = "dropout"
-    M: int | None = Field(None, ge=1)      # number of disjoint subsets for the smooth gradient
+    M: int | None = Field(None, ge=1)      # number of disjoint subsets for the smooth gradient (default K // 5)
     N: int = Field(5, ge=1)                 # critical-predicate samples
     N1: int = Field(30, ge=1)               # inner steps per candidate
     N2: int = Field(3, ge=1)                # smooth (re-smoothing) steps
     epsilon: float = Field(1e-5, gt=0)      # back-off threshold
     b: float = Field(15.0, gt=0)            # LB4TL sharpness
-    lr: float | None = Field(None, gt=0)    # default 3e-3 (measured; faithful: the paper's 1e-3)
     max_iterations: int = Field(5000, ge=1)
     target: float = 0.0
     initial_state: Literal["worst", "random"] = "worst"
     critical: bool = True
-    time_sampling: bool | None = None     # default: on for dropout, off for standard
+    time_sampling: bool | None = None
     seed: int = 0
-    # stopping rule: "samples" = exact robustness > target from every training initial state;
-    # "success_rate" = every check_every iterations, the fraction of check_samples random (noisy)
-    # rollouts that satisfy the spec exceeds success_rate (for tasks with [noise])
-    stop: Literal["samples", "success_rate"] = "samples"
-    success_rate: float = Field(0.95, gt=0, le=1)
-    check_every: int = Field(50, ge=1)
-    check_samples: int = Field(100, ge=1)
-    # beyond the paper (docs/results.md); `faithful = true` turns all of them off
-    faithful: bool = False
-    smooth_guard: bool | None = None        # reject a smooth phase that loses > smooth_tolerance
-    smooth_tolerance: float = Field(0.0, ge=0)
-    smooth_moments: Literal["shared", "own"] | None = None  # the smooth phase's own Adam moments
-    stall_iterations: int | None = Field(None, ge=0)  # iterations without progress that count as a stall
-    stall_action: Literal["escape", "restart"] = "escape"  # unguarded smooth step | back to the best iterate
-    accept_all: bool | None = None          # judge candidates by the min over all training states
-    # critical steps from every training state within tie_tolerance of the worst (min-norm
-    # combination of their critical gradients), candidates judged by the min over all states;
-    # 0 = the paper (s0* alone)
-    tie_tolerance: float | None = Field(None, ge=0)
-    tie_limit: int = Field(10, ge=2)        # at most this many tied (state, conjunct) pairs, lowest first
-    tie_conjuncts: bool = False             # ties between top-level conjuncts too (measured: no gain)
-    # when the back-off along the critical candidate fails, back off along the critical gradient
-    # at theta_j itself (an ascent direction; the candidate's carries old Adam momentum)
-    gradient_backoff: bool | None = None
-    perturbation: float = Field(0.0, ge=0)  # gradients from s0 + U[-p, p]^n each iteration (multi-agent)
+    stop: StopRule = StopRule()
     waypoints: Waypoints = Waypoints(enabled=False)
+    faithful: bool = False                  # exactly the paper's Algorithm 1: the keys below are reset
+    # beyond the paper
+    lr: float = Field(DEFAULT_LR, gt=0)
+    ties: Ties = Ties()
+    guard: Guard = Guard()
+    stall: Stall = Stall()
+    # when the back-off along the critical candidate fails, back off along the critical gradient
+    # at theta_j itself (an ascent direction there; the candidate's carries old Adam momentum)
+    gradient_backoff: bool = False
+    perturbation: float = Field(0.0, ge=0)  # gradients from s0 + U[-p, p]^n each iteration (the reference's multi-agent case)
+
+    _ignored: tuple[str, ...] = PrivateAttr(default=())
+
+    @model_validator(mode="after")
+    def _resolve(self) -> "TrainConfig":
+        # frozen: the resolved values are written once, here, before anyone sees the model
+        if self.time_sampling is None:
+            object.__setattr__(self, "time_sampling", self.algorithm == "dropout")
+        if self.faithful:
+            paper = _paper_values()
+            self._ignored = tuple(self._differing(paper))
+            for key, value in paper.items():
+                object.__setattr__(self, key, value)
+        return self
+
+    def _differing(self, paper: dict) -> list[str]:
+        out = []
+        for key, value in paper.items():
+            mine = getattr(self, key)
+            if isinstance(value, BaseModel):
+                out += [f"{key}.{k} = {_toml(v)}" for k, v in mine.model_dump().items()
+                        if v != getattr(value, k)]
+            elif key in self.model_fields_set and mine != value:
+                out.append(f"{key} = {_toml(mine)}")
+        return out
+
+    @property
+    def ignored_by_faithful(self) -> tuple[str, ...]:
+        """The beyond-the-paper settings `faithful` overrode ("ties.tolerance = 0.1", ...)."""
+        return self._ignored
+
+    @property
+    def uses_waypoints(self) -> bool:
+        return self.waypoints.enabled and len(self.waypoints.points) > 0
+
+    def with_steps(self, K: int) -> "TrainConfig":
+        """These settings with `M` resolved for a horizon of K steps."""
+        return self if self.M is not None else self.model_copy(update={"M": max(1, K // 5)})
+
+    def summary(self) -> dict:
+        """The resolved settings for reports (the waypoint list as whether it is used)."""
+        return {**self.model_dump(exclude={"waypoints"}), "waypoints": self.uses_waypoints}
+
+
+def _paper_values() -> dict:
+    """The beyond-the-paper keys at the paper's values."""
+    return {"lr": PAPER_LR, "ties": Ties(), "guard": Guard(), "stall": Stall(),
+            "gradient_backoff": False, "perturbation": 0.0}
+
+
+def _toml(v) -> str:
+    return json.dumps(v) if not isinstance(v, float) else f"{v:g}"
+
+
+# Old flat [train] keys: renamed into tables, or removed (only their default behaviour remains).
+RENAMED = {"stop": ("stop", "rule"), "success_rate": ("stop", "rate"), "check_every": ("stop", "every"),
+           "check_samples": ("stop", "samples"), "tie_tolerance": ("ties", "tolerance"),
+           "tie_limit": ("ties", "limit"), "smooth_guard": ("guard", "enabled"),
+           "smooth_tolerance": ("guard", "tolerance"), "stall_iterations": ("stall", "iterations"),
+           "stall_action": ("stall", "action")}
+REMOVED = {"smooth_moments": "shared", "accept_all": False, "tie_conjuncts": False}
 
 
 class PlotConfig(_Frozen):
@@ -189,6 +282,13 @@ class TaskConfig(_Frozen):
     controller: ControllerConfig = ControllerConfig()
     train: TrainConfig = TrainConfig()
     plot: PlotConfig | None = None
+
+    _notices: tuple[str, ...] = PrivateAttr(default=())
+
+    @property
+    def notices(self) -> tuple[str, ...]:
+        """Warning lines about this config (old key spellings, settings `faithful` ignored)."""
+        return self._notices
 
 
 # ------------------------------------------------------------------------- loading
@@ -298,8 +398,66 @@ def load_model(path: str | Path) -> ModelConfig:
     return _validate(ModelConfig, data, path, text)
 
 
-def load_task_config(path: str | Path, text: str | None = None) -> tuple[TaskConfig, str]:
-    """The task config and the task file's text (read from `path` unless `text` is given)."""
+def load_task_config(path: str | Path, text: str | None = None,
+                     overrides: dict | None = None) -> tuple[TaskConfig, str]:
+    """The task config and the task file's text (read from `path` unless `text` is given), with
+    `overrides` (nested keys, e.g. from `--set`) applied on top of the file's keys."""
     path = Path(path)
     text, data = _read_toml(path, text)
-    return _validate(TaskConfig, data, path, text), text
+    data, notes = migrate(data, path, text)
+    cfg = _validate(TaskConfig, data, path, text)  # the file alone: its errors point into it
+    if overrides:
+        overrides, more = migrate(overrides, path, text)
+        notes += [n for n in more if n not in notes]
+        cfg = _validate(TaskConfig, _deep_merge(data, overrides), path, text)
+    lines = []
+    if notes:
+        lines.append(f"{path}: warning: old [train] keys: {', '.join(notes)} (they still load; "
+                     f"write the new names)")
+    if cfg.train.ignored_by_faithful:
+        lines.append(f"{path}: warning: faithful runs the paper's Algorithm 1 and ignores "
+                     + ", ".join(f"train.{k}" for k in cfg.train.ignored_by_faithful))
+    cfg._notices = tuple(lines)
+    return cfg, text
+
+
+def migrate(data: dict, path: Path, text: str) -> tuple[dict, list[str]]:
+    """`data` with old flat [train] keys in their new places, and a note per old key.
+
+    A renamed key moves into its table; a removed option at its default value is dropped, and
+    set to anything else it is an error (the option no longer exists)."""
+    train = data.get("train")
+    if not isinstance(train, dict):
+        return data, []
+    train, notes = dict(train), []
+
+    def error(msg: str, key: str) -> StlsynthError:
+        line = key_line(text, ("train", key))
+        return StlsynthError(msg, file=str(path), span=Span(line, 0) if line else None)
+    for old, default in REMOVED.items():
+        if old in train:
+            value = train.pop(old)
+            if type(value) is not type(default) or value != default:
+                raise error(f"`train.{old}` was removed (only its default, {old} = {_toml(default)}, "
+                            f"remains; docs/results.md has the measurements): delete the key", old)
+            notes.append(f"{old} (removed: delete it)")
+    for old, (table, key) in RENAMED.items():
+        if old not in train or (old == table and not isinstance(train[old], str)):
+            continue  # absent, or already the new table
+        value = train.pop(old)
+        group = train.get(table, {})
+        if not isinstance(group, dict):
+            raise error(f"`train.{table}` must be a table", table)
+        if key in group:
+            raise error(f"`train.{old}` is the old name of `train.{table}.{key}`, which is set too: "
+                        f"keep one", old)
+        train[table] = {**group, key: value}
+        notes.append(f"{old} -> {table}.{key}")
+    return {**data, "train": train}, notes
+
+
+def _deep_merge(a: dict, b: dict) -> dict:
+    out = dict(a)
+    for k, v in b.items():
+        out[k] = _deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out

@@ -54,6 +54,11 @@ class StlsynthError(Exception):
         return self.render()
 
 
+class Unsupported(Exception):
+    """A fast path (compiled engine or evaluator) does not cover this case: the caller falls back
+    to the reference implementation.  Not a user error."""
+
+
 @dataclass(frozen=True)
 class Warning_:
     """A diagnostic that does not stop processing (printed as `FILE:LINE:COL: warning: ...`)."""

@@ -145,9 +145,7 @@ def load_task(path: str | Path, params: dict[str, float] | None = None,
     apply to the texts as to the files).
     """
     path = Path(path)
-    cfg, text = load_task_config(path, _embedded(texts, path))
-    if overrides:
-        cfg = _validate(TaskConfig, _deep_merge(cfg.model_dump(), overrides), path, text)
+    cfg, text = load_task_config(path, _embedded(texts, path), overrides)
     base = path.parent
     model_path = _file(base, cfg.model, texts)
     model_text, model_data = _read_toml(model_path, _embedded(texts, model_path))
@@ -189,6 +187,7 @@ def load_task(path: str | Path, params: dict[str, float] | None = None,
         line = key_line(text, ("steps",))
         raise StlsynthError(f"steps = {steps} is shorter than the spec's horizon {spec.horizon}",
                             file=str(path), span=Span(line, 0) if line else None)
+    cfg = cfg.model_copy(update={"train": cfg.train.with_steps(steps)})
     return Task(path, cfg, text, model, model_path, model_text, spec, spec_path, spec_text, steps)
 
 
@@ -211,10 +210,3 @@ def _embedded(texts: dict[str, str] | None, path: Path) -> str | None:
     if not isinstance(text, str):
         raise StlsynthError(f"damaged checkpoint: it holds no text for {path}")
     return text
-
-
-def _deep_merge(a: dict, b: dict) -> dict:
-    out = dict(a)
-    for k, v in b.items():
-        out[k] = _deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out

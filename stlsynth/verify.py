@@ -171,7 +171,7 @@ def verify(task, engine, theta: torch.Tensor, samples: int = 100_000, coverage: 
     task.check_batch(min(batch_size, samples), "a verification batch", hint="lower --batch-size")
     cs = compile_spec(task.spec)
     fast = None
-    if type(engine).__name__ == "NumbaEngine":
+    if engine.compiled:
         from .fast.spec_engine import fast_critical
         fast = fast_critical(cs, task.states)
     draw = task.initial_draws(seed, dtype)

@@ -12,9 +12,8 @@ import torch
 
 from .cli_util import history, invoke
 from stlsynth.task import load_task
-from stlsynth.train.algorithm import DEFAULT_LR, Settings
+from stlsynth.config import DEFAULT_LR, PAPER_LR, TrainConfig
 from stlsynth.train.checkpoint import load_checkpoint
-from stlsynth.train.objectives import Objectives
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -23,24 +22,25 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 
-def settings(**train) -> Settings:
+def settings(**train) -> TrainConfig:
     task = load_task(ROOT / "specs" / "dubins_100" / "task.toml", overrides={"train": train} if train else None)
-    return Settings.from_task(task, Objectives(task, 15.0))
+    return task.config.train
 
 
 def test_faithful_mode_restores_the_paper():
     d, f = settings(), settings(faithful=True)
-    assert d.lr == DEFAULT_LR and not d.faithful
-    assert settings(smooth_guard=True, lr=3e-3).smooth_guard
-    assert f.lr == 1e-3 and not f.smooth_guard and f.stall_iterations == 0 and f.smooth_moments == "shared"
-    assert not d.accept_all and not f.accept_all and settings(accept_all=True).accept_all
-    assert settings(faithful=True, lr=0.01).lr == 0.01  # an explicit key still wins
+    assert d.lr == DEFAULT_LR and not d.faithful and d.M == 20 and d.time_sampling
+    assert settings(guard={"enabled": True}, lr=3e-3).guard.enabled
+    assert f.lr == PAPER_LR and not f.guard.enabled and f.stall.iterations == 0 and f.ties.tolerance == 0
+    g = settings(faithful=True, lr=0.01, guard={"enabled": True}, perturbation=0.1)
+    assert g.lr == PAPER_LR and not g.guard.enabled and g.perturbation == 0  # faithful wins over the task
+    assert g.ignored_by_faithful == ("lr = 0.01", "guard.enabled = true", "perturbation = 0.1")
 
 
 def test_guarded_training_never_loses_robustness(tmp_path):
     """One training state: every accepted update improves (or keeps) its exact robustness."""
     r = invoke("train", ROOT / "specs" / "dubins_100" / "task.toml", "--out", tmp_path, "--json",
-               "--max-iterations", "40", "--set", "train.smooth_guard=true")
+               "--max-iterations", "40", "--set", "train.guard.enabled=true")
     assert r.exit_code in (0, 2), r.stderr
     rho = [h["robustness"] for h in history(tmp_path)]
     assert all(b >= a - 1e-12 for a, b in zip(rho, rho[1:])), rho
@@ -48,8 +48,8 @@ def test_guarded_training_never_loses_robustness(tmp_path):
 
 def test_stall_restarts_from_the_best_iterate(tmp_path):
     r = invoke("train", ROOT / "specs" / "dubins_10" / "task.toml", "--out", tmp_path, "--json",
-               "--max-iterations", "6", "--set", "train.lr=1e-12", "--set", "train.stall_iterations=2",
-               "--set", "train.stall_action=restart")
+               "--max-iterations", "6", "--set", "train.lr=1e-12", "--set", "train.stall.iterations=2",
+               "--set", "train.stall.action=restart")
     assert r.exit_code == 2, r.stderr
     hist = history(tmp_path)
     assert any(h.get("restart") for h in hist)
@@ -77,7 +77,7 @@ def test_portfolio_runs_attempts_and_records_the_winner(tmp_path):
 
 def test_stall_escape_lets_one_smooth_phase_through(tmp_path):
     r = invoke("train", ROOT / "specs" / "dubins_10" / "task.toml", "--out", tmp_path, "--json",
-               "--max-iterations", "6", "--set", "train.lr=1e-12", "--set", "train.stall_iterations=2")
+               "--max-iterations", "6", "--set", "train.lr=1e-12", "--set", "train.stall.iterations=2")
     assert r.exit_code == 2, r.stderr
     hist = history(tmp_path)
     escapes = [h for h in hist if h.get("escape")]

@@ -64,43 +64,17 @@ def test_min_norm_point_is_optimal(G):
     assert np.sqrt(n2) <= ref_norm + 1e-7 * max(1.0, float(np.abs(G).max()))
 
 
-@pytest.mark.parametrize("backoff,conjuncts", [("false", "true"), ("true", "true"), ("true", "false")])
-def test_tie_mode_trains_several_states_and_never_loses_robustness(tmp_path, backoff, conjuncts):
+@pytest.mark.parametrize("backoff", ["false", "true"])
+def test_tie_mode_trains_several_states_and_never_loses_robustness(tmp_path, backoff):
     """Five training states (a box's corners and centre) tied within the tolerance: the critical
     candidate climbs them together and, with the guard, the min over all states never drops
     (a gradient back-off is accepted only on strict improvement, too)."""
     r = invoke("train", ROOT / "specs" / "dubins_10" / "task.toml", "--out", tmp_path, "--json",
                "--max-iterations", "40", "--set", "initial.high.x=0.05", "--set", "initial.high.y=0.05",
-               "--set", "train.tie_tolerance=100", "--set", "train.smooth_guard=true",
-               "--set", f"train.tie_conjuncts={conjuncts}",
+               "--set", "train.ties.tolerance=100", "--set", "train.guard.enabled=true",
                "--set", f"train.gradient_backoff={backoff}", "--set", "train.lr=0.01")
     assert r.exit_code in (0, 2), r.stderr
     hist = history(tmp_path)
-    # 5 states x 2 conjuncts (reach the goal, avoid the obstacle), or the 5 states alone
-    assert max(h.get("tied", 0) for h in hist) == (10 if conjuncts == "true" else 5)
+    assert max(h.get("tied", 0) for h in hist) == 5  # the box's 4 corners and centre
     rho = [h["robustness"] for h in hist]
     assert all(b >= a - 1e-12 for a, b in zip(rho, rho[1:])), rho
-
-
-def test_conjunct_robustness_and_criticals_match_the_spec():
-    """multi_dubins10: 10 goal conjuncts + 45 separation conjuncts (always over and); their min is
-    the spec's exact robustness, compiled and torch alike, and each conjunct's critical value is
-    its robustness."""
-    import torch
-    from stlsynth.task import load_task
-    from stlsynth.train.objectives import Objectives
-    task = load_task(ROOT / "specs" / "multi_dubins10" / "task.toml")
-    K, n = task.steps, len(task.states)
-    g = torch.Generator().manual_seed(0)
-    X = task.train_states(0, torch.float64)[:, None, :] + torch.cumsum(
-        0.3 * torch.randn(3, K + 1, n, generator=g, dtype=torch.float64), dim=1)
-    for compiled in (False, True):
-        obj = Objectives(task, 15.0, compiled=compiled)
-        assert len(obj.parts) == 55
-        P = obj.part_exact(X)
-        torch.testing.assert_close(P.min(dim=1).values, obj.exact(X), rtol=0, atol=0)
-        for c in (0, 9, 10, 54):
-            crit = obj.critical(X[1:2], c)
-            assert crit.part == c and crit.value == float(P[1, c])
-            G = obj.critical_cotangent(X[1:2], crit)
-            assert G.abs().sum() > 0 and (G.abs().sum(dim=1) > 0).sum() == 1

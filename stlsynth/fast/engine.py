@@ -17,6 +17,7 @@ from torch.nn.utils import parameters_to_vector
 
 from ..cache import UnsafeCache
 from ..dynamics.controller import MLPController, OpenLoopController
+from ..errors import Unsupported
 from . import build
 
 
@@ -25,11 +26,16 @@ PAIR_ROLLOUT_S = 2.5e-4  # two candidates go to two threads when one rollout tak
                        # (measured: handing work to a thread costs ~0.3 ms; bench/fast_path.py)
 
 
-class Unsupported(Exception):
-    """The fast path does not cover this controller/device/dtype: use the torch engine."""
+__all__ = ["NumbaEngine", "Unsupported"]
 
 
 class NumbaEngine:
+    """The `Engine` protocol (train/engine.py) on compiled kernels; raises `Unsupported` where
+    they do not apply (not CPU float64, no numba, a controller without kernels)."""
+
+    name = "NumbaEngine"
+    compiled = True
+
     def __init__(self, dynamics, controller: torch.nn.Module, steps: int,
                  dtype=torch.float64, device="cpu"):
         if dtype != torch.float64 or torch.device(device).type != "cpu":
@@ -77,6 +83,9 @@ class NumbaEngine:
 
     def get_theta(self) -> torch.Tensor:
         return self._theta0.clone()
+
+    def describe(self) -> str:
+        return f"numba engine, kernels ready in {self.compile_s:.1f} s"
 
     def set_theta(self, theta: torch.Tensor) -> None:
         self._theta0 = theta.detach().to(torch.float64).clone()
@@ -142,12 +151,13 @@ class NumbaEngine:
         second = self._helper().submit(self.simulate, thetas[1], s0, noise)
         return [self.simulate(thetas[0], s0, noise), second.result()]
 
-    def vjp_many(self, jobs):
-        """[vjp(*job)] for independent jobs (theta, s0, actions, live, cotangent, noise)."""
-        if len(jobs) != 2 or not self._paired():
-            return [self.vjp(*job) for job in jobs]
-        second = self._helper().submit(self.vjp, *jobs[1], work=self.work2)
-        return [self.vjp(*jobs[0]), second.result()]
+    def vjp_many(self, requests):
+        """[vjp(*r)] for independent requests (train.engine.Vjp: theta, s0, actions, live,
+        cotangent, noise); two of them run on two threads."""
+        if len(requests) != 2 or not self._paired():
+            return [self.vjp(*r) for r in requests]
+        second = self._helper().submit(self.vjp, *requests[1], work=self.work2)
+        return [self.vjp(*requests[0]), second.result()]
 
     def vjp(self, theta, s0, actions, live, cotangent, noise=None, work=None) -> torch.Tensor:
         cot = self._np(cotangent)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import Unsupported
 from ..spec import ast as A
 
 KIND = {A.Pred: 0, A.Const: 1, A.And: 2, A.Or: 3, A.Always: 4, A.Eventually: 5, A.Until: 6,
@@ -29,10 +30,6 @@ KIND = {A.Pred: 0, A.Const: 1, A.And: 2, A.Or: 3, A.Always: 4, A.Eventually: 5, 
 SIG, CONST, NEG, ADD, SUB, MUL, DIV, SQUARE, POW, MIN, MAX = range(11)
 FUNCS = ("abs", "sqrt", "exp", "log", "sin", "cos", "tan", "tanh", "floor", "ceil")  # opcode 11 + i
 BINOPS = {"+": ADD, "-": SUB, "*": MUL, "/": DIV}
-
-
-class Unsupported(Exception):
-    pass
 
 
 def node_table(formula: A.Formula):

@@ -7,24 +7,89 @@ on the states the objective reads, return `dJ/dtheta`.  The objective's own grad
 trajectory is taken once on the true trajectory (the sampled trajectory has the same forward
 values), so the engine never needs to know which objective it serves.
 
-`TorchEngine` computes it by autograd through `rollout(frozen=...)`: the reference semantics.
+`Engine` is that contract; `TorchEngine` computes it by autograd through `rollout(frozen=...)`
+(the reference semantics), `fast.engine.NumbaEngine` on compiled kernels.  An engine that cannot
+serve a controller, device or dtype raises `Unsupported` when built, and the caller falls back.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import torch
 from torch.nn.utils import parameters_to_vector, vector_to_parameters
 
 from ..dynamics.rollout import rollout
+from ..errors import Unsupported
+
+__all__ = ["Engine", "TorchEngine", "Unsupported", "Vjp"]
+
+
+class Vjp(NamedTuple):
+    """One sampled-trajectory gradient request (the arguments of `Engine.vjp`)."""
+
+    theta: torch.Tensor
+    s0: torch.Tensor                 # [n]
+    actions: torch.Tensor            # [K, m], recorded by the forward pass
+    live: torch.Tensor               # bool [Q, K]: live controller calls of each sampled set
+    cotangent: torch.Tensor          # [Q, K+1, n]
+    noise: torch.Tensor | None = None  # [K, n]
+
+
+@runtime_checkable
+class Engine(Protocol):
+    """What the trainer, `simulate` and `verify` need from a numerical engine."""
+
+    name: str        # the class name, as report.json's "engine" records it
+    compiled: bool   # compiled kernels (the compiled spec evaluator pairs with them)
+    steps: int
+    device: torch.device
+
+    @property
+    def n_params(self) -> int: ...
+
+    def get_theta(self) -> torch.Tensor: ...
+
+    def simulate(self, theta: torch.Tensor, s0: torch.Tensor,
+                 noise: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """No-grad rollout from s0 [B, n]: states [B, K+1, n], actions [B, K, m]."""
+        ...
+
+    def simulate_many(self, thetas: Sequence[torch.Tensor], s0: torch.Tensor,
+                      noise: torch.Tensor | None = None) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """`simulate` of several parameter vectors from one start (the engine may run them in parallel)."""
+        ...
+
+    def vjp(self, theta: torch.Tensor, s0: torch.Tensor, actions: torch.Tensor, live: torch.Tensor,
+            cotangent: torch.Tensor, noise: torch.Tensor | None = None) -> torch.Tensor:
+        """sum_q <cotangent[q], d states_q / d theta> of Q sampled trajectories of one recorded run."""
+        ...
+
+    def vjp_many(self, requests: Sequence[Vjp]) -> list[torch.Tensor]:
+        """`vjp` of independent requests, in order (the engine may run them in parallel)."""
+        ...
+
+    def describe(self) -> str:
+        """One line for the user: which engine, and why when it is a fallback."""
+        ...
 
 
 class TorchEngine:
+    name = "TorchEngine"
+    compiled = False
+
     def __init__(self, dynamics, controller: torch.nn.Module, steps: int,
                  dtype=torch.float64, device: str | torch.device = "cpu"):
         self.dynamics, self.controller, self.steps = dynamics, controller, steps
         self.dtype, self.device = dtype, torch.device(device)
         self.controller.to(device=self.device, dtype=dtype)
         self._params = list(self.controller.parameters())
+        self.fallback: str | None = None  # why the compiled engine was not used, when it was asked for
+
+    def describe(self) -> str:
+        why = f" (compiled engine unavailable: {self.fallback})" if self.fallback else ""
+        return f"torch engine on {self.device}{why}"
 
     # -- parameters
     def get_theta(self) -> torch.Tensor:
@@ -47,14 +112,11 @@ class TorchEngine:
             return rollout(self.dynamics, self.controller, s0, self.steps, noise=noise)
 
     def simulate_many(self, thetas, s0, noise=None):
-        """[(states, actions)] for several parameter vectors from one start (the compiled engine
-        runs two of them on two threads)."""
         return [self.simulate(th, s0, noise) for th in thetas]
 
     # -- backward
-    def vjp_many(self, jobs):
-        """[vjp(*job)] for several independent jobs (theta, s0, actions, live, cotangent, noise)."""
-        return [self.vjp(*job) for job in jobs]
+    def vjp_many(self, requests):
+        return [self.vjp(*r) for r in requests]
 
     def vjp(self, theta: torch.Tensor, s0: torch.Tensor, actions: torch.Tensor, live: torch.Tensor,
             cotangent: torch.Tensor, noise: torch.Tensor | None = None) -> torch.Tensor:

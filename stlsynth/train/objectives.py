@@ -14,13 +14,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cached_property
 
 import numpy as np
 import torch
 
 from ..semantics import compile_spec, critical, robustness
-from ..spec.rewrite import conjuncts
 
 
 @dataclass(frozen=True)
@@ -28,7 +26,6 @@ class Critical:
     value: float
     pred: int
     time: int
-    part: int = -1  # the conjunct whose predicate this is (-1: the whole spec)
 
 
 class Objectives:
@@ -47,22 +44,6 @@ class Objectives:
         self.wp_scale = wp.scale
         self.has_waypoints = wp.enabled and len(wp.points) > 0
 
-    # -- the top-level conjuncts (rho = their min), built on first use by the trainer's tie mode
-    @cached_property
-    def parts(self) -> list:
-        """Compiled conjuncts; [] when the spec is a single conjunct."""
-        fs = conjuncts(self.cs.formula)
-        return [compile_spec(f) for f in fs] if len(fs) > 1 else []
-
-    @cached_property
-    def parts_fast(self) -> list:
-        """Their compiled evaluators ([] where the compiled path does not apply)."""
-        if self.fast is None or not self.parts:
-            return []
-        from ..fast.spec_engine import fast_critical
-        fast = [fast_critical(cs, self.names) for cs in self.parts]
-        return [] if any(f is None for f in fast) else fast
-
     # -- exact robustness
     def _fast(self, states: torch.Tensor):
         if self.fast is None or states.device.type != "cpu" or states.dtype != torch.float64:
@@ -75,34 +56,20 @@ class Objectives:
         rho = torch.from_numpy(fast[0]) if fast is not None else robustness(self.cs, states, self.names)
         return torch.nan_to_num(rho, nan=-math.inf, posinf=math.inf, neginf=-math.inf)
 
-    def part_exact(self, states: torch.Tensor) -> torch.Tensor:
-        """Exact robustness [B, C] of each top-level conjunct ([B, 1]: the spec is one conjunct)."""
-        if not self.parts:
-            return self.exact(states)[:, None]
-        if self.parts_fast and self._fast(states) is not None:
-            X = states.detach().numpy()
-            cols = [torch.from_numpy(f(X)[0]) for f in self.parts_fast]
-        else:
-            cols = [robustness(cs, states, self.names) for cs in self.parts]
-        return torch.nan_to_num(torch.stack(cols, dim=1), nan=-math.inf, posinf=math.inf, neginf=-math.inf)
-
-    def critical(self, states: torch.Tensor, part: int = -1) -> Critical:
-        """Critical predicate and time of one trajectory [1, K+1, n] (of conjunct `part`)."""
-        cs = self.cs if part < 0 else self.parts[part]
-        fast = self._fast(states) if part < 0 else (
-            self.parts_fast[part](states.detach().numpy())
-            if self.parts_fast and states.device.type == "cpu" and states.dtype == torch.float64 else None)
+    def critical(self, states: torch.Tensor) -> Critical:
+        """Critical predicate and time of one trajectory [1, K+1, n]."""
+        fast = self._fast(states)
         if fast is not None:
-            return Critical(float(fast[0][0]), int(fast[1][0]), int(fast[2][0]), part)
-        r = critical(cs, states, self.names)
-        return Critical(float(r.value[0]), int(r.pred[0]), int(r.time[0]), part)
+            return Critical(float(fast[0][0]), int(fast[1][0]), int(fast[2][0]))
+        r = critical(self.cs, states, self.names)
+        return Critical(float(r.value[0]), int(r.pred[0]), int(r.time[0]))
 
     def critical_cotangent(self, states: torch.Tensor, crit: Critical) -> torch.Tensor:
         """G [K+1, n]: the gradient of the critical predicate at s_k* (zero elsewhere)."""
         G = torch.zeros(states.shape[-2:], dtype=states.dtype, device=states.device)
         if crit.pred < 0:
             return G
-        cs = self.cs if crit.part < 0 else self.parts[crit.part]
+        cs = self.cs
         s = states.reshape(-1, states.shape[-1])[crit.time].detach().clone().requires_grad_(True)
         env = {n: s[i:i + 1] for i, n in enumerate(self.names)}
         value = cs.predicate_value(crit.pred, env).sum()

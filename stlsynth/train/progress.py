@@ -32,8 +32,10 @@ class Progress:
         self._max = settings.max_iterations
         head = (f"training {task.path.parent.name} ({settings.algorithm}, K = {task.steps}, "
                 f"{len(task.states)} states, lr {settings.lr:g}, seed {settings.seed}"
-                + (f", tie mode {settings.tie_tolerance:g}" if settings.tie_tolerance > 0 else "")
+                + (f", tie mode {settings.ties.tolerance:g}" if settings.ties.tolerance > 0 else "")
                 + f"; {engine})")
+        for line in task.config.notices:  # old key spellings, settings `faithful` ignored
+            print(line, file=sys.stderr)
         if self.quiet:
             print(head, file=sys.stderr)
             return
@@ -47,18 +49,19 @@ class Progress:
         self._task = self._bar.add_task("train", total=settings.max_iterations, completed=state.iteration,
                                         rho="-", method="", counts="0/0/0")
 
-    def update(self, record: dict, state) -> None:
-        u = record["updates"]
+    def update(self, record, state) -> None:
+        """After each iteration: `record` is its train.history.Record."""
+        u = record.updates
         counts = f"{u['waypoint']}/{u['critical']}/{u['smooth']}"
         if self.quiet:
-            j = record["iteration"]
-            if j == 1 or j % LOG_EVERY == 0 or record.get("method") == "done":
-                print(f"it {j}: min robustness {record['robustness']:.6g}, objective {record.get('method')}, "
+            j = record.iteration
+            if j == 1 or j % LOG_EVERY == 0 or record.method == "done":
+                print(f"it {j}: min robustness {record.robustness:.6g}, objective {record.method}, "
                       f"updates w/c/s {counts}, {time.monotonic() - self._t0:.1f} s", file=sys.stderr)
             return
         if self._bar is not None:
-            self._bar.update(self._task, completed=record["iteration"], rho=f"{record['robustness']:.5g}",
-                             method=record.get("method", ""), counts=counts)
+            self._bar.update(self._task, completed=record.iteration, rho=f"{record.robustness:.5g}",
+                             method=record.method, counts=counts)
 
     def summary(self, s: dict, out) -> None:
         ok = s["satisfied"]
@@ -97,11 +100,12 @@ class PortfolioProgress:
             self._bar.stop()
         return False
 
-    def update(self, i: int, record: dict) -> None:
+    def update(self, i: int, record) -> None:
+        """After each iteration of attempt i: `record` is its train.history.Record."""
         if self._bar is None:
-            if record["iteration"] % LOG_EVERY == 0 or record.get("method") == "done":
-                print(f"attempt {i} it {record['iteration']}: min robustness {record['robustness']:.6g}, "
-                      f"objective {record.get('method')}", file=sys.stderr)
+            if record.iteration % LOG_EVERY == 0 or record.method == "done":
+                print(f"attempt {i} it {record.iteration}: min robustness {record.robustness:.6g}, "
+                      f"objective {record.method}", file=sys.stderr)
             return
-        self._bar.update(self._rows[i], completed=record["iteration"], rho=f"{record['robustness']:.5g}",
-                         method=record.get("method", ""))
+        self._bar.update(self._rows[i], completed=record.iteration, rho=f"{record.robustness:.5g}",
+                         method=record.method)

@@ -14,16 +14,12 @@ so a run that fails early leaves the folder as it was.  A checkpoint always hold
 
 from __future__ import annotations
 
-import copy
-import dataclasses
 import json
-import math
 import os
 import shutil
 import signal
 import threading
 import time
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -32,12 +28,13 @@ import torch
 from .. import jsonout
 from .. import __version__
 from ..atomic import atomic_text, write_error
+from ..config import TrainConfig
 from ..errors import StlsynthError
 from ..task import Task, load_task
 from .adam import Moments
-from .algorithm import Settings, State, Trainer
-from .checkpoint import load_checkpoint, rng_from_state, save_checkpoint
-from .engine import TorchEngine
+from .algorithm import State, Trainer
+from .checkpoint import load_checkpoint, save_checkpoint
+from .engine import Engine, TorchEngine, Unsupported
 from .objectives import Objectives
 
 OUTPUTS = ("controller.pt", "history.jsonl", "report.json", "report.md", "learning_curve.png",
@@ -121,7 +118,7 @@ def make_engine(task: Task, ctrl, dtype, device: str, name: str = "auto"):
     if name not in ("auto", "numba", "torch"):
         raise StlsynthError(f"--engine must be auto, numba or torch, got `{name}`")
     if name != "torch":
-        from ..fast.engine import NumbaEngine, Unsupported
+        from ..fast.engine import NumbaEngine
         try:
             return NumbaEngine(task.dynamics(), ctrl, task.steps, dtype=dtype, device=device)
         except Unsupported as exc:
@@ -133,11 +130,8 @@ def make_engine(task: Task, ctrl, dtype, device: str, name: str = "auto"):
     return TorchEngine(task.dynamics(), ctrl, task.steps, dtype=dtype, device=device)
 
 
-def engine_description(engine) -> str:
-    if type(engine).__name__ == "NumbaEngine":
-        return f"numba engine, kernels ready in {engine.compile_s:.1f} s"
-    why = getattr(engine, "fallback", None)
-    return f"torch engine on {engine.device}" + (f" (compiled engine unavailable: {why})" if why else "")
+def engine_description(engine: Engine) -> str:
+    return engine.describe()
 
 
 def _noise_sampler(task: Task, dtype, device):
@@ -225,9 +219,9 @@ def train(task_path: Path, out: Path, *, params: dict | None = None, overrides: 
     engine = make_engine(task, ctrl, dtype, device, engine_name)
     t_obj = time.perf_counter()
     objectives = Objectives(task, task.config.train.b, dtype=dtype, device=device,
-                            compiled=type(engine).__name__ == "NumbaEngine")
+                            compiled=engine.compiled)
     spec_s = time.perf_counter() - t_obj
-    settings = Settings.from_task(task, objectives)
+    settings = task.config.train
     trainer = Trainer(task, engine, objectives, settings, S0,
                       initial_sampler=_initial_sampler(task, dtype, device),
                       noise_sampler=_noise_sampler(task, dtype, device))
@@ -235,7 +229,7 @@ def train(task_path: Path, out: Path, *, params: dict | None = None, overrides: 
         theta = engine.get_theta()
         state = State(theta=theta, moments=Moments.zeros_like(theta), rng=np.random.default_rng(seed))
     else:
-        state = _restore_state(data, device, dtype)
+        state = State.from_dict(data.get("training"), device, dtype)
         _truncate_history(out / "history.jsonl", state.iteration)
 
     def payload(final: bool) -> dict:
@@ -248,7 +242,7 @@ def train(task_path: Path, out: Path, *, params: dict | None = None, overrides: 
             "spec": {"path": str(task.spec_path), "text": task.spec_text},
             "params": {k: float(v) for k, v in params.items()},
             "overrides": json.dumps(overrides or {}),
-            "training": _state_dict(state, settings, final),
+            "training": {**state.to_dict(), "settings": json.dumps(settings.summary()), "final": final},
         }
 
     if on_start is not None:
@@ -265,18 +259,17 @@ def train(task_path: Path, out: Path, *, params: dict | None = None, overrides: 
     last_save = time.monotonic()
     interrupted = False
     diverged = None
-    committed = _snapshot(state)  # the state after the last iteration in history.jsonl
+    committed = state.snapshot()  # the state after the last iteration in history.jsonl
     previous = _sigterm_as_interrupt()
     try:
         try:
             while not state.done and state.iteration < settings.max_iterations:
                 record = trainer.step(state)
-                if not _finite(state):
-                    diverged = record["iteration"]
+                if not state.is_finite():
+                    diverged = record.iteration
                     break
-                record["updates"] = dict(state.updates)
-                history.write(jsonout.dumps(record) + "\n")
-                committed = _snapshot(state)
+                history.write(jsonout.dumps(record.to_json()) + "\n")
+                committed = state.snapshot()
                 if on_record is not None:
                     on_record(record, state)
                 if time.monotonic() - last_save > checkpoint_every_s:
@@ -288,7 +281,7 @@ def train(task_path: Path, out: Path, *, params: dict | None = None, overrides: 
                 state.robustness = float(rho.min())
                 if state.robustness > state.best_robustness:
                     state.best_robustness, state.best_theta = state.robustness, state.theta.clone()
-                if settings.stop == "samples":
+                if settings.stop.rule == "samples":
                     state.done = state.robustness > settings.target
         except KeyboardInterrupt:
             interrupted = True
@@ -351,25 +344,6 @@ class _History:
             self.pending.unlink(missing_ok=True)
 
 
-def _snapshot(state: State) -> State:
-    """An independent copy of the training state (tensors, counters and the RNG)."""
-    def c(t):
-        return None if t is None else t.clone()
-    return dataclasses.replace(
-        state, theta=c(state.theta), moments=Moments(c(state.moments.m), c(state.moments.v)),
-        best_theta=c(state.best_theta), updates=dict(state.updates), rng=copy.deepcopy(state.rng),
-        smooth_moments=None if state.smooth_moments is None else
-        Moments(c(state.smooth_moments.m), c(state.smooth_moments.v)))
-
-
-def _finite(state: State) -> bool:
-    """Whether every tensor of the state is finite (a checkpoint may hold no NaN or infinity)."""
-    ts = [state.theta, state.moments.m, state.moments.v, state.best_theta]
-    if state.smooth_moments is not None:
-        ts += [state.smooth_moments.m, state.smooth_moments.v]
-    return all(bool(torch.isfinite(t).all()) for t in ts if t is not None)
-
-
 def _sigterm_as_interrupt():
     """Treat SIGTERM like Ctrl-C (checkpoint, reports, clean exit); returns the old handler."""
     if threading.current_thread() is not threading.main_thread():
@@ -378,42 +352,6 @@ def _sigterm_as_interrupt():
     def handler(signum, frame):
         raise KeyboardInterrupt
     return signal.signal(signal.SIGTERM, handler)
-
-
-def _state_dict(state: State, settings: Settings, final: bool) -> dict:
-    return {
-        "theta_current": state.theta.detach().cpu(),
-        "adam_m": state.moments.m.detach().cpu(), "adam_v": state.moments.v.detach().cpu(),
-        "best_theta": (state.best_theta if state.best_theta is not None else state.theta).detach().cpu(),
-        "iteration": state.iteration, "robustness": float(state.robustness),
-        "best_robustness": float(state.best_robustness),
-        "initial_robustness": float(state.initial_robustness if state.initial_robustness is not None else math.nan),
-        "updates": dict(state.updates), "rejected_steps": state.rejected_steps, "done": state.done,
-        "rejected_smooth": state.rejected_smooth, "restarts": state.restarts, "since_best": state.since_best,
-        "smooth_m": None if state.smooth_moments is None else state.smooth_moments.m.detach().cpu(),
-        "smooth_v": None if state.smooth_moments is None else state.smooth_moments.v.detach().cpu(),
-        "elapsed_s": state.elapsed_s, "rng": json.dumps(state.rng.bit_generator.state),
-        "settings": json.dumps(asdict(settings)), "final": final,
-    }
-
-
-def _restore_state(data: dict, device, dtype) -> State:
-    t = data.get("training")
-    if not isinstance(t, dict):
-        raise StlsynthError("the checkpoint has no training state to resume")
-    rng = rng_from_state(t["rng"])  # validated by load_checkpoint
-    init = t["initial_robustness"]
-    return State(theta=t["theta_current"].to(device, dtype),
-                 moments=Moments(t["adam_m"].to(device, dtype), t["adam_v"].to(device, dtype)),
-                 iteration=int(t["iteration"]), best_theta=t["best_theta"].to(device, dtype),
-                 best_robustness=float(t["best_robustness"]), robustness=float(t["robustness"]),
-                 initial_robustness=None if math.isnan(init) else float(init),
-                 updates=dict(t["updates"]), rejected_steps=int(t["rejected_steps"]), done=bool(t["done"]),
-                 elapsed_s=float(t["elapsed_s"]), rng=rng,
-                 rejected_smooth=int(t.get("rejected_smooth", 0)), restarts=int(t.get("restarts", 0)),
-                 since_best=int(t.get("since_best", 0)),
-                 smooth_moments=None if t.get("smooth_m") is None else
-                 Moments(t["smooth_m"].to(device, dtype), t["smooth_v"].to(device, dtype)))
 
 
 def _truncate_history(path: Path, iteration: int) -> None:
@@ -438,7 +376,7 @@ def read_history(path: Path) -> list[dict]:
     return [json.loads(l) for l in path.read_text().splitlines() if l.strip()]
 
 
-def write_reports(out: Path, task: Task, trainer: Trainer, state: State, settings: Settings,
+def write_reports(out: Path, task: Task, trainer: Trainer, state: State, settings: TrainConfig,
                   device: str, interrupted: bool) -> dict:
     from ..plot import plot_learning_curve, plot_trajectories
     theta = state.theta if state.done or state.best_theta is None else state.best_theta
@@ -447,8 +385,8 @@ def write_reports(out: Path, task: Task, trainer: Trainer, state: State, setting
     robustness = float(rho.min())
     summary = {
         "robustness": robustness,
-        "satisfied": state.done if settings.stop == "success_rate" else robustness > settings.target,
-        "stop": settings.stop,
+        "satisfied": state.done if settings.stop.rule == "success_rate" else robustness > settings.target,
+        "stop": settings.stop.rule,
         "success_rate": _last_success_rate(out / "history.jsonl"),
         "iterations": state.iteration,
         "runtime_s": round(state.elapsed_s, 3),
@@ -463,9 +401,9 @@ def write_reports(out: Path, task: Task, trainer: Trainer, state: State, setting
         "task": str(task.path),
         "train_samples": len(rho),
         "per_sample_robustness": [float(r) for r in rho],
-        "settings": asdict(settings),
+        "settings": settings.summary(),
         "device": device,
-        "engine": type(trainer.engine).__name__,
+        "engine": trainer.engine.name,
         "versions": {"stlsynth": __version__, "torch": str(torch.__version__)},
     }
     atomic_text(out / "report.json", jsonout.dumps(summary, indent=2) + "\n")

@@ -58,7 +58,7 @@ def test_old_files_stay_until_the_first_checkpoint(old_run):
     seen = []
 
     def on_record(record, state):
-        if record["iteration"] == 1:  # before any checkpoint of the new run
+        if record.iteration == 1:  # before any checkpoint of the new run
             now = _snapshot(old_run)
             seen.append(now.pop(Path(run_mod.PARTIAL_HISTORY), None) is not None and now == before)
     run_mod.train(DUBINS10, old_run, overrides={"train": {"lr": 1e-4}}, force=True, max_iterations=2,

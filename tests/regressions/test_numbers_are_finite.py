@@ -77,7 +77,7 @@ def test_model_numbers(tmp_path, dt, p, line, key, value):
     ({}, "[train]\nepsilon = nan", "train.epsilon"),
     ({}, "[train]\nb = inf", "train.b"),
     ({}, "[train]\ntarget = nan", "train.target"),
-    ({}, "[train]\nsmooth_tolerance = inf", "train.smooth_tolerance"),
+    ({}, "[train.guard]\ntolerance = inf", "train.guard.tolerance"),
     ({}, "[train.waypoints]\ncoordinates = [\"x\"]\npoints = [[nan]]", "train.waypoints.points.0.0"),
     ({}, "[train.waypoints]\nscale = inf", "train.waypoints.scale"),
 ])

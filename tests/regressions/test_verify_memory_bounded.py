@@ -107,6 +107,8 @@ def test_reservoir_is_chunking_independent_and_uniform():
 class _Cheap:
     """An engine that holds each state (no dynamics), to measure verify's own bookkeeping."""
 
+    name, compiled = "Cheap", False
+
     def __init__(self, steps):
         self.steps = steps
 

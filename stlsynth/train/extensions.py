@@ -1,0 +1,151 @@
+"""Beyond-the-paper behaviours of Algorithm 1, each a strategy that plugs into one step.
+
+| strategy         | setting             | plugs into                                           |
+|------------------|---------------------|------------------------------------------------------|
+| `TieMode`        | [train.ties]        | the critical gradient and how candidates are judged  |
+| `GradientBackoff`| gradient_backoff    | after the paper's back-off fails                     |
+| `Guard`          | [train.guard]       | the acceptance of the smooth phase                   |
+| `StallPolicy`    | [train.stall]       | the start of an iteration                            |
+| `Perturbation`   | perturbation        | the start where gradients are taken                  |
+
+`faithful = true` sets all of them off (config.TrainConfig), so the trainer builds none.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+
+from ..config import Guard as GuardConfig, Stall as StallConfig, Ties as TiesConfig
+from .adam import Moments
+from .minnorm import min_norm_weights
+
+if TYPE_CHECKING:
+    from .algorithm import Iteration, State, Update
+
+
+def combine(grads: list[torch.Tensor]) -> torch.Tensor:
+    """The min-norm point of the gradients' hull (a direction that raises every tied objective);
+    the first (s0*'s) gradient where no direction raises them all."""
+    if len(grads) == 1:
+        return grads[0]
+    G = torch.stack(grads)
+    if not bool(torch.isfinite(G).all()):
+        return grads[0]
+    lam = min_norm_weights(G.cpu().numpy())
+    if lam is None:
+        return grads[0]
+    return torch.as_tensor(lam, dtype=G.dtype, device=G.device) @ G
+
+
+@dataclass(frozen=True)
+class TieMode:
+    """Several training states nearly tied for the worst: the gradient of one lowers another,
+    so the critical candidate climbs all within `tolerance` of the worst at once (the min-norm
+    combination of their critical gradients, `combine`), the smooth phase likewise, and
+    candidates are judged by the min over all training states."""
+
+    tolerance: float
+    limit: int
+
+    @staticmethod
+    def of(cfg: TiesConfig) -> TieMode | None:
+        return TieMode(cfg.tolerance, cfg.limit) if cfg.tolerance > 0 else None
+
+    def tied(self, rho: torch.Tensor) -> list[int]:
+        """Training states (exact robustness `rho` [S]) within the tolerance of the minimum,
+        lowest first (the worst, s0*, first), at most `limit`."""
+        order = torch.argsort(rho, stable=True).tolist()
+        lowest = float(rho[order[0]])
+        return [k for k in order if float(rho[k]) <= lowest + self.tolerance][:self.limit]
+
+
+@dataclass(frozen=True)
+class GradientBackoff:
+    """When the back-off along theta_c - theta_j fails, back off along the critical gradient at
+    theta_j (an ascent direction there, where the candidate's step carries the Adam momentum of
+    earlier iterations), scaled to the same size and tried as often."""
+
+    def try_(self, it: Iteration, gradient: torch.Tensor | None, size: float, halvings: int,
+             backoff) -> Update | None:
+        from .algorithm import Update
+        gsize = float(gradient.abs().max()) if gradient is not None else 0.0
+        if not (halvings and math.isfinite(gsize) and gsize > 0):
+            return None
+        found = backoff(it, gradient * (size / gsize), halvings)
+        if found is None:
+            return None
+        theta, scale = found
+        return Update("critical", theta, it.moments, gradient_backoff_scale=scale)
+
+
+SMOOTH_BACKOFF_HALVINGS = 10  # guarded smooth phase: try steps 1/2 .. 1/1024 before refusing it
+
+
+@dataclass(frozen=True)
+class Guard:
+    """Refuse a smooth phase that loses more than `tolerance` of rho(theta_j) (the paper accepts
+    it unconditionally); first back off along it, since near a tie of critical predicates a
+    short LB4TL step raises all of them where the critical direction cannot."""
+
+    tolerance: float
+
+    @staticmethod
+    def of(cfg: GuardConfig) -> Guard | None:
+        return Guard(cfg.tolerance) if cfg.enabled else None
+
+    def review(self, it: Iteration, smooth: Update, backoff) -> Update:
+        rho_s, _ = it.judge(smooth.theta)
+        smooth = replace(smooth, rho_smooth=rho_s)
+        if rho_s >= it.rho - self.tolerance:
+            return smooth
+        found = backoff(it, smooth.theta - it.theta, SMOOTH_BACKOFF_HALVINGS)
+        if found is not None:
+            theta, scale = found
+            return replace(smooth, theta=theta, moments=it.moments.blend(smooth.moments, 1 / scale),
+                           smooth_backoff_scale=scale)
+        return replace(smooth, method="rejected", theta=it.theta, moments=it.moments)
+
+
+@dataclass(frozen=True)
+class StallPolicy:
+    """After `iterations` iterations without significant progress: `escape` lets this
+    iteration's smooth phase through the guard unchecked; `restart` goes back to the best
+    iterate with fresh Adam moments.  The best iterate is kept for the final controller."""
+
+    iterations: int
+    action: str
+
+    @staticmethod
+    def of(cfg: StallConfig) -> StallPolicy | None:
+        return StallPolicy(cfg.iterations, cfg.action) if cfg.iterations > 0 else None
+
+    def act(self, state: State) -> str | None:
+        """The action taken on `state` ("escape" or "restart"), or None (no stall)."""
+        if state.since_best < self.iterations:
+            return None
+        if self.action == "restart":
+            state.theta, state.moments = state.best_theta.clone(), Moments.zeros_like(state.theta)
+        state.restarts += 1
+        state.since_best = 0
+        return self.action
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """Gradients from s0 + U[-p, p]^n, drawn once per iteration (the reference implementation's
+    multi-agent case); candidates are still judged from s0."""
+
+    p: float
+
+    @staticmethod
+    def of(p: float) -> Perturbation | None:
+        return Perturbation(p) if p > 0 else None
+
+    def jitter(self, s0: torch.Tensor, rng: np.random.Generator) -> torch.Tensor:
+        u = torch.as_tensor(rng.random(s0.shape[-1]), dtype=s0.dtype, device=s0.device)
+        return s0 + self.p * (2 * u - 1)

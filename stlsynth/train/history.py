@@ -1,0 +1,34 @@
+"""The schema of history.jsonl: one `Record` per outer iteration.
+
+Optional fields are written only when the iteration produced them, in the order declared here
+(so a line reads: what was evaluated, what the extensions did, the candidates, the update).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+
+@dataclass
+class Record:
+    iteration: int                 # j
+    robustness: float              # min exact robustness of theta_j over the training states
+    worst_sample: int              # index of s0* among the training states
+    success_rate: float | None = None  # stop rule "success_rate", on the iterations it checks
+    escape: bool | None = None     # stall: this iteration's smooth phase bypassed the guard
+    restart: bool | None = None    # stall: back to the best iterate, fresh moments
+    tied: int | None = None        # tie mode: training states tied with the worst
+    rho_critical: float | None = None   # rho of the critical candidate theta_c
+    rho_waypoint: float | None = None   # rho of the waypoint candidate theta_w
+    backoff_scale: float | None = None  # accepted back-off theta_j + (theta_c - theta_j) / scale
+    gradient_backoff_scale: float | None = None  # accepted back-off along the critical gradient
+    rho_smooth: float | None = None     # guard: rho after the smooth phase
+    smooth_backoff_scale: float | None = None    # guard: accepted back-off along the smooth step
+    method: str = ""               # the update: waypoint | critical | smooth | rejected | done
+    elapsed_s: float = 0.0         # training time so far
+    updates: dict | None = None    # update counts so far: waypoint, critical, smooth
+
+    def to_json(self) -> dict:
+        """The history line's object: the fields that are set, in declaration order."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}
+

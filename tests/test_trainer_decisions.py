@@ -1,0 +1,235 @@
+"""The trainer's decisions (Algorithm 1's choose / back-off / re-smoothing, and the extensions)
+with a fake engine: robustness, waypoint reward and gradients are scripted functions of theta,
+so each test sets up exactly the situation a decision is about.
+
+The fake's trajectory carries theta itself (states[b, t] = [s0[b], theta]); its objectives read
+theta back from it.  Gradients are tagged by their cotangent's sum: 1 critical, 2 waypoint,
+3 LB4TL (the M subsets' masks partition the steps, so their sum is still 3).
+"""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+
+from stlsynth.config import TrainConfig
+from stlsynth.train.adam import Moments
+from stlsynth.train.algorithm import State, Trainer
+from stlsynth.train.engine import Engine, TorchEngine
+from stlsynth.train.objectives import Critical
+
+K, F64 = 4, torch.float64
+CRITICAL, WAYPOINT, SMOOTH = 1.0, 2.0, 3.0
+
+
+class FakeEngine:
+    name, compiled, steps, device = "FakeEngine", False, K, torch.device("cpu")
+
+    def __init__(self, gradients: dict[float, list[float]]):
+        self.gradients = gradients  # tag -> the gradient that objective always has
+        self.vjp_calls = 0
+
+    @property
+    def n_params(self) -> int:
+        return 2
+
+    def get_theta(self):
+        return torch.zeros(2, dtype=F64)
+
+    def describe(self) -> str:
+        return "fake engine"
+
+    def simulate(self, theta, s0, noise=None):
+        s0 = s0.reshape(-1, 1)
+        B = s0.shape[0]
+        states = torch.cat([s0[:, None, :].expand(B, K + 1, 1), theta.reshape(1, 1, 2).expand(B, K + 1, 2)], dim=2)
+        return states.clone(), torch.zeros(B, K, 1, dtype=F64)
+
+    def simulate_many(self, thetas, s0, noise=None):
+        return [self.simulate(th, s0, noise) for th in thetas]
+
+    def vjp(self, theta, s0, actions, live, cotangent, noise=None):
+        self.vjp_calls += 1
+        return torch.tensor(self.gradients[round(float(cotangent.sum()))], dtype=F64)
+
+    def vjp_many(self, requests):
+        return [self.vjp(*r) for r in requests]
+
+
+class FakeObjectives:
+    """rho(s0, theta) and J(theta) given as functions; cotangents carry the tags."""
+
+    def __init__(self, rho, J=None):
+        self.rho, self.J = rho, J
+        self.has_waypoints = J is not None
+
+    @staticmethod
+    def _theta(states):
+        return states[:, -1, 1:]  # [B, 2]
+
+    def exact(self, states):
+        return torch.tensor([self.rho(float(states[b, 0, 0]), self._theta(states)[b]) for b in range(len(states))],
+                            dtype=F64)
+
+    def critical(self, states):
+        return Critical(float(self.exact(states)[0]), 0, K)
+
+    def _tagged(self, states, tag):
+        G = torch.zeros(states.shape[-2:], dtype=F64)
+        G[K, 0] = tag
+        return G
+
+    def critical_cotangent(self, states, crit):
+        return self._tagged(states, CRITICAL)
+
+    def waypoint_cotangent(self, states, times):
+        return self._tagged(states, WAYPOINT)
+
+    def lb4tl_gradient(self, states):
+        return 0.0, self._tagged(states, SMOOTH)
+
+    def waypoint_value(self, states):
+        return torch.tensor([self.J(th) for th in self._theta(states)], dtype=F64)
+
+
+def trainer(rho, J=None, gradients=None, S0=(0.0,), **train) -> Trainer:
+    gradients = gradients or {1: [1.0, 0.0], 2: [0.0, 1.0], 3: [1.0, 1.0]}
+    cfg = TrainConfig(N1=5, N2=2, M=2, N=3, epsilon=1e-6, **train)
+    S0 = torch.tensor([[s] for s in S0], dtype=F64)
+    return Trainer(SimpleNamespace(steps=K), FakeEngine(gradients), FakeObjectives(rho, J), cfg, S0)
+
+
+def fresh(theta=(0.0, 0.0)) -> State:
+    theta = torch.tensor(theta, dtype=F64)
+    return State(theta=theta, moments=Moments.zeros_like(theta), rng=np.random.default_rng(0))
+
+
+def test_the_fake_and_the_real_engines_implement_the_protocol():
+    assert isinstance(FakeEngine({}), Engine)
+    assert all(hasattr(TorchEngine, m) for m in ("simulate", "simulate_many", "vjp", "vjp_many", "describe"))
+
+
+# ----------------------------------------------------------------------- choose (step 3)
+
+def test_waypoint_candidate_wins_when_it_improves_more():
+    t = trainer(lambda s0, th: float(th[0] + 10 * th[1]) - 1, J=lambda th: 0.0)
+    r = t.step(st := fresh())
+    assert r.method == "waypoint" and r.rho_waypoint > r.rho_critical > r.robustness
+    assert st.theta[0] == 0 and st.theta[1] > 0 and st.updates == {"waypoint": 1, "critical": 0, "smooth": 0}
+
+
+@pytest.mark.parametrize("keeps_reward", [True, False])
+def test_better_critical_candidate_wins_only_if_it_keeps_the_waypoint_reward(keeps_reward):
+    J = (lambda th: float(th[0])) if keeps_reward else (lambda th: -float(th[0]))
+    t = trainer(lambda s0, th: float(10 * th[0] + th[1]) - 1, J=J)
+    r = t.step(st := fresh())
+    assert r.rho_critical > r.rho_waypoint > r.robustness
+    assert r.method == ("critical" if keeps_reward else "waypoint")
+    assert (st.theta[0] > 0) == keeps_reward
+
+
+def test_critical_candidate_when_the_waypoint_one_loses():
+    t = trainer(lambda s0, th: float(th[0] - th[1]) - 1, J=lambda th: 0.0)
+    r = t.step(st := fresh())
+    assert r.method == "critical" and r.rho_waypoint < r.robustness <= r.rho_critical
+    assert st.theta[0] > 0 and st.theta[1] == 0
+
+
+# ----------------------------------------------------------------------- back-off (step 4)
+
+def rho_peak(s0, th):  # improves only for a small step along theta[0]: 0 < theta0 < 1e-3
+    return float(th[0] - 1e3 * th[0] ** 2) - 1
+
+
+def test_back_off_halves_until_the_step_improves_and_blends_the_moments():
+    t = trainer(rho_peak)
+    st = fresh()
+    r = t.step(st)
+    assert r.method == "critical" and r.rho_critical < r.robustness
+    scale = r.backoff_scale
+    assert scale >= 4 and math.log2(scale).is_integer()
+    delta = st.theta * scale  # the accepted point is theta_j + delta / scale, theta_j = 0
+    assert rho_peak(0, delta / scale) > -1
+    assert all(rho_peak(0, delta / s) <= -1 for s in (2 ** k for k in range(1, int(math.log2(scale)))))
+    # the moments moved 1/scale of the way to the candidate's (theta_j's were zero)
+    t2 = trainer(rho_peak)
+    cand = t2._candidates(t2._iteration(fresh(), 1, None, 0, False)[0])
+    torch.testing.assert_close(st.moments.m, cand.critical[1].m / scale, rtol=1e-12, atol=0)
+    torch.testing.assert_close(delta, cand.critical[0], rtol=1e-12, atol=0)
+
+
+def test_failed_back_off_enters_the_smooth_phase_which_the_paper_accepts():
+    t = trainer(lambda s0, th: -float(th[0] ** 2 + th[1] ** 2) - 1, gradients={1: [1.0, 0.0], 3: [-1.0, 2.0]})
+    st = fresh()
+    r = t.step(st)
+    assert r.method == "smooth" and r.backoff_scale is None and r.rho_smooth is None
+    assert st.theta[0] < 0 < st.theta[1]  # N2 Adam steps along the LB4TL gradient, not checked
+    assert st.updates["smooth"] == 1
+
+
+def test_gradient_backoff_uses_the_gradient_when_the_candidate_direction_fails():
+    # the candidate (theta_c - theta_j) is along theta[0]; only theta[1] improves
+    t = trainer(lambda s0, th: float(th[1] - 1e3 * th[1] ** 2 - th[0]) - 1,
+                gradients={1: [0.0, 1.0], 3: [0.0, 0.0]}, gradient_backoff=True)
+    st = fresh()
+    st.moments = Moments(torch.tensor([1.0, -1.0], dtype=F64), torch.tensor([1.0, 1.0], dtype=F64))  # old momentum
+    r = t.step(st)
+    assert r.method == "critical" and r.backoff_scale is None and r.gradient_backoff_scale >= 2
+    assert st.theta[0] == 0 and st.theta[1] > 0
+
+
+# ----------------------------------------------------------------------- the guard
+
+def test_guard_refuses_a_smooth_phase_that_loses():
+    t = trainer(lambda s0, th: -float(th[0] ** 2 + th[1] ** 2) - 1, guard={"enabled": True})
+    st = fresh()
+    r = t.step(st)
+    assert r.method == "rejected" and r.rho_smooth < r.robustness and r.smooth_backoff_scale is None
+    assert torch.equal(st.theta, torch.zeros(2, dtype=F64)) and st.rejected_smooth == 1
+
+
+# ----------------------------------------------------------------------- faithful
+
+EXTENSIONS = dict(lr=0.05, ties={"tolerance": 10.0, "limit": 2}, guard={"enabled": True, "tolerance": 0.5},
+                  stall={"iterations": 1, "action": "restart"}, gradient_backoff=True, perturbation=0.1)
+
+
+def history(t: Trainer, n: int = 6):
+    st = fresh()
+    return [t.step(st).to_json() | {"elapsed_s": 0} for _ in range(n)], st.theta
+
+
+def test_faithful_ignores_every_extension():
+    def rho(s0, th):
+        return s0 - float(th[0] ** 2 + th[1] ** 2) - 1
+    paper = trainer(rho, J=lambda th: 0.0, S0=(0.0, 0.01), faithful=True)
+    ext = trainer(rho, J=lambda th: 0.0, S0=(0.0, 0.01), faithful=True, **EXTENSIONS)
+    assert ext.cfg.lr == 1e-3 and {k.split(" ")[0].split(".")[0] for k in ext.cfg.ignored_by_faithful} == set(EXTENSIONS)
+    assert (ext.ties, ext.guard, ext.stall, ext.perturbation, ext.gradient_backoff) == (None,) * 5
+    h_paper, th_paper = history(paper)
+    h_ext, th_ext = history(ext)
+    assert h_ext == h_paper and torch.equal(th_ext, th_paper)
+    h_on, _ = history(trainer(rho, J=lambda th: 0.0, S0=(0.0, 0.01), **EXTENSIONS))
+    assert h_on != h_paper  # the extensions do change this run
+
+
+# ----------------------------------------------------------------------- stall handling
+
+@pytest.mark.parametrize("action", ["escape", "restart"])
+def test_stall_acts_after_the_given_iterations_without_progress(action):
+    # every step loses, and the guard refuses every smooth phase: no progress
+    t = trainer(lambda s0, th: -float(th[0] ** 2 + th[1] ** 2) - 1, guard={"enabled": True},
+                stall={"iterations": 2, "action": action})
+    st = fresh()
+    records = [t.step(st) for _ in range(4)]
+    flags = [getattr(r, action) for r in records]
+    assert flags == [None, None, True, None]  # since_best: 0, 1, 2 -> act, then counting again
+    assert st.restarts == 1
+    if action == "escape":  # the guard let that smooth phase through unchecked
+        assert records[2].method == "smooth" and records[2].rho_smooth is None
+    else:
+        assert records[2].method == "rejected"  # guarded as usual, from the best iterate
