@@ -4,7 +4,9 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install test test-slow demo bench bench-noise bench-cases clean
+.PHONY: install test test-slow demo clean bench bench-quick bench-monitor bench-semantics bench-rollout \
+	bench-fast bench-verify bench-cases bench-faithful bench-reliability bench-tie bench-multi-dubins \
+	bench-ablation-dubins bench-ablation-quad bench-portfolio bench-noise
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -28,19 +30,69 @@ test-slow: $(STAMP)
 demo: $(STAMP)
 	bash examples/demo.sh $(VENV)
 
-bench: $(STAMP)
-	$(PY) bench/monitor.py
-	$(PY) bench/semantics.py
-	$(PY) bench/rollout.py
-	$(PY) bench/fast_path.py
-	$(PY) bench/verify_speed.py
-	$(PY) bench/train_cases.py --cases dubins_10,dubins_50,dubins_100,dubins_500,dubins_1000
+# One target per table of docs/results.md; each writes its table to $(BENCH_OUT)/<target>.md.
+# Timings are only comparable when taken on an idle machine: the header line of each script
+# records the machine and its load average.  `make bench` runs the quick (seconds-to-minutes)
+# ones; the training tables take hours with their default 8 report seeds (100-107).
+BENCH_OUT ?= runs/bench
+BENCH    := mkdir -p $(BENCH_OUT) && $(PY) bench
 
-bench-noise: $(STAMP)
-	$(PY) bench/noise_robustness.py
+bench: bench-monitor bench-semantics bench-rollout bench-fast bench-verify
 
+# every script end to end in its smoke-test mode (a few minutes; the numbers mean nothing)
+bench-quick: $(STAMP)
+	$(BENCH)/monitor.py --quick
+	$(BENCH)/semantics.py --quick
+	$(BENCH)/rollout.py --quick
+	$(BENCH)/fast_path.py --quick
+	$(BENCH)/verify_speed.py --quick
+	$(BENCH)/train_cases.py --quick --mode shipped
+	$(BENCH)/train_cases.py --quick --mode faithful
+	$(BENCH)/reliability.py --quick
+	$(BENCH)/ablations.py --quick
+	$(BENCH)/portfolio.py --quick
+	$(BENCH)/noise_robustness.py --quick
+
+bench-monitor: $(STAMP)
+	$(BENCH)/monitor.py --markdown $(BENCH_OUT)/$@.md
+bench-semantics: $(STAMP)
+	$(BENCH)/semantics.py --markdown $(BENCH_OUT)/$@.md
+bench-rollout: $(STAMP)
+	$(BENCH)/rollout.py --markdown $(BENCH_OUT)/$@.md
+bench-fast: $(STAMP)
+	$(BENCH)/fast_path.py --markdown $(BENCH_OUT)/$@.md
+bench-verify: $(STAMP)
+	$(BENCH)/verify_speed.py --markdown $(BENCH_OUT)/$@.md
+
+# case studies, shipped settings (tuned; beyond the paper), seeds 100-107, cold + warm wall-clock
 bench-cases: $(STAMP)
-	$(PY) bench/train_cases.py
+	$(BENCH)/train_cases.py --mode shipped --markdown $(BENCH_OUT)/$@.md
+# like for like with the paper: --faithful, the paper's initial weights and N1, seeds 100-107
+bench-faithful: $(STAMP)
+	$(BENCH)/train_cases.py --mode faithful --markdown $(BENCH_OUT)/$@.md
+# shipped vs --faithful across seeds 100-107 on every case study
+bench-reliability: $(STAMP)
+	$(BENCH)/reliability.py --tasks dubins_10,dubins_50,dubins_100,dubins_500,dubins_1000,quad_landing,multi_dubins10,quad12_hoops \
+		--modes default,faithful --markdown $(BENCH_OUT)/$@.md
+# the tie-mode table, cap 3000: the paper's algorithm, tie 0.1 alone (quad12_hoops: at lr 1e-3;
+# quad_landing: at lr 3e-3, all 9 states), and the shipped settings
+bench-tie: $(STAMP)
+	$(BENCH)/reliability.py --tasks quad12_hoops,quad_landing --cap 3000 \
+		--modes faithful,tie_tolerance=0.1+tie_limit=10+gradient_backoff=false+smooth_guard=false,default \
+		--markdown $(BENCH_OUT)/$@.md
+# multi_dubins10 against the paper's run: the reference's 37 pairs and N1 = 10 / 30 / 60 / 120
+bench-multi-dubins: $(STAMP)
+	$(BENCH)/reliability.py --tasks multi_dubins10 --cap 4000 \
+		--modes N1=30,spec=bench/reference_specs/multi_dubins10_37pairs.stl+N1=30,N1=60,default \
+		--markdown $(BENCH_OUT)/$@.md
+bench-ablation-dubins: $(STAMP)
+	$(BENCH)/ablations.py --table dubins --markdown $(BENCH_OUT)/$@.md
+bench-ablation-quad: $(STAMP)
+	$(BENCH)/ablations.py --table quad --markdown $(BENCH_OUT)/$@.md
+bench-portfolio: $(STAMP)
+	$(BENCH)/portfolio.py --markdown $(BENCH_OUT)/$@.md
+bench-noise: $(STAMP)
+	$(BENCH)/noise_robustness.py --markdown $(BENCH_OUT)/$@.md
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis demo-out

@@ -7,21 +7,34 @@ Quad landing (paper's ablation): Algorithm 1 with the waypoint candidate, the cr
 candidate or time sampling switched off, cap 300 iterations.
 
     python bench/ablations.py [--table dubins|quad|both] [--seed 0] [--faithful]
+        [--init task|random|paper] [--set train.lr=3e-3 ...] [--markdown FILE] [--quick]
 
-Each cell: iterations (seconds), or DNF[final robustness].
+The rows of docs/results.md:
+  Dubins, "lr 3e-3, guarded, random init":   --table dubins --init random --set train.smooth_guard=true
+  quad, "defaults = paper settings":          --table quad
+  quad, "lr 3e-3, guarded, random init":     --table quad --init random --set train.smooth_guard=true
+(lr 3e-3 is the library default; `--faithful` gives the paper's 1e-3.)  `--init random` starts
+from seeded random weights with the normalized time input, `paper` from the reference code's
+initial guess (raw time input), `task` from what the task file says.  Every run has tie mode off
+(`--tie-tolerance`, default 0: the paper's algorithm) whatever the task file says.
+
+Each run is `python -m stlsynth.cli train` in its own process on warm kernel caches (filled
+first by an untimed 1-iteration run per task).  Cell: iterations (iteration s; wall s), or
+DNF[final robustness]; iteration s = report.json's runtime_s, wall s = the whole process timed
+from outside.  The paper's cells: iterations (seconds), MATLAB on a Core i9.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from stlsynth.train.run import train  # noqa: E402
+import benchlib as bl  # noqa: E402
 
 DUBINS_COLUMNS = {
     "standard": {"algorithm": "standard", "time_sampling": False},
@@ -42,22 +55,20 @@ QUAD_COLUMNS = {
     "no critical": {"critical": False},
     "no time sampling": {"time_sampling": False},
 }
+PAPER_QUAD = ["84 it (443 s)", "107 it (607 s)", "DNF[-0.74]", "DNF[-4.52]"]
 
 
-def cell(s) -> str:
-    if s["satisfied"]:
-        return f"{s['iterations']} ({s['runtime_s']:.1f})"
-    return f"DNF[{s['robustness']:.3g}] ({s['runtime_s']:.1f})"
+def cell(r: bl.Run) -> str:
+    head = str(r.it) if r.ok else f"DNF[{r.rho:.3g}]"
+    return f"{head} ({bl.fmt_s(r.iter_s)}; {bl.fmt_s(r.wall_s)})"
 
 
-TIE_TOLERANCE = 0.0  # the paper's algorithm (the tables in docs/results.md), whatever the task file says
-
-
-def run(task: str, over: dict, cap: int, seed: int, faithful: bool, out: Path) -> dict:
-    t = {"seed": seed, "max_iterations": cap, "tie_tolerance": TIE_TOLERANCE, **over}
-    if faithful:
-        t["faithful"] = True
-    return train(ROOT / "specs" / task / "task.toml", out, overrides={"train": t}, force=True)
+def init_args(init: str, task: str) -> list[str]:
+    if init == "random":
+        return bl.set_args({"controller": {"weights": "", "time_input": "normalized"}})
+    if init == "paper":
+        return bl.set_args({"controller": bl.paper_overrides(task).get("controller", {})})
+    return []
 
 
 def main() -> None:
@@ -65,30 +76,60 @@ def main() -> None:
     ap.add_argument("--table", default="both", choices=["dubins", "quad", "both"])
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--faithful", action="store_true")
+    ap.add_argument("--init", choices=["task", "random", "paper"], default="task")
+    ap.add_argument("--set", action="append", default=[], dest="sets", help="extra --set for every run")
     ap.add_argument("--ks", default="10,50,100,500,1000")
+    ap.add_argument("--dubins-cap", type=int, default=8000)
+    ap.add_argument("--quad-cap", type=int, default=300)
     ap.add_argument("--tie-tolerance", type=float, default=0.0,
                     help="tie mode for every run (default 0: the paper's algorithm; quad_landing ships with 0.1)")
+    ap.add_argument("--markdown", default=None)
+    ap.add_argument("--quick", action="store_true", help="K = 10 only, caps 20 (Dubins) and 3 (quad)")
     args = ap.parse_args()
-    global TIE_TOLERANCE
-    TIE_TOLERANCE = args.tie_tolerance
+    if args.quick:
+        args.ks, args.dubins_cap, args.quad_cap = "10", 20, 3
+    threads = os.cpu_count() or 1
+    settings = (f"seed {args.seed}; {'--faithful' if args.faithful else 'library defaults (lr 3e-3)'}; "
+                f"initial weights: {args.init}; tie_tolerance {args.tie_tolerance:g}"
+                + (f"; --set {' '.join(args.sets)}" if args.sets else "") + (" (--quick)" if args.quick else ""))
+    head = bl.header("bench/ablations.py", [settings, "cells: iterations (iteration s; wall s, warm caches), "
+                     "DNF[final robustness] at the cap; paper: iterations (s)"], threads)
     root = Path(tempfile.mkdtemp(prefix="stlsynth-ablation-"))
-    if args.table in ("dubins", "both"):
-        print("| K | " + " | ".join(f"{c} (paper) | {c} (stlsynth)" for c in DUBINS_COLUMNS) + " |")
-        print("|---|" + "---|---|" * len(DUBINS_COLUMNS))
-        for K in [int(k) for k in args.ks.split(",")]:
+    caches = bl.Caches(root, threads)
+    extra_all = (["--faithful"] if args.faithful else []) + [a for s in args.sets for a in ("--set", s)]
+
+    def run(task: str, over: dict, cap: int, out: Path) -> bl.Run:
+        extra = extra_all + init_args(args.init, task) + bl.set_args(
+            {"train": {"tie_tolerance": args.tie_tolerance, **over}})
+        return bl.run_case(task, args.seed, cap, extra, caches, "warm", out, "ablation")[-1]
+
+    tables = []
+    try:
+        if args.table in ("dubins", "both"):
+            t = bl.Table([f"Dubins growing horizon (paper Table 3), cap {args.dubins_cap}; {settings}"],
+                         ["K"] + [f"{c}: {w}" for c in DUBINS_COLUMNS for w in ("paper", "stlsynth")])
+            for K in [int(k) for k in args.ks.split(",")]:
+                cells = []
+                for i, (name, over) in enumerate(DUBINS_COLUMNS.items()):
+                    r = run(f"dubins_{K}", over, args.dubins_cap, root / f"d{K}_{i}")
+                    cells += [PAPER_DUBINS[K][i], cell(r)]
+                    print(f"dubins_{K} {name}: {cell(r)}", flush=True)
+                t.add(K, *cells)
+            tables.append(t.show())
+        if args.table in ("quad", "both"):
+            t = bl.Table([f"quad_landing ablation, cap {args.quad_cap}; {settings}"], ["", *QUAD_COLUMNS])
+            t.add("paper", *PAPER_QUAD)
             cells = []
-            for i, (name, over) in enumerate(DUBINS_COLUMNS.items()):
-                s = run(f"dubins_{K}", over, 8000, args.seed, args.faithful, root / f"d{K}_{i}")
-                cells += [PAPER_DUBINS[K][i], cell(s)]
-            print(f"| {K} | " + " | ".join(cells) + " |", flush=True)
-    if args.table in ("quad", "both"):
-        print()
-        print("| quad_landing (cap 300) | " + " | ".join(QUAD_COLUMNS) + " |")
-        print("|---|" + "---|" * len(QUAD_COLUMNS))
-        cells = [cell(run("quad_landing", over, 300, args.seed, args.faithful, root / f"q{i}"))
-                 for i, over in enumerate(QUAD_COLUMNS.values())]
-        print("| stlsynth | " + " | ".join(cells) + " |", flush=True)
-    print(f"\nruns kept in {root}")
+            for i, (name, over) in enumerate(QUAD_COLUMNS.items()):
+                r = run("quad_landing", over, args.quad_cap, root / f"q{i}")
+                cells.append(cell(r))
+                print(f"quad_landing {name}: {cell(r)}", flush=True)
+            t.add("stlsynth", *cells)
+            tables.append(t.show())
+    finally:
+        caches.close()
+    bl.write_markdown(args.markdown, head, tables)
+    print(f"runs kept in {root}")
 
 
 if __name__ == "__main__":

@@ -1,18 +1,25 @@
-"""Reliability of Algorithm 1 across seeds: default settings vs the paper-faithful mode (and
-optional ablations), on the same tasks, seeds and iteration cap, in the same run.
+"""Reliability of Algorithm 1 across seeds: several modes on the same tasks, seeds and iteration
+cap, in the same run.
 
-    python bench/reliability.py [--tasks dubins_500,dubins_1000,quad_landing] [--seeds 8]
-        [--modes default,faithful] [--cap 5000] [--workers 2]
+    python bench/reliability.py [--tasks dubins_500,dubins_1000,quad_landing] [--seeds 100-107]
+        [--modes default,faithful] [--cap 5000] [--workers 2] [--cache warm|cold|both] [--markdown FILE]
+    python bench/reliability.py --quick      # dubins_10, seeds 100-101, cap 20: a smoke test
 
-Modes: default (stlsynth's defaults), faithful (--faithful: the paper's algorithm, lr 1e-3),
-fast (lr 3e-3 with the guarded smooth phase), and the single switches lr3e-3, guard, ownmoments,
-stall200, acceptall, guard+all, or any `key=value[+key=value]` [train] overrides
-(e.g. tie_tolerance=0.1+lr=0.002), with `spec=FILE` for another spec (e.g.
-spec=bench/reference_specs/multi_dubins10_37pairs.stl+N1=30).  A task is a shipped name
-(specs/NAME/task.toml) or a path to a task file.  Prints, per task and
-mode, the success count and the median / 90th percentile of iterations and seconds (over all
-runs; a run that hits the cap counts with the cap). `--workers`
-runs that many at once, each with cores / workers threads (so --workers 1 lets a run use both).
+Modes: default or shipped (the task file as shipped, with its own settings), faithful (`--faithful`: the
+paper's algorithm, lr 1e-3), paper (`--faithful` plus the reference code's initial weights and
+the paper's hyperparameters, as `bench/train_cases.py --mode faithful`), random (the task's settings
+from seeded random weights with the normalized time input), fast (lr 3e-3 with the
+guarded smooth phase), the single switches lr3e-3, guard, ownmoments, stall200, acceptall,
+guard+all, or any `key=value[+key=value]` [train] overrides (e.g. tie_tolerance=0.1+lr=0.002),
+with `spec=FILE` for another spec (e.g. spec=bench/reference_specs/multi_dubins10_37pairs.stl+N1=30).
+A task is a shipped name (specs/NAME/task.toml) or a path to a task file.
+
+Each run is `python -m stlsynth.cli train` in its own process; `--workers` run at once, each
+with cores / workers threads.  Prints, per task and mode, the per-seed iterations, the success
+count and the median / 90th percentile of iterations, iteration time (report.json's runtime_s)
+and wall-clock (the whole process timed from outside; warm caches by default, `--cache cold`
+for empty ones, `both` for both columns).  A run that hits the cap counts with the cap.  The
+default seeds 100-107 are report seeds: the shipped settings were chosen on seeds 0-7.
 """
 
 from __future__ import annotations
@@ -21,16 +28,18 @@ import argparse
 import os
 import sys
 import tempfile
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import benchlib as bl  # noqa: E402
 
 MODES = {
     "default": {},
+    "shipped": {},                              # the same: the task file as shipped
     "faithful": {"faithful": True},
     "fast": {"lr": 3e-3, "smooth_guard": True},   # faster on Dubins, stalls the hard tasks
     "lr3e-3": {"lr": 3e-3},
@@ -42,16 +51,22 @@ MODES = {
 }
 
 
-def mode_overrides(mode: str) -> dict:
+def mode_overrides(mode: str, task: str) -> dict:
     """Task overrides of a named mode, or of `key=value[+key=value...]`: [train] keys (e.g.
     tie_tolerance=0.1), and `spec=FILE` to train on another spec (path from the current directory)."""
+    if mode == "paper":
+        over = bl.paper_overrides(task)
+        over.setdefault("train", {})["faithful"] = True
+        return over
+    if mode == "random":  # the task's settings from seeded random weights, normalized time input
+        return {"train": {}, "controller": {"weights": "", "time_input": "normalized"}}
     if mode in MODES:
-        return {"train": MODES[mode]}
-    out = {"train": {}}
+        return {"train": dict(MODES[mode])}
+    out: dict = {"train": {}}
     for part in mode.split("+"):
         key, _, value = part.partition("=")
         if not value:
-            raise SystemExit(f"unknown mode {mode!r}: use one of {', '.join(MODES)} or key=value")
+            raise SystemExit(f"unknown mode {mode!r}: use one of paper, {', '.join(MODES)} or key=value")
         if key == "spec":
             out["spec"] = str(Path(value).resolve())
         else:
@@ -73,52 +88,84 @@ def _value(text: str):
         return text
 
 
-def one(args) -> dict:
-    task, mode, seed, cap, out, threads = args
-    os.environ["NUMBA_NUM_THREADS"] = str(threads)
-    import torch
-    torch.set_num_threads(threads)
-    from stlsynth.train.run import train
-    over = mode_overrides(mode)
-    over["train"] = {"seed": seed, "max_iterations": cap, **over["train"]}
-    path = Path(task) if task.endswith(".toml") else ROOT / "specs" / task / "task.toml"
-    name = path.parent.name
-    run_dir = f"{name}_{mode}_{seed}".replace("/", "_")
-    s = train(path, Path(out) / run_dir, overrides=over, force=True)
-    return {"task": name, "mode": mode, "seed": seed, "ok": s["satisfied"], "it": s["iterations"],
-            "s": s["runtime_s"], "rho": s["robustness"]}
+def name_of(task: str) -> str:
+    return bl.task_path(task).parent.name
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--tasks", default="dubins_500,dubins_1000,quad_landing")
-    ap.add_argument("--seeds", type=int, default=8)
-    ap.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed + seeds - 1")
+    ap.add_argument("--tasks", default=None, help="default: dubins_500,dubins_1000,quad_landing")
+    ap.add_argument("--seeds", default=None, help="e.g. 100-107 or 0,3,5 (default 100-107)")
     ap.add_argument("--modes", default="default,faithful")
-    ap.add_argument("--cap", type=int, default=5000)
+    ap.add_argument("--cap", type=int, default=None, help="iteration cap (default 5000)")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--cache", choices=["warm", "cold", "both"], default="warm")
+    ap.add_argument("--paper-iterations", type=int, default=None,
+                    help="add a column counting the runs that succeeded below this many iterations")
+    ap.add_argument("--markdown", default=None, help="also write the table to this markdown file")
+    ap.add_argument("--quick", action="store_true", help="smoke test: dubins_10, seeds 100-101, cap 20")
     args = ap.parse_args()
-    out = tempfile.mkdtemp(prefix="stlsynth-reliability-")
+    if args.quick:
+        args.tasks, args.seeds, args.cap = args.tasks or "dubins_10", args.seeds or "100-101", args.cap or 20
+    tasks = (args.tasks or "dubins_500,dubins_1000,quad_landing").split(",")
+    seeds = bl.parse_seeds(args.seeds or "100-107")
+    cap = args.cap or 5000
+    modes = args.modes.split(",")
+    for m in modes:
+        mode_overrides(m, tasks[0])  # refuse an unknown mode before any run
+    out = Path(tempfile.mkdtemp(prefix="stlsynth-reliability-"))
     threads = max(1, (os.cpu_count() or 1) // args.workers)  # one worker alone may use both cores
-    jobs = [(t, m, s, args.cap, out, threads) for t in args.tasks.split(",") for m in args.modes.split(",")
-            for s in range(args.first_seed, args.first_seed + args.seeds)]
-    results = []
-    with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        for r in pool.map(one, jobs):
-            results.append(r)
-            print(f"{r['task']:14s} {r['mode']:10s} seed {r['seed']}: {'ok ' if r['ok'] else 'DNF'} "
-                  f"it {r['it']:5d} {r['s']:8.1f} s rho {r['rho']:.4g}", flush=True)
-    print()
-    print("| task | mode | success | median it | p90 it | median s | p90 s |")
-    print("|---|---|---|---|---|---|---|")
-    for t in args.tasks.split(","):
-        for m in args.modes.split(","):
-            name = Path(t).parent.name if t.endswith(".toml") else t
-            rs = [r for r in results if r["task"] == name and r["mode"] == m]
-            its = np.array([r["it"] for r in rs])
-            secs = np.array([r["s"] for r in rs])
-            print(f"| {name} | {m} | {sum(r['ok'] for r in rs)}/{len(rs)} | {np.median(its):.0f} | "
-                  f"{np.percentile(its, 90):.0f} | {np.median(secs):.1f} | {np.percentile(secs, 90):.1f} |")
+    caption = [f"Algorithm 1 across seeds {bl.seeds_text(seeds)}"
+               + (" (report seeds; the shipped settings were selected on seeds 0-7)" if min(seeds) >= 8 else
+                  " (WARNING: overlaps seeds 0-7, on which the shipped settings were selected)")
+               + f"; cap {cap}; modes {', '.join(modes)}; {args.workers} worker(s) of {threads} thread(s)"
+               + (" (--quick)" if args.quick else ""),
+               bl.WALL_NOTE + f"; this table: {args.cache} caches."]
+    head = bl.header("bench/reliability.py", caption, threads)
+    caches = bl.Caches(out, threads)
+    jobs = [(t, m, s) for t in tasks for m in modes for s in seeds]
+    if args.cache == "warm":  # fill the shared caches first, one task and mode at a time
+        for t in tasks:
+            for m in modes:
+                caches.warm(t, bl.set_args(mode_overrides(m, t)))
+
+    def one(job):
+        t, m, s = job
+        runs = bl.run_case(t, s, cap, bl.set_args(mode_overrides(m, t)), caches, args.cache,
+                           out / f"{name_of(t)}_{m}_{s}".replace("/", "_"), m)
+        r = runs[-1]
+        print(f"{r.task:14s} {m:10s} seed {s}: {'ok ' if r.ok else 'DNF'} it {r.it:5d} iteration {r.iter_s:8.1f} s "
+              + ", ".join(f"wall {x.cache} {x.wall_s:.1f} s" for x in runs) + f" rho {r.rho:.4g}", flush=True)
+        return job, runs
+
+    try:
+        with ThreadPoolExecutor(max_workers=args.workers) as pool:
+            results = dict(pool.map(one, jobs))
+    finally:
+        caches.close()
+    table = bl.Table(caption, ["task", "mode", "per-seed iterations", "success", "median it", "p90 it",
+                               "median iteration s", "p90 iteration s", "iteration s per iteration (median)"]
+                     + ([f"succeeded below {args.paper_iterations}"] if args.paper_iterations else [])
+                     + [f"{q} wall s {c}" for c in (["cold", "warm"] if args.cache == "both" else [args.cache])
+                        for q in ("median", "p90")])
+    for t in tasks:
+        for m in modes:
+            rs = [results[(t, m, s)] for s in seeds]
+            last = [runs[-1] for runs in rs]
+            its = np.array([r.it for r in last])
+            secs = np.array([r.iter_s for r in last])
+            cells = [name_of(t), m, " / ".join(r.cell() for r in last), f"{sum(r.ok for r in last)}/{len(last)}",
+                     f"{np.median(its):.0f}", f"{np.percentile(its, 90):.0f}", bl.fmt_s(float(np.median(secs))),
+                     bl.fmt_s(float(np.percentile(secs, 90))),
+                     f"{float(np.median([r.iter_s / max(r.it, 1) for r in last])):.3g}"]
+            if args.paper_iterations:
+                cells.append(f"{sum(r.ok and r.it < args.paper_iterations for r in last)}/{len(last)}")
+            for c in (["cold", "warm"] if args.cache == "both" else [args.cache]):
+                w = np.array([x.wall_s for runs in rs for x in runs if x.cache == c])
+                cells += [bl.fmt_s(float(np.median(w))), bl.fmt_s(float(np.percentile(w, 90)))]
+            table.add(*cells)
+    bl.write_markdown(args.markdown, head, [table.show()])
+    print(f"runs kept in {out}")
 
 
 if __name__ == "__main__":

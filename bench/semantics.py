@@ -1,25 +1,57 @@
-"""Cost of compiling and evaluating robustness flavours on the 6-D quad-rotor spec (horizon 1500).
+"""Cost of parsing, compiling and evaluating robustness flavours on the 6-D quad-rotor spec
+(quad_landing, horizon 1500), torch engine.
 
-The paper reports 7.74 s to build the LB4TL network for this spec (~3000-way conjunction); the
-issue's targets: compile < 0.1 s, LB4TL forward+backward for 9 trajectories of 1501 steps in a
-few milliseconds.  Exact and critical evaluation are timed beside it.
+    python bench/semantics.py [--repeat 20] [--markdown FILE] [--quick]
+
+Every row: the first call in a fresh process (cold: empty STLSYNTH_CACHE, so the spec parser's
+tables are built; warm: the cache that process filled) and the best of `--repeat` calls in
+this process.  `compile` is stlsynth's compile step (NNF, constant folding, predicate
+numbering); stlsynth builds no network, so the paper's 7.74 s LB4TL network build (MATLAB, Core
+i9, Run1 in the reference results; its evaluation not included) is compared with the whole way
+from spec text to a first LB4TL value here (parse + compile + one LB4TL forward): the ratio says
+exactly that.  Issue targets: compile < 0.1 s; LB4TL forward + backward for 9 trajectories of
+1501 steps in a few milliseconds.
 """
 
 from __future__ import annotations
 
+import argparse
+import sys
 import time
 from pathlib import Path
 
 import torch
 
-from stlsynth.semantics import compile_spec, critical, robustness
-from stlsynth.spec import load_spec
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-SPEC = Path(__file__).resolve().parents[1] / "specs" / "quad_landing" / "spec.stl"
+import benchlib as bl  # noqa: E402
+from stlsynth.semantics import compile_spec, critical, robustness  # noqa: E402
+from stlsynth.spec import load_spec  # noqa: E402
+
+SPEC = bl.ROOT / "specs" / "quad_landing" / "spec.stl"
 SIGNALS = ["x", "y", "z", "vx", "vy", "vz", "xf"]
+PAPER_BUILD_S = 7.74
+
+FIRST_CODE = f"""
+import json, time
+import torch
+from stlsynth.semantics import compile_spec, robustness
+from stlsynth.spec import load_spec
+torch.manual_seed(0)
+traj = torch.randn(9, 1501, 7, dtype=torch.float64) * 5
+t0 = time.perf_counter()
+spec = load_spec({str(SPEC)!r})
+t1 = time.perf_counter()
+cs = compile_spec(spec)
+t2 = time.perf_counter()
+robustness(cs, traj, {SIGNALS!r}, "lb4tl", 15.0)
+t3 = time.perf_counter()
+print(json.dumps({{"parse": t1 - t0, "compile": t2 - t1, "lb4tl": t3 - t2, "text_to_value": t3 - t0}}))
+"""
 
 
-def best_of(fn, repeat: int = 20) -> float:
+def best_of(fn, repeat: int) -> float:
     out = []
     for _ in range(repeat):
         t0 = time.perf_counter()
@@ -29,10 +61,20 @@ def best_of(fn, repeat: int = 20) -> float:
 
 
 def main() -> None:
-    load_spec(SPEC)  # builds the Lark parser once (cached on disk afterwards)
-    t_parse = best_of(lambda: load_spec(SPEC), 5)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeat", type=int, default=20)
+    ap.add_argument("--markdown", default=None)
+    ap.add_argument("--quick", action="store_true", help="3 repeats")
+    args = ap.parse_args()
+    if args.quick:
+        args.repeat = 3
+    threads = torch.get_num_threads()
+    head = bl.header("bench/semantics.py", [
+        f"spec {SPEC.name} (quad_landing), batch 9 random trajectories of 1501 steps, float64, torch {threads} "
+        f"thread(s); first call in a fresh process (cold / warm cache) and best of {args.repeat} in this one"
+        + (" (--quick)" if args.quick else "")], threads)
+    first = bl.cold_warm(FIRST_CODE, threads)
     spec = load_spec(SPEC)
-    t_compile = best_of(lambda: compile_spec(spec), 5)
     cs = compile_spec(spec)
     torch.manual_seed(0)
     traj = torch.randn(9, 1501, 7, dtype=torch.float64) * 5
@@ -41,19 +83,27 @@ def main() -> None:
         x = traj.clone().requires_grad_(True)
         robustness(cs, x, SIGNALS, "lb4tl", 15.0).sum().backward()
 
+    r = args.repeat
     rows = [
-        ("parse spec file", t_parse),
-        ("compile (NNF, fold, number predicates)", t_compile),
-        ("exact robustness, batch 9", best_of(lambda: robustness(cs, traj, SIGNALS))),
-        ("critical predicate + time, batch 9", best_of(lambda: critical(cs, traj, SIGNALS))),
-        ("LB4TL forward, batch 9", best_of(lambda: robustness(cs, traj, SIGNALS, "lb4tl"))),
-        ("LB4TL forward + backward, batch 9", best_of(lb4tl_fwd_bwd)),
+        ("parse spec file", "parse", best_of(lambda: load_spec(SPEC), r)),
+        ("compile (NNF, constant folding, predicate numbering)", "compile", best_of(lambda: compile_spec(spec), r)),
+        ("exact robustness, batch 9", None, best_of(lambda: robustness(cs, traj, SIGNALS), r)),
+        ("critical predicate + time, batch 9", None, best_of(lambda: critical(cs, traj, SIGNALS), r)),
+        ("LB4TL forward, batch 9", "lb4tl", best_of(lambda: robustness(cs, traj, SIGNALS, "lb4tl"), r)),
+        ("LB4TL forward + backward, batch 9", None, best_of(lb4tl_fwd_bwd, r)),
     ]
-    print(f"spec: {SPEC.name} (quad_landing), horizon {cs.horizon}, {len(cs.predicates)} predicates, "
-          f"float64, {torch.get_num_threads()} threads")
-    for name, t in rows:
-        print(f"  {name:42s} {t * 1e3:9.3f} ms")
-    print(f"  paper (MATLAB): LB4TL build 7740 ms -> compile ratio {7.74 / t_compile:.0f}x")
+    t = bl.Table([f"Robustness on {SPEC.name} (quad_landing: horizon {cs.horizon}, {len(cs.predicates)} predicates), "
+                  f"torch, {threads} thread(s); times in ms"],
+                 ["step", "first call, cold process", "first call, warm process", f"best of {r}"])
+    for name, key, best in rows:
+        c = f"{1e3 * first['cold'][key]:.3f}" if key else "-"
+        w = f"{1e3 * first['warm'][key]:.3f}" if key else "-"
+        t.add(name, c, w, f"{1e3 * best:.3f}")
+    tc, tw = first["cold"]["text_to_value"], first["warm"]["text_to_value"]
+    t.add("spec text -> first LB4TL value (parse + compile + one forward)", f"{1e3 * tc:.3f}", f"{1e3 * tw:.3f}", "-")
+    t.add(f"ratio: the paper's LB4TL network build ({PAPER_BUILD_S} s) / spec text -> first LB4TL value",
+          bl.ratio(PAPER_BUILD_S, tc), bl.ratio(PAPER_BUILD_S, tw), "-")
+    bl.write_markdown(args.markdown, head, [t.show()])
 
 
 if __name__ == "__main__":
