@@ -86,7 +86,7 @@ bench-reliability: $(STAMP)
 # quad_landing: at lr 3e-3, all 9 states), and the shipped settings
 bench-tie: $(STAMP)
 	$(BENCH)/reliability.py --tasks quad12_hoops,quad_landing --cap 3000 \
-		--modes faithful,tie_tolerance=0.1+tie_limit=10+gradient_backoff=false+smooth_guard=false,default \
+		--modes faithful,ties.tolerance=0.1+ties.limit=10+gradient_backoff=false+guard.enabled=false,default \
 		--markdown $(BENCH_OUT)/$@.md
 # multi_dubins10 against the paper's run: the reference's 37 pairs and N1 = 10 / 30 / 60 / 120
 bench-multi-dubins: $(STAMP)

@@ -10,9 +10,9 @@ candidate or time sampling switched off, cap 300 iterations.
         [--init task|random|paper] [--set train.lr=3e-3 ...] [--markdown FILE] [--quick]
 
 The rows of docs/results.md:
-  Dubins, "lr 3e-3, guarded, random init":   --table dubins --init random --set train.smooth_guard=true
+  Dubins, "lr 3e-3, guarded, random init":   --table dubins --init random --set train.guard.enabled=true
   quad, "defaults = paper settings":          --table quad
-  quad, "lr 3e-3, guarded, random init":     --table quad --init random --set train.smooth_guard=true
+  quad, "lr 3e-3, guarded, random init":     --table quad --init random --set train.guard.enabled=true
 (lr 3e-3 is the library default; `--faithful` gives the paper's 1e-3.)  `--init random` starts
 from seeded random weights with the normalized time input, `paper` from the reference code's
 initial guess (raw time input), `task` from what the task file says.  Every run has tie mode off
@@ -90,7 +90,7 @@ def main() -> None:
         args.ks, args.dubins_cap, args.quad_cap = "10", 20, 3
     threads = os.cpu_count() or 1
     settings = (f"seed {args.seed}; {'--faithful' if args.faithful else 'library defaults (lr 3e-3)'}; "
-                f"initial weights: {args.init}; tie_tolerance {args.tie_tolerance:g}"
+                f"initial weights: {args.init}; ties.tolerance {args.tie_tolerance:g}"
                 + (f"; --set {' '.join(args.sets)}" if args.sets else "") + (" (--quick)" if args.quick else ""))
     head = bl.header("bench/ablations.py", [settings, "cells: iterations (iteration s; wall s, warm caches), "
                      "DNF[final robustness] at the cap; paper: iterations (s)"], threads)
@@ -100,7 +100,7 @@ def main() -> None:
 
     def run(task: str, over: dict, cap: int, out: Path) -> bl.Run:
         extra = extra_all + init_args(args.init, task) + bl.set_args(
-            {"train": {"tie_tolerance": args.tie_tolerance, **over}})
+            {"train": {"ties": {"tolerance": args.tie_tolerance}, **over}})
         return bl.run_case(task, args.seed, cap, extra, caches, "warm", out, "ablation")[-1]
 
     tables = []

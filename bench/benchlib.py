@@ -21,9 +21,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 # Settings `--faithful` must produce (the paper's Algorithm 1); a report that differs is flagged.
-PAPER_ALGORITHM = {"lr": 1e-3, "smooth_guard": False, "smooth_moments": "shared", "stall_iterations": 0,
-                   "accept_all": False, "tie_tolerance": 0.0, "gradient_backoff": False,
-                   "tie_conjuncts": False}
+PAPER_ALGORITHM = {"lr": 1e-3, "guard.enabled": False, "stall.iterations": 0, "ties.tolerance": 0.0,
+                   "gradient_backoff": False, "perturbation": 0.0}
 
 
 # ------------------------------------------------------------------ machine and seeds
@@ -205,8 +204,19 @@ class Run:
 
     def not_paper(self) -> list[str]:
         """The paper-algorithm settings this run did not have (for runs that claim --faithful)."""
-        s = self.report.get("settings", {})
+        s = _flat(self.report.get("settings", {}))
         return [f"{k}={s.get(k)!r}" for k, v in PAPER_ALGORITHM.items() if k in s and s[k] != v]
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    """{"ties": {"tolerance": 0.1}} -> {"ties.tolerance": 0.1} (report.json's grouped settings)."""
+    out: dict = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
 
 
 def toml_value(v) -> str:

@@ -9,8 +9,8 @@ Modes: default or shipped (the task file as shipped, with its own settings), fai
 paper's algorithm, lr 1e-3), paper (`--faithful` plus the reference code's initial weights and
 the paper's hyperparameters, as `bench/train_cases.py --mode faithful`), random (the task's settings
 from seeded random weights with the normalized time input), fast (lr 3e-3 with the
-guarded smooth phase), the single switches lr3e-3, guard, ownmoments, stall200, acceptall,
-guard+all, or any `key=value[+key=value]` [train] overrides (e.g. tie_tolerance=0.1+lr=0.002),
+guarded smooth phase), the single switches lr3e-3, guard, stall200, or any
+`key=value[+key=value]` [train] overrides (e.g. ties.tolerance=0.1+lr=0.002),
 with `spec=FILE` for another spec (e.g. spec=bench/reference_specs/multi_dubins10_37pairs.stl+N1=30).
 A task is a shipped name (specs/NAME/task.toml) or a path to a task file.
 
@@ -41,19 +41,16 @@ MODES = {
     "default": {},
     "shipped": {},                              # the same: the task file as shipped
     "faithful": {"faithful": True},
-    "fast": {"lr": 3e-3, "smooth_guard": True},   # faster on Dubins, stalls the hard tasks
+    "fast": {"lr": 3e-3, "guard": {"enabled": True}},   # faster on Dubins, stalls the hard tasks
     "lr3e-3": {"lr": 3e-3},
-    "guard": {"smooth_guard": True},
-    "ownmoments": {"smooth_moments": "own"},
-    "stall200": {"stall_iterations": 200},
-    "acceptall": {"accept_all": True},          # candidates judged by the min over all training states
-    "guard+all": {"smooth_guard": True, "accept_all": True},
+    "guard": {"guard": {"enabled": True}},
+    "stall200": {"stall": {"iterations": 200}},
 }
 
 
 def mode_overrides(mode: str, task: str) -> dict:
     """Task overrides of a named mode, or of `key=value[+key=value...]`: [train] keys (e.g.
-    tie_tolerance=0.1), and `spec=FILE` to train on another spec (path from the current directory)."""
+    ties.tolerance=0.1), and `spec=FILE` to train on another spec (path from the current directory)."""
     if mode == "paper":
         over = bl.paper_overrides(task)
         over.setdefault("train", {})["faithful"] = True
@@ -69,8 +66,12 @@ def mode_overrides(mode: str, task: str) -> dict:
             raise SystemExit(f"unknown mode {mode!r}: use one of paper, {', '.join(MODES)} or key=value")
         if key == "spec":
             out["spec"] = str(Path(value).resolve())
-        else:
-            out["train"][key] = _value(value)
+        else:  # a dotted key names a [train.*] table's entry: ties.tolerance=0.1
+            *tables, leaf = key.split(".")
+            node = out["train"]
+            for t in tables:
+                node = node.setdefault(t, {})
+            node[leaf] = _value(value)
     return out
 
 
