@@ -15,6 +15,7 @@ Every problem is a `StlsynthError` located at FILE:LINE:COL.
 from __future__ import annotations
 
 import difflib
+import re
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -27,8 +28,9 @@ from ..errors import Span, StlsynthError, Warning_
 from ..files import read_text
 from ..limits import MAX_STEPS
 from .expr import FUNCTIONS, constant_value, fold
+from .lines import StatementEnds
 from .nesting import Measure, check_tree
-from .names import RESERVED
+from .names import NAME_PATTERN, RESERVED
 from . import ast as A
 
 GRAMMAR = Path(__file__).with_name("grammar.lark")
@@ -45,8 +47,9 @@ def _parser() -> lark.Lark:
         cache: str | bool = str(private_dir() / f"spec_grammar_py{sys.version_info[0]}{sys.version_info[1]}.lark")
     except UnsafeCache:
         cache = False
-    return lark.Lark(GRAMMAR.read_text(), parser="lalr", propagate_positions=True,
-                     maybe_placeholders=False, cache=cache)
+    # The basic lexer (not the contextual one): the post-lexer looks ahead over the tokens.
+    return lark.Lark(GRAMMAR.read_text(), parser="lalr", lexer="basic", postlex=StatementEnds(),
+                     propagate_positions=True, maybe_placeholders=False, cache=cache)
 
 
 @dataclass(frozen=True)
@@ -166,6 +169,11 @@ def _syntax_error(exc: lark.exceptions.UnexpectedInput, text: str, file: str | N
         expected = sorted({_describe(t) for t in getattr(exc, "expected", ())})
         if expected:
             msg += "; expected " + ", ".join(expected[:6])
+    elif (exc.token.type != "NAME" and "NAME" in exc.expected
+          and re.fullmatch(NAME_PATTERN, exc.token.value)):
+        # the lexer reads keywords as keywords everywhere
+        return StlsynthError(f"`{exc.token.value}` is reserved and cannot be used as a name",
+                             file=file, span=Span(line, col), source=text)
     else:
         tok = exc.token
         msg = f"unexpected `{tok.value}`"
@@ -355,6 +363,7 @@ class _Resolver:
         if d == "call":
             fn = str(c[0])
             if fn not in FUNCTIONS:
+                self._not_a_function(c[0])
                 close = difflib.get_close_matches(fn, FUNCTIONS, n=1)
                 raise StlsynthError(f"unknown function `{fn}`", span=_span(c[0]),
                                     hint=f"did you mean `{close[0]}`?" if close else
@@ -366,6 +375,21 @@ class _Resolver:
                 raise StlsynthError(f"`{fn}` takes {want} argument(s), got {n}", span=_span(c[0]))
             return A.Call(fn, tuple(self.expr(x) for x in c[1:]), sp)
         raise StlsynthError("expected an arithmetic expression, found a formula", span=sp)
+
+    def _not_a_function(self, tok: Token) -> None:
+        """`NAME(...)` where NAME is a param, a definition or a signal: say so, not `unknown function`."""
+        name, sp = str(tok), _span(tok)
+        if name in self.params:
+            what = "a parameter"
+        elif name in self.lets:
+            what = "a definition without arguments"
+        elif self.declared is not None and name in self.declared:
+            what = "a signal"
+        else:
+            return
+        raise StlsynthError(f"`{name}` is {what}, not a function: `{name}(...)` cannot be called",
+                            span=sp, hint=f"for a product write `{name} * (...)`; a definition ends "
+                                          "at the end of its line, so a formula may start on the next")
 
     def _name(self, tok: Token, want: str | None):
         name, sp = str(tok), _span(tok)
