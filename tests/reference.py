@@ -10,6 +10,10 @@ exactly as the table reads:
 * eventually[a,b] p at k:  max_{k' in [k+a, k+b]} p(k')
 * p until[a,b] q at k:     max_{k' in [k+a, k+b]} min(q(k'), min_{k'' in [k, k')} p(k''))   (empty min: +inf)
 * p release[a,b] q at k:   min_{k' in [k+a, k+b]} max(q(k'), max_{k'' in [k, k')} p(k''))   (empty max: -inf)
+* once[a,b] p at k:        max_{k' in [k-b, k-a], k' >= 0} p(k')      (no such k': -inf)
+* historically[a,b] p at k: min_{k' in [k-b, k-a], k' >= 0} p(k')     (no such k': +inf)
+* p since[a,b] q at k:     max_{k' in [k-b, k-a], k' >= 0} min(q(k'), min_{k'' in (k', k]} p(k''))
+* p trigger[a,b] q at k:   min_{k' in [k-b, k-a], k' >= 0} max(q(k'), max_{k'' in (k', k]} p(k''))
 
 Only the AST node classes are imported from stlsynth (they are the input format).
 """
@@ -129,10 +133,27 @@ def rob(f, trace: Trace, k: int = 0, _memo: dict | None = None) -> float:
             for i in range(k, j):  # [k, j): excludes j
                 inner = max(inner, r(f.left, i))
             out = min(out, inner)
+    elif isinstance(f, A.Once):
+        out = max((r(f.arg, j) for j in _past(k, f)), default=-INF)
+    elif isinstance(f, A.Historically):
+        out = min((r(f.arg, j) for j in _past(k, f)), default=INF)
+    elif isinstance(f, (A.Since, A.Trigger)):
+        since = isinstance(f, A.Since)
+        out = -INF if since else INF
+        for j in _past(k, f):
+            inner = r(f.right, j)
+            for i in range(j + 1, k + 1):  # (j, k]: excludes j
+                inner = min(inner, r(f.left, i)) if since else max(inner, r(f.left, i))
+            out = max(out, inner) if since else min(out, inner)
     else:
         raise TypeError(f"not a formula: {f!r}")
     memo[key] = out
     return out
+
+
+def _past(k: int, f) -> range:
+    """The steps k' in [k-b, k-a] that exist (k' >= 0)."""
+    return range(max(0, k - f.b), k - f.a + 1)
 
 
 def rob_signal(f, trace: Trace, length: int) -> list[float]:
@@ -155,6 +176,10 @@ def horizon(f) -> int:
         return f.b + horizon(f.arg)
     if isinstance(f, (A.Until, A.Release)):
         return f.b + max(horizon(f.left), horizon(f.right))
+    if isinstance(f, (A.Once, A.Historically)):  # reads p at k - a .. k - b only
+        return max(0, horizon(f.arg) - f.a)
+    if isinstance(f, (A.Since, A.Trigger)):
+        return max(horizon(f.left), horizon(f.right) - f.a)
     raise TypeError(f)
 
 
@@ -162,7 +187,7 @@ def depth(f) -> int:
     """Number of formula nodes on the longest root-to-leaf path (a leaf has depth 1)."""
     if isinstance(f, (A.Pred, A.Const)):
         return 1
-    if isinstance(f, (A.Not, A.Always, A.Eventually)):
+    if isinstance(f, (A.Not, A.Always, A.Eventually, A.Once, A.Historically)):
         return 1 + depth(f.arg)
     if isinstance(f, (A.And, A.Or)):
         return 1 + max(depth(g) for g in f.args)
@@ -212,6 +237,21 @@ def brute_critical(f, trace: Trace, k: int = 0, _ids=None):
             return min((go(g.arg, i) for i in range(j + g.a, j + g.b + 1)), key=key_min)
         if isinstance(g, A.Eventually):
             return min((go(g.arg, i) for i in range(j + g.a, j + g.b + 1)), key=key_max)
+        if isinstance(g, (A.Once, A.Historically)):
+            cands = [go(g.arg, i) for i in _past(j, g)]
+            if not cands:
+                return (-INF if isinstance(g, A.Once) else INF, -1, j)
+            return min(cands, key=key_max if isinstance(g, A.Once) else key_min)
+        if isinstance(g, (A.Since, A.Trigger)):
+            since = isinstance(g, A.Since)
+            inner_key, outer_key = (key_min, key_max) if since else (key_max, key_min)
+            cands = []
+            for kp in _past(j, g):
+                parts = [go(g.right, kp)] + [go(g.left, i) for i in range(kp + 1, j + 1)]
+                cands.append(min(parts, key=inner_key))
+            if not cands:
+                return (-INF if since else INF, -1, j)
+            return min(cands, key=outer_key)
         if isinstance(g, (A.Until, A.Release)):
             until = isinstance(g, A.Until)
             inner_key, outer_key = (key_min, key_max) if until else (key_max, key_min)

@@ -61,9 +61,10 @@ def intervals(draw, max_b: int = 4):
 
 def formulas(*, constants: bool = True, release: bool = True, implies: bool = True,
              negation: bool = True, nonlinear: bool = False, max_b: int = 4,
-             max_leaves: int = 7):
+             max_leaves: int = 7, past: bool = False, trigger: bool = True):
     """Random formulas: predicates (and true/false), not, n-ary and/or (2-4 children), implies,
-    always/eventually, until/release with 0 <= a <= b <= max_b, nested arbitrarily.
+    always/eventually, until/release with 0 <= a <= b <= max_b, nested arbitrarily; with `past`
+    also once/historically/since (and trigger, since's dual, unless `trigger=False`).
     """
     leaf = predicates(nonlinear)
     if constants:
@@ -79,6 +80,15 @@ def formulas(*, constants: bool = True, release: bool = True, implies: bool = Tr
         if release:
             options.append(st.builds(lambda ab, p, q: A.Release(ab[0], ab[1], p, q),
                                      intervals(max_b), sub, sub))
+        if past:
+            options += [
+                st.builds(lambda ab, p: A.Once(ab[0], ab[1], p), intervals(max_b), sub),
+                st.builds(lambda ab, p: A.Historically(ab[0], ab[1], p), intervals(max_b), sub),
+                st.builds(lambda ab, p, q: A.Since(ab[0], ab[1], p, q), intervals(max_b), sub, sub),
+            ]
+            if trigger:
+                options.append(st.builds(lambda ab, p, q: A.Trigger(ab[0], ab[1], p, q),
+                                         intervals(max_b), sub, sub))
         if implies:
             options.append(st.builds(A.Implies, sub, sub))
         if negation:

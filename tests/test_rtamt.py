@@ -1,4 +1,6 @@
-"""Exact robustness at time 0 against rtamt's discrete-time offline monitor on random formulas.
+"""Exact robustness at time 0 against rtamt's discrete-time offline monitor on random formulas;
+with past operators (once, historically, since; trigger through its definition) over every
+defined step, since at step 0 a past operator sees almost nothing.
 
 rtamt has no `release` and no `true`/`false` literals: release is given to rtamt through its
 definition `not ((not p) until[a,b] (not q))`, and constants are not generated.  rtamt has no
@@ -15,7 +17,7 @@ from hypothesis import given, settings
 
 from stlsynth.spec import ast as A
 from stlsynth.spec.printer import formula as to_text
-from stlsynth.semantics import compile_spec, robustness
+from stlsynth.semantics import compile_spec, robustness, robustness_signal
 
 from . import reference as ref
 from . import strategies as S
@@ -64,7 +66,30 @@ def rt_formula(f) -> str:
     if isinstance(f, A.Release):
         return (f"(not ((not {rt_formula(f.left)}) until[{f.a},{f.b}] "
                 f"(not {rt_formula(f.right)})))")
+    if isinstance(f, A.Once):
+        return f"(once[{f.a},{f.b}] {rt_formula(f.arg)})"
+    if isinstance(f, A.Historically):
+        return f"(historically[{f.a},{f.b}] {rt_formula(f.arg)})"
+    if isinstance(f, A.Since):
+        return f"({rt_formula(f.left)} since[{f.a},{f.b}] {rt_formula(f.right)})"
+    if isinstance(f, A.Trigger):  # rtamt has no trigger: its definition
+        return (f"(not ((not {rt_formula(f.left)}) since[{f.a},{f.b}] "
+                f"(not {rt_formula(f.right)})))")
     raise NotImplementedError(f)
+
+
+def rtamt_signal(f, tr) -> list[float]:
+    """rtamt's robustness at every step of the trace."""
+    spec = rtamt.StlDiscreteTimeOfflineSpecification()
+    spec.declare_var("x", "float")
+    spec.declare_var("y", "float")
+    spec.spec = rt_formula(f)
+    spec.parse()
+    xs, ys = list(tr["x"]), list(tr["y"])
+    if len(xs) < 2:
+        xs, ys = xs + xs[-1:], ys + ys[-1:]
+    out = spec.evaluate({"time": list(range(len(xs))), "x": xs, "y": ys})
+    return [float(v) for _, v in out]
 
 
 def rtamt_rob0(f, tr) -> float:
@@ -95,3 +120,21 @@ def test_exact_robustness_matches_rtamt(ft):
     ours = robustness(compile_spec(f), S.to_tensor([tr]), NAMES).item()
     theirs = rtamt_rob0(f, tr)
     assert math.isclose(ours, theirs, rel_tol=1e-12, abs_tol=1e-12), (to_text(f), rt_formula(f), tr)
+
+
+def test_rtamt_agrees_on_since():
+    f = A.Since(1, 3, A.Pred(A.Var("x"), ">", A.Num(0.0)), A.Pred(A.Var("y"), ">", A.Num(0.0)))
+    tr = {"x": [0.0, 4.0, 2.0, 3.0], "y": [5.0, -1.0, -1.0, -1.0]}
+    assert rtamt_signal(f, tr)[3] == 2.0
+
+
+@settings(max_examples=60, deadline=None)
+@given(S.formula_and_trace(discrete=None, constants=False, max_leaves=6, past=True))
+def test_past_operators_match_rtamt_at_every_step(ft):
+    """rtamt pads steps before 0 as stlsynth does (-inf for once, +inf for historically)."""
+    f, (tr,) = ft
+    n = len(tr["x"]) - ref.horizon(f)  # rtamt truncates future windows past the end
+    ours = robustness_signal(compile_spec(f), S.to_tensor([tr]), NAMES)[0, :n].tolist()
+    theirs = rtamt_signal(f, tr)[:n]
+    for k, (a, b) in enumerate(zip(ours, theirs)):
+        assert a == b or math.isclose(a, b, rel_tol=1e-12, abs_tol=1e-12), (k, to_text(f), rt_formula(f), tr)

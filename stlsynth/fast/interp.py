@@ -3,7 +3,7 @@
 The formula is flattened (spec_program.py) into a post-order node table; each node owns a slice
 of three buffers (value, predicate id, time) holding its signal on the time range its parent
 reads.  Kinds: 0 predicate, 1 constant, 2 and, 3 or, 4 always, 5 eventually, 6 until,
-7 release.  Predicates are postfix programs over signal vectors.  The code does not depend on
+7 release, 8 once, 9 historically, 10 since, 11 trigger (past operators skip steps before 0).  Predicates are postfix programs over signal vectors.  The code does not depend on
 the formula, so it is compiled once and cached for every spec.
 """
 
@@ -68,6 +68,10 @@ def evaluate_one(PM, kind, arg, win, start, length, off, cstart, ccount, childre
                 V[o + k] = bv
                 P[o + k] = bp
                 S[o + k] = bt
+        elif kd == 8 or kd == 9:
+            _past_window(kd == 9, i, arg, win, start, length, off, cstart, children, V, P, S)
+        elif kd == 10 or kd == 11:
+            _since(kd == 10, i, arg, win, start, length, off, cstart, children, V, P, S)
         else:  # until (6) / release (7), literally: outer_d inner(q[k+d], inner p[k, k+d))
             until = kd == 6
             op_ = off[children[cstart[i]]]
@@ -94,6 +98,58 @@ def evaluate_one(PM, kind, arg, win, start, length, off, cstart, ccount, childre
                 V[o + k] = bv
                 P[o + k] = bp
                 S[o + k] = bt
+
+
+@njit(cache=True)
+def _past_window(meet, i, arg, win, start, length, off, cstart, children, V, P, S):
+    """once (join) / historically (meet) over the steps [t-b, t-a] that exist; none: the identity."""
+    c = children[cstart[i]]
+    oc, c0 = off[c], start[c]
+    o, k0, a, b = off[i], start[i], arg[i], win[i]
+    for k in range(length[i]):
+        t = k0 + k
+        bv, bp, bt = (np.inf if meet else -np.inf), -1, t
+        have = False
+        for tt in range(max(0, t - b), t - a + 1):
+            j = oc + tt - c0
+            if not have or not _keep(meet, bv, bt, bp, V[j], S[j], P[j]):
+                bv, bp, bt = V[j], P[j], S[j]
+                have = True
+        V[o + k] = bv
+        P[o + k] = bp
+        S[o + k] = bt
+
+
+@njit(cache=True)
+def _since(since, i, arg, win, start, length, off, cstart, children, V, P, S):
+    """since / trigger, literally: outer_{d in [a, b], t-d >= 0} inner(q[t-d], inner p(t-d, t])."""
+    cp, cq = children[cstart[i]], children[cstart[i] + 1]
+    op_, p0, oq, q0 = off[cp], start[cp], off[cq], start[cq]
+    o, k0, a, b = off[i], start[i], arg[i], win[i]
+    for k in range(length[i]):
+        t = k0 + k
+        have_best = False
+        have_run = False
+        bv, bp, bt = (-np.inf if since else np.inf), -1, t
+        rv, rp, rt = 0.0, -1, -1
+        for d in range(min(b, t) + 1):
+            tt = t - d
+            if d >= a:
+                j = oq + tt - q0
+                cv, cp_, ct = V[j], P[j], S[j]
+                if have_run and not _keep(since, cv, ct, cp_, rv, rt, rp):
+                    cv, cp_, ct = rv, rp, rt
+                if not have_best or not _keep(not since, bv, bt, bp, cv, ct, cp_):
+                    bv, bp, bt = cv, cp_, ct
+                    have_best = True
+            if d < b:
+                j = op_ + tt - p0
+                if not have_run or not _keep(since, rv, rt, rp, V[j], S[j], P[j]):
+                    rv, rp, rt = V[j], P[j], S[j]
+                    have_run = True
+        V[o + k] = bv
+        P[o + k] = bp
+        S[o + k] = bt
 
 
 @njit(cache=True, error_model="numpy")  # IEEE results (inf, nan), never a Python exception

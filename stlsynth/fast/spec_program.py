@@ -23,7 +23,7 @@ import numpy as np
 from ..spec import ast as A
 
 KIND = {A.Pred: 0, A.Const: 1, A.And: 2, A.Or: 3, A.Always: 4, A.Eventually: 5, A.Until: 6,
-        A.Release: 7}
+        A.Release: 7, A.Once: 8, A.Historically: 9, A.Since: 10, A.Trigger: 11}
 
 # predicate program opcodes (interp.pred_matrix)
 SIG, CONST, NEG, ADD, SUB, MUL, DIV, SQUARE, POW, MIN, MAX = range(11)
@@ -38,9 +38,10 @@ class Unsupported(Exception):
 def node_table(formula: A.Formula):
     """(table arrays, predicates in id order, buffer size) for `formula`'s post-order traversal.
 
-    Row fields: kind, arg (predicate id / constant sign / until's a), win (window width / until's
-    b), start and length (the times the node is evaluated on), off (its slice of the buffers) and
-    its children.
+    Row fields: kind, arg (predicate id / constant sign / until's and the past operators' a), win
+    (window width / until's and the past operators' b), start and length (the times the node is
+    evaluated on), off (its slice of the buffers) and its children.  A past operator's children
+    start at step max(0, start - b): steps before 0 do not exist.
     """
     rows: list[dict] = []
     preds: list[A.Pred] = []
@@ -60,6 +61,14 @@ def node_table(formula: A.Formula):
         elif isinstance(f, (A.Until, A.Release)):
             row["arg"], row["win"] = f.a, f.b
             row["kids"] = [visit(f.left, start, length + f.b), visit(f.right, start, length + f.b)]
+        elif isinstance(f, A.PAST):
+            row["arg"], row["win"] = f.a, f.b
+            lo = max(0, start - f.b)
+            upto = max(lo, start + length - f.a)  # the operand is read on [lo, upto)
+            if isinstance(f, (A.Once, A.Historically)):
+                row["kids"] = [visit(f.arg, lo, upto - lo)]
+            else:  # left on [k-b, k], right on [k-b, k-a]
+                row["kids"] = [visit(f.left, lo, start + length - lo), visit(f.right, lo, upto - lo)]
         else:
             w = f.b - f.a + 1
             row["win"] = w

@@ -148,8 +148,48 @@ class LogSumExp(LB4TL):
         return torch.logsumexp(x * self.b, dim=-1) / self.b
 
 
-def algebra(semantics: str, b: float = 15.0):
-    """The algebra for a semantics name (`exact`, `critical`, `lb4tl`, `logsumexp`)."""
+class Guarded:
+    """A smooth algebra made exact wherever an operand is infinite, with finite gradients.
+
+    Past operators over steps before 0 yield +-inf (`once` of nothing is false), which smooth
+    formulas turn into nan (`c + d sigmoid(b d)` with d = inf); min/max with an infinite operand
+    is what the smooth operation tends to, so that is the value.  The smooth branch sees zeros
+    there (no nan in its gradient).  Only specs with past operators pay for the guard.
+    """
+
+    idempotent = False
+    meet_many = join_many = None
+
+    def __init__(self, base):
+        self.base, self.name, self.b = base, base.name, base.b
+
+    def leaf(self, values, pred_id, start=0):
+        return values
+
+    def const(self, value, like):
+        return torch.full_like(like, value)
+
+    def value(self, sig):
+        return sig
+
+    def _guard(self, smooth, exact, a, c):
+        finite = torch.isfinite(a) & torch.isfinite(c)
+        zero = torch.zeros((), dtype=a.dtype, device=a.device)
+        a0, c0 = torch.where(finite, a, zero), torch.where(finite, c, zero)
+        return torch.where(finite, smooth(a0, c0), exact(a, c))
+
+    def meet(self, a, c):
+        return self._guard(self.base.meet, torch.minimum, a, c)
+
+    def join(self, a, c):
+        return self._guard(self.base.join, torch.maximum, a, c)
+
+
+def algebra(semantics: str, b: float = 15.0, infinite: bool = False):
+    """The algebra for a semantics name (`exact`, `critical`, `lb4tl`, `logsumexp`); `infinite`:
+    operands may be +-inf (specs with past operators), so smooth algebras are `Guarded`."""
+    if infinite and semantics in ("lb4tl", "logsumexp"):
+        return Guarded(algebra(semantics, b))
     if semantics == "exact":
         return Exact()
     if semantics == "critical":

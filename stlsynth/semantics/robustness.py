@@ -8,6 +8,10 @@ Conventions (see README, "Semantics"):
 * intervals are in steps, both ends inclusive.
 * `p until[a,b] q` at k = max_{k' in [k+a, k+b]} min(q(k'), min_{k'' in [k, k')} p(k'')), the empty
   min being +inf (k'' < k', so p need not hold at k').  Release is its dual.
+* past operators read k' in [k-b, k-a]; steps before 0 do not exist: they are padded with the
+  identity of the reduction (-inf for once, +inf for historically), whose time loses every tie,
+  and a node at k < a (an empty window) is that identity.  `p since[a,b] q` at k =
+  max_{k' in [k-b, k-a], k' >= 0} min(q(k'), min_{k'' in (k', k]} p(k'')); trigger is its dual.
 
 Windowed reductions are balanced binary trees over the window, computed for all k at once by
 halving (O(T log w) time, O(T) memory per level, no loop over time).  Timed until is
@@ -126,6 +130,7 @@ class CompiledSpec:
     predicates: tuple[A.Pred, ...]
     horizon: int
     signals: tuple[str, ...]
+    past: bool = False  # has past operators, so robustness signals may be +-inf inside
 
     def predicate_text(self, pred_id: int) -> str:
         """The predicate in the user's terms: `not (x in [3, 7])` is reported as `x < 3` or `x > 7`."""
@@ -147,7 +152,18 @@ class CompiledSpec:
 def compile_spec(spec: Spec | A.Formula) -> CompiledSpec:
     source = spec.formula if isinstance(spec, Spec) else spec
     f = evaluation_form(source)
-    return CompiledSpec(source, f, tuple(predicates(f)), horizon(source), tuple(signals(source)))
+    return CompiledSpec(source, f, tuple(predicates(f)), horizon(source), tuple(signals(source)),
+                        _has_past(f))
+
+
+def _has_past(f: A.Formula) -> bool:
+    stack = [f]
+    while stack:
+        g = stack.pop()
+        if isinstance(g, A.PAST):
+            return True
+        stack.extend(A.children(g))
+    return False
 
 
 def _pred_value(p: A.Pred, env: dict) -> torch.Tensor:
@@ -178,9 +194,8 @@ def _evaluate(f: A.Formula, env: dict, alg, counter: list[int], lo: int, n: int)
         pid = counter[0]
         counter[0] += 1
         return alg.leaf(_pred_value(f, {k: v[:, lo:lo + n] for k, v in env.items()}), pid, lo)
-    if isinstance(f, A.Const):  # only reached when the whole formula folded to a constant
-        like = next(iter(env.values()))[:, lo:lo + n]
-        return alg.const(float("inf") if f.value else float("-inf"), like)
+    if isinstance(f, A.Const):  # the whole formula folded, or under a past operator
+        return _identity(alg, env, float("inf") if f.value else float("-inf"), n, lo)
     if isinstance(f, (A.And, A.Or)):
         kind = "meet" if isinstance(f, A.And) else "join"
         return _reduce_list(alg, [_evaluate(a, env, alg, counter, lo, n) for a in _operands(f, alg, kind)], kind)
@@ -205,7 +220,79 @@ def _evaluate(f: A.Formula, env: dict, alg, counter: list[int], lo: int, n: int)
             return u
         prefix = reduce_window(p, f.a, inner, alg.idempotent)
         return inner(tslice(prefix, 0, n), u)
+    if isinstance(f, (A.Once, A.Historically)):
+        return _past_unary(f, env, alg, counter, lo, n)
+    if isinstance(f, (A.Since, A.Trigger)):
+        return _since(f, env, alg, counter, lo, n)
     raise TypeError(f"unexpected node in positive normal form: {type(f).__name__}")
+
+
+#: the time of the padding before step 0: later than any step, so it never wins a tie
+_NO_TIME = 1 << 62
+
+
+def _tcat(parts: list):
+    """Concatenate signals (tensors or Tracked) along time."""
+    if isinstance(parts[0], torch.Tensor):
+        return torch.cat(parts, dim=1)
+    return type(parts[0])(*(torch.cat([p[i] for p in parts], dim=1) for i in range(len(parts[0]))))
+
+
+def _identity(alg, env: dict, value: float, length: int, start: int):
+    """`length` steps of the constant `value` (no predicate), at times start, start + 1, ..."""
+    like = next(iter(env.values()))[:, :1].expand(-1, length)
+    return alg.leaf(torch.full_like(like, value), -1, start)
+
+
+def _before_zero(f, env: dict, alg, counter: list[int], lo: int, need_lo: int, need_hi: int,
+                 child, pad: float):
+    """`child` on the times need_lo .. need_hi, the steps before 0 padded with `pad`."""
+    real_lo = max(0, need_lo)
+    if need_hi < real_lo:  # nothing exists: skip the child but keep the predicate numbering
+        counter[0] += len(predicates(child))
+        return _identity(alg, env, pad, need_hi - need_lo + 1, _NO_TIME)
+    sig = _evaluate(child, env, alg, counter, real_lo, need_hi - real_lo + 1)
+    if real_lo > need_lo:
+        sig = _tcat([_identity(alg, env, pad, real_lo - need_lo, _NO_TIME), sig])
+    return sig
+
+
+def _empty_windows(f, env: dict, alg, out, lo: int, n: int, value: float):
+    """At k < a the window [k-b, k-a] is empty: the node is `value` there (no predicate, time k)."""
+    empty = min(n, max(0, f.a - lo))
+    if not empty:
+        return out
+    return _tcat([_identity(alg, env, value, empty, lo), tslice(out, empty, n - empty)])
+
+
+def _past_unary(f, env: dict, alg, counter: list[int], lo: int, n: int):
+    """once / historically at lo .. lo+n-1: a window over the child on [k-b, k-a]."""
+    once = isinstance(f, A.Once)
+    kind, ident = ("join", float("-inf")) if once else ("meet", float("inf"))
+    sig = _before_zero(f, env, alg, counter, lo, lo - f.b, lo + n - 1 - f.a, f.arg, ident)
+    out = _reduce_window(alg, sig, f.b - f.a + 1, kind)
+    return _empty_windows(f, env, alg, out, lo, n, ident)
+
+
+def _since(f, env: dict, alg, counter: list[int], lo: int, n: int):
+    """since / trigger at lo .. lo+n-1, as the table brackets it, one vectorised step per offset:
+    out[k] = outer_{d in [a, b]} inner(q[k-d], inner_{k'' in (k-d, k]} p[k''])."""
+    since = isinstance(f, A.Since)
+    inner, outer = (alg.meet, alg.join) if since else (alg.join, alg.meet)
+    inf = float("inf")
+    p = _before_zero(f, env, alg, counter, lo, lo - f.b, lo + n - 1, f.left, inf if since else -inf)
+    q = _before_zero(f, env, alg, counter, lo, lo - f.b, lo + n - 1 - f.a, f.right,
+                     -inf if since else inf)
+    best = run = None
+    for d in range(f.b + 1):  # index i + b - d of the padded signals is time lo + i - d
+        if d >= f.a:
+            qd = tslice(q, f.b - d, n)
+            cand = qd if run is None else inner(qd, run)
+            best = cand if best is None else outer(best, cand)
+        if d < f.b:
+            pd = tslice(p, f.b - d, n)
+            run = pd if run is None else inner(run, pd)
+    return _empty_windows(f, env, alg, best, lo, n, -inf if since else inf)
 
 
 def _until_literal(p, q, a: int, b: int, inner, outer):
@@ -248,7 +335,7 @@ def _env(cs: CompiledSpec, traces: torch.Tensor, names: Sequence[str] | None) ->
 def robustness_signal(cs: CompiledSpec, traces: torch.Tensor, names: Sequence[str] | None = None,
                       semantics: str = "exact", b: float = 15.0) -> torch.Tensor:
     """Robustness at every defined time step, `[batch, T - horizon]` (or longer if folded)."""
-    alg = make_algebra(semantics, b)
+    alg = make_algebra(semantics, b, cs.past)
     n = traces.shape[1] - horizon(cs.formula)
     return alg.value(_evaluate(cs.formula, _env(cs, traces, names), alg, [0], 0, n))
 
@@ -256,7 +343,7 @@ def robustness_signal(cs: CompiledSpec, traces: torch.Tensor, names: Sequence[st
 def robustness(cs: CompiledSpec, traces: torch.Tensor, names: Sequence[str] | None = None,
                semantics: str = "exact", b: float = 15.0) -> torch.Tensor:
     """Robustness at time 0 of each trace, `[batch]` (evaluates only what time 0 depends on)."""
-    alg = make_algebra(semantics, b)
+    alg = make_algebra(semantics, b, cs.past)
     return alg.value(_evaluate(cs.formula, _env(cs, traces, names), alg, [0], 0, 1))[:, 0]
 
 

@@ -139,16 +139,56 @@ class Release:
     span: Span | None = _span()
 
 
-Formula = Union[Pred, Const, Not, And, Or, Implies, Always, Eventually, Until, Release]
-TEMPORAL_UNARY = (Always, Eventually)
-TEMPORAL_BINARY = (Until, Release)
+@dataclass(frozen=True, slots=True)
+class Once:
+    """Past eventually: p held at some k' in [k-b, k-a] (steps before 0 do not exist)."""
+    a: int
+    b: int
+    arg: "Formula"
+    span: Span | None = _span()
+
+
+@dataclass(frozen=True, slots=True)
+class Historically:
+    """Past always: p held at every k' in [k-b, k-a] that exists (none: true)."""
+    a: int
+    b: int
+    arg: "Formula"
+    span: Span | None = _span()
+
+
+@dataclass(frozen=True, slots=True)
+class Since:
+    """`left since[a,b] right`: right held at some k' in [k-b, k-a], k' >= 0, left on (k', k]."""
+    a: int
+    b: int
+    left: "Formula"
+    right: "Formula"
+    span: Span | None = _span()
+
+
+@dataclass(frozen=True, slots=True)
+class Trigger:
+    """Dual of since: `not (not left since[a,b] not right)` (positive normal form needs it)."""
+    a: int
+    b: int
+    left: "Formula"
+    right: "Formula"
+    span: Span | None = _span()
+
+
+Formula = Union[Pred, Const, Not, And, Or, Implies, Always, Eventually, Until, Release, Once,
+                Historically, Since, Trigger]
+TEMPORAL_UNARY = (Always, Eventually, Once, Historically)
+TEMPORAL_BINARY = (Until, Release, Since, Trigger)
+PAST = (Once, Historically, Since, Trigger)
 
 
 def children(f: Formula) -> tuple[Formula, ...]:
     """Direct sub-formulas, in source order."""
     if isinstance(f, (Pred, Const)):
         return ()
-    if isinstance(f, (Not, Always, Eventually)):
+    if isinstance(f, (Not, Always, Eventually, Once, Historically)):
         return (f.arg,)
     if isinstance(f, (And, Or)):
         return f.args

@@ -22,12 +22,13 @@ from lark.lark import PostLex
 #: operators after which an expression needs a right operand: a line ending in one continues
 _CONTINUES = frozenset({
     "+", "-", "*", "/", "^", "**", ">=", "<=", ">", "<", "==", "!=", "=", ":=", ",", ":", "..",
-    "in", "not", "!", "and", "&&", "&", "/\\", "or", "||", "|", "\\/", "implies", "->", "=>",
+    "in", "not", "!", "next", "and", "&&", "&", "/\\", "or", "||", "|", "\\/", "implies", "->", "=>",
 })
 #: operators that may start a continuation line of a definition
 _LEADING = frozenset({"and", "&&", "&", "/\\", "or", "||", "|", "\\/", "implies", "->", "=>"})
 #: temporal keywords: the interval after one is followed by an operand
-_TEMPORAL = frozenset({"ALWAYS", "EVENTUALLY", "UNTIL", "RELEASE", "ONCE", "HISTORICALLY", "SINCE"})
+_TEMPORAL = frozenset({"ALWAYS", "EVENTUALLY", "UNTIL", "RELEASE", "ONCE", "HISTORICALLY", "SINCE",
+                       "TRIGGER"})
 _DEFINES = frozenset({"PARAM", "LET", "SIGNAL", "SIGNALS"})
 _OPEN, _CLOSE = {"(": ")", "[": "]"}, {")", "]"}
 _QUANTIFIER = {"AND": "QAND", "OR": "QOR"}

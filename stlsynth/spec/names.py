@@ -21,7 +21,8 @@ _NAME = re.compile(NAME_PATTERN)
 
 #: spec keywords that cannot name anything
 RESERVED = frozenset({"param", "let", "signal", "signals", "and", "or", "not", "implies", "in",
-                      "true", "false", "always", "eventually", "until", "release"})
+                      "true", "false", "always", "eventually", "until", "release",
+                      "once", "historically", "since", "trigger", "next"})
 
 
 def show(name: str, limit: int = 40) -> str:

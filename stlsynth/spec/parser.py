@@ -141,6 +141,8 @@ def parse_expression(text: str, file: str | None = None, constants: Mapping[str,
 
 _TOKEN_NAMES = {"NAME": "a name", "NUMBER": "a number", "ALWAYS": "`always[a,b]`",
                 "EVENTUALLY": "`eventually[a,b]`", "UNTIL": "`until[a,b]`", "RELEASE": "`release[a,b]`",
+                "ONCE": "`once[a,b]`", "HISTORICALLY": "`historically[a,b]`", "SINCE": "`since[a,b]`",
+                "TRIGGER": "`trigger[a,b]`",
                 "$END": "end of input"}
 
 
@@ -204,7 +206,11 @@ def _unparen(t: Tree | Token) -> Tree | Token:
 
 
 _FORMULA_TREES = {"compare", "within", "not_", "always", "eventually", "until", "release", "conj",
-                  "disj", "implies", "true", "false"}
+                  "disj", "implies", "true", "false", "once", "historically", "since", "trigger",
+                  "next_"}
+_PREFIX = {"always": A.Always, "eventually": A.Eventually, "once": A.Once,
+           "historically": A.Historically}
+_INFIX = {"until": A.Until, "release": A.Release, "since": A.Since, "trigger": A.Trigger}
 _BINOPS = {"add": "+", "sub": "-", "mul": "*", "div": "/", "pow": "^"}
 
 
@@ -329,14 +335,14 @@ class _Resolver:
             return A.And((A.Pred(x, ">=", lo, sp), A.Pred(x, "<=", hi, sp)), sp)
         if d == "not_":
             return A.Not(self.formula(c[0]), sp)
-        if d in ("always", "eventually"):
+        if d in _PREFIX:
             a, b = self._interval(c[1])
-            cls = A.Always if d == "always" else A.Eventually
-            return cls(a, b, self.formula(c[2]), sp)
-        if d in ("until", "release"):
+            return _PREFIX[d](a, b, self.formula(c[2]), sp)
+        if d == "next_":  # `next p` is `eventually[1, 1] p`
+            return A.Eventually(1, 1, self.formula(c[0]), sp)
+        if d in _INFIX:
             a, b = self._interval(c[2])
-            cls = A.Until if d == "until" else A.Release
-            return cls(a, b, self.formula(c[0]), self.formula(c[3]), sp)
+            return _INFIX[d](a, b, self.formula(c[0]), self.formula(c[3]), sp)
         if d == "conj":
             return A.And(tuple(self.formula(x) for x in c), sp)
         if d == "disj":
@@ -455,7 +461,7 @@ class _Resolver:
                 stack.extend(reversed(t.children))
 
     def _warn_operands(self, t: Tree) -> None:
-        if t.data in ("conj", "disj", "implies", "until", "release"):
+        if t.data in ("conj", "disj", "implies") or t.data in _INFIX:
             operands = t.children[:-1] if t.data in ("conj", "disj", "implies") else t.children[:1]
             op = {"conj": "and", "disj": "or", "implies": "implies"}.get(t.data) or str(t.children[1])
             for x in operands:
@@ -463,9 +469,9 @@ class _Resolver:
                 # is a comparison under a prefix temporal operator, with no parentheses between.
                 node, temporal = x, None
                 while isinstance(node, Tree):
-                    if node.data in ("always", "eventually"):
+                    if node.data in _PREFIX:
                         temporal = node
-                    elif node.data in ("conj", "disj", "implies", "until", "release"):
+                    elif node.data in ("conj", "disj", "implies") or node.data in _INFIX:
                         temporal = None
                     elif node.data != "not_":
                         break

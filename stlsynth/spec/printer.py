@@ -6,8 +6,11 @@ prefix operators (`always[0, 5] (x > 0)`) so the scope is unambiguous to readers
 
 from __future__ import annotations
 
-from .ast import (Always, And, BinOp, Call, Const, Eventually, Expr, Formula, Implies, Neg, Not,
-                  Num, Or, Pred, Release, Until, Var)
+from .ast import (Always, And, BinOp, Call, Const, Eventually, Expr, Formula, Historically,
+                  Implies, Neg, Not, Num, Once, Or, Pred, Release, Since, Trigger, Until, Var)
+
+_WORDS = {Always: "always", Eventually: "eventually", Once: "once", Historically: "historically",
+          Until: "until", Release: "release", Since: "since", Trigger: "trigger"}
 
 _EXPR_PREC = {"+": 1, "-": 1, "*": 2, "/": 2, "^": 4}
 
@@ -58,11 +61,10 @@ def _formula(f: Formula, d: int | None = None) -> tuple[str, int]:
         return ("true" if f.value else "false"), 6
     if isinstance(f, Not):
         return "not " + _prefix_arg(f.arg, d), 5
-    if isinstance(f, (Always, Eventually)):
-        word = "always" if isinstance(f, Always) else "eventually"
-        return f"{word}[{f.a}, {f.b}] {_prefix_arg(f.arg, d)}", 5
-    if isinstance(f, (Until, Release)):
-        word = "until" if isinstance(f, Until) else "release"
+    if isinstance(f, (Always, Eventually, Once, Historically)):
+        return f"{_WORDS[type(f)]}[{f.a}, {f.b}] {_prefix_arg(f.arg, d)}", 5
+    if isinstance(f, (Until, Release, Since, Trigger)):
+        word = _WORDS[type(f)]
         return f"{formula(f.left, 5, d)} {word}[{f.a}, {f.b}] {formula(f.right, 4, d)}", 4
     if isinstance(f, And):
         return " and ".join(formula(a, 4, d) for a in f.args), 3

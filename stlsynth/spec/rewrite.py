@@ -6,13 +6,14 @@ predicates, top-level conjuncts.
   until/release (`not (p U q) = (not p) R (not q)`).  Robustness is unchanged, bit for bit.
 * `simplify` removes `true`/`false` operands (so smooth semantics never see infinities).
 * `horizon(f)` is the number of steps after k that f at k reads: pred 0, G/F[a,b] p = b + hor(p),
-  p U[a,b] q = b + max(hor p, hor q).  A trace must have horizon + 1 steps.
+  p U[a,b] q = b + max(hor p, hor q).  A trace must have horizon + 1 steps.  Past operators read
+  backwards: O/H[a,b] p = max(0, hor p - a), p S[a,b] q = max(hor p, hor q - a).
 """
 
 from __future__ import annotations
 
-from .ast import (NEGATED_OP, Always, And, Const, Eventually, Formula, Implies, Not, Or, Pred,
-                  Release, Until, children)
+from .ast import (NEGATED_OP, Always, And, Const, Eventually, Formula, Historically, Implies,
+                  Not, Once, Or, Pred, Release, Since, Trigger, Until, children)
 from .expr import variables
 
 
@@ -29,13 +30,17 @@ def nnf(f: Formula, negate: bool = False) -> Formula:
         return cls(tuple(nnf(a, negate) for a in f.args), f.span)
     if isinstance(f, Implies):
         return nnf(Or((Not(f.left, f.span), f.right), f.span), negate)
-    if isinstance(f, (Always, Eventually)):
-        cls = (Eventually if isinstance(f, Always) else Always) if negate else type(f)
-        return cls(f.a, f.b, nnf(f.arg, negate), f.span)
-    if isinstance(f, (Until, Release)):
-        cls = (Release if isinstance(f, Until) else Until) if negate else type(f)
+    if type(f) in _DUAL:
+        cls = _DUAL[type(f)] if negate else type(f)
+        if isinstance(f, (Always, Eventually, Once, Historically)):
+            return cls(f.a, f.b, nnf(f.arg, negate), f.span)
         return cls(f.a, f.b, nnf(f.left, negate), nnf(f.right, negate), f.span)
     raise TypeError(f)
+
+
+#: each temporal operator's dual under negation
+_DUAL = {Always: Eventually, Eventually: Always, Until: Release, Release: Until,
+         Once: Historically, Historically: Once, Since: Trigger, Trigger: Since}
 
 
 def simplify(f: Formula) -> Formula:
@@ -79,7 +84,34 @@ def simplify(f: Formula) -> Formula:
                 return (Eventually if until else Always)(f.a, f.b, right, f.span)
             return right if f.a == 0 else Const(not strong, f.span)
         return type(f)(f.a, f.b, left, right, f.span)
+    if isinstance(f, (Once, Historically)):
+        return _simplify_past_unary(f, simplify(f.arg))
+    if isinstance(f, (Since, Trigger)):
+        return _simplify_since(f, simplify(f.left), simplify(f.right))
     raise TypeError(f)
+
+
+# Past operators fold less than future ones: before step a their window is empty, so
+# `once[a,b] true` is false at k < a -- a constant only when a == 0.
+
+def _simplify_past_unary(f, arg: Formula) -> Formula:
+    strong = isinstance(f, Once)  # the value of the operand that settles it
+    if isinstance(arg, Const) and (arg.value != strong or f.a == 0):
+        return Const(arg.value, f.span)
+    return type(f)(f.a, f.b, arg, f.span)
+
+
+def _simplify_since(f, left: Formula, right: Formula) -> Formula:
+    since = isinstance(f, Since)
+    strong = since  # since is an or of ands, trigger an and of ors
+    if isinstance(right, Const) and (right.value != strong or f.a == 0):
+        return Const(right.value, f.span)
+    if isinstance(left, Const):
+        if left.value == strong:  # left never constrains: once / historically of right
+            return simplify((Once if since else Historically)(f.a, f.b, right, f.span))
+        # left settles every candidate with d >= 1; only d = 0 (when a == 0) is right itself
+        return right if f.a == 0 else Const(not strong, f.span)
+    return type(f)(f.a, f.b, left, right, f.span)
 
 
 def horizon(f: Formula) -> int:
@@ -88,6 +120,10 @@ def horizon(f: Formula) -> int:
         return 0
     if isinstance(f, (Always, Eventually, Until, Release)):
         return f.b + max(horizon(c) for c in children(f))
+    if isinstance(f, (Once, Historically)):
+        return max(0, horizon(f.arg) - f.a)
+    if isinstance(f, (Since, Trigger)):  # left is read up to k, right up to k - a
+        return max(horizon(f.left), horizon(f.right) - f.a)
     return max(horizon(c) for c in children(f))
 
 
