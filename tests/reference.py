@@ -42,6 +42,8 @@ _FUNCS = {
     "tanh": math.tanh,
     "floor": lambda v: float(math.floor(v)),
     "ceil": lambda v: float(math.ceil(v)),
+    "sign": lambda v: float((v > 0) - (v < 0)),
+    "wrap": lambda v: math.pi - (math.pi - v) % (2 * math.pi),
 }
 
 
@@ -73,6 +75,12 @@ def expr_value(e, trace: Trace, k: int) -> float:
             return min(args)
         if e.fn == "max":
             return max(args)
+        if e.fn == "atan2":
+            return math.atan2(*args)
+        if e.fn == "mod":
+            return args[0] % args[1]
+        if e.fn == "clip":
+            return min(max(args[0], args[1]), args[2])
         (arg,) = args
         return float(_FUNCS[e.fn](arg))
     raise TypeError(f"not an expression: {e!r}")

@@ -7,8 +7,10 @@ actions it actually depends on, so `rhs_jac` writes just the structurally nonzer
 
     Fs[i, j] = d f_i / d s_j,    Fa[i, j] = d f_i / d a_j.
 
-Exact derivatives (no finite differences); `abs`, `min`, `max` take the derivative of the active
-branch (0 for abs at 0), `floor`/`ceil` have zero derivative.
+Exact derivatives (no finite differences); `abs`, `min`, `max` (and `clip`, which is
+`min(max(x, lo), hi)`) take the derivative of the active branch (0 for abs at 0), `floor`, `ceil`
+and `sign` have zero derivative, `mod(a, b)` has da - floor(a / b) db and `wrap(a)` da (away
+from their jumps).
 
 Only positional identifiers (`s0_`, `a1_`, `t7`), float literals and operators appear in the
 source: no text of a model file ever becomes code.
@@ -107,6 +109,11 @@ class _Emitter:
                         ([f"{b} * {da[j]} / {a}"] if j in da else [])
                 out[j] = self.tmp(f"{v} * ({' + '.join(terms)})")
             return v, out
+        if isinstance(e, Call) and e.fn == "clip":
+            x, lo, hi = e.args
+            return self.expr(Call("min", (Call("max", (x, lo)), hi)), env)
+        if isinstance(e, Call) and e.fn in ("atan2", "mod"):
+            return self._binary_call(e.fn, *(self.expr(x, env) for x in e.args))
         if isinstance(e, Call):
             args = [self.expr(x, env) for x in e.args]
             fn = e.fn
@@ -127,8 +134,11 @@ class _Emitter:
                     return v, {}
                 sg = self.tmp(f"1.0 if {a} > 0.0 else (-1.0 if {a} < 0.0 else 0.0)")
                 return v, {j: self.tmp(f"{sg} * {d}") for j, d in da.items()}
-            if fn in ("floor", "ceil"):
+            if fn in ("floor", "ceil", "sign"):
                 return self.tmp(f"np.{fn}({a})"), {}
+            if fn == "wrap":  # pi - mod(pi - a, 2 pi), as torch computes it
+                v = self.tmp(f"math.pi - (math.pi - {a}) % {_num(2.0 * math.pi)}")
+                return v, (dict(da) if T else {})
             v = self.tmp(f"math.{fn}({a})")
             if not T or not da:
                 return v, {}
@@ -137,6 +147,28 @@ class _Emitter:
             dv = self.tmp(deriv)
             return v, {j: self.tmp(f"{dv} * {d}") for j, d in da.items()}
         raise TypeError(f"not an expression: {e!r}")
+
+    def _binary_call(self, fn: str, left, right) -> tuple[str, dict]:
+        (a, da), (b, db) = left, right
+        if fn == "mod":
+            v = self.tmp(f"{a} % {b}")  # numba's float % is floored, as torch.remainder
+            if not self.tangents:
+                return v, {}
+            q = self.tmp(f"math.floor({a} / {b})") if db else None
+            out = {}
+            for j in set(da) | set(db):
+                out[j] = (self.tmp(f"{da[j]} - {q} * {db[j]}") if j in da and j in db else
+                          da[j] if j in da else self.tmp(f"-{q} * {db[j]}"))
+            return v, out
+        v = self.tmp(f"math.atan2({a}, {b})")  # d atan2(y, x) = (x dy - y dx) / (x^2 + y^2)
+        if not self.tangents:
+            return v, {}
+        r2 = self.tmp(f"{a} * {a} + {b} * {b}")
+        out = {}
+        for j in set(da) | set(db):
+            terms = ([f"{b} * {da[j]}"] if j in da else []) + ([f"- {a} * {db[j]}"] if j in db else [])
+            out[j] = self.tmp(f"({' '.join(terms)}) / {r2}")
+        return v, out
 
 
 def _body(dynamics, tangents: bool) -> tuple[list[str], list[tuple[str, dict]]]:

@@ -152,6 +152,14 @@ def _since(since, i, arg, win, start, length, off, cstart, children, V, P, S):
         S[o + k] = bt
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _mod(a, b):
+    """Floored modulo (the sign of b), as torch.remainder (numba's float % is Python's)."""
+    if b == 0.0:
+        return np.nan
+    return a % b
+
+
 @njit(cache=True, error_model="numpy")  # IEEE results (inf, nan), never a Python exception
 def pred_matrix(XT, code, consts, pstart, plo, phi, stack, PM):
     """PM[p, k] = predicate p at the steps k in [plo[p], phi[p]) of one trace XT [n, T].  Each program runs over
@@ -178,7 +186,7 @@ def pred_matrix(XT, code, consts, pstart, plo, phi, stack, PM):
             elif op == 7:
                 for k in range(k0, k1):
                     stack[sp - 1, k] = stack[sp - 1, k] * stack[sp - 1, k]
-            elif op <= 10:
+            elif op <= 10 or op >= 40:
                 if src == 0:
                     sp -= 1
                     Y = stack[sp]
@@ -209,9 +217,15 @@ def pred_matrix(XT, code, consts, pstart, plo, phi, stack, PM):
                 elif op == 9:
                     for k in range(k0, k1):
                         R[k] = R[k] if R[k] <= Y[k] else Y[k]
-                else:
+                elif op == 10:
                     for k in range(k0, k1):
                         R[k] = R[k] if R[k] >= Y[k] else Y[k]
+                elif op == 40:
+                    for k in range(k0, k1):
+                        R[k] = math.atan2(R[k], Y[k])
+                else:
+                    for k in range(k0, k1):
+                        R[k] = _mod(R[k], Y[k])
             else:
                 for k in range(k0, k1):
                     x = stack[sp - 1, k]
@@ -233,8 +247,12 @@ def pred_matrix(XT, code, consts, pstart, plo, phi, stack, PM):
                         r = math.tanh(x)
                     elif op == 19:
                         r = math.floor(x)
-                    else:
+                    elif op == 20:
                         r = math.ceil(x)
+                    elif op == 21:
+                        r = np.sign(x)
+                    else:
+                        r = math.pi - _mod(math.pi - x, 2.0 * math.pi)
                     stack[sp - 1, k] = r
         for k in range(k0, k1):
             PM[p, k] = stack[0, k]

@@ -27,7 +27,9 @@ KIND = {A.Pred: 0, A.Const: 1, A.And: 2, A.Or: 3, A.Always: 4, A.Eventually: 5, 
 
 # predicate program opcodes (interp.pred_matrix)
 SIG, CONST, NEG, ADD, SUB, MUL, DIV, SQUARE, POW, MIN, MAX = range(11)
-FUNCS = ("abs", "sqrt", "exp", "log", "sin", "cos", "tan", "tanh", "floor", "ceil")  # opcode 11 + i
+FUNCS = ("abs", "sqrt", "exp", "log", "sin", "cos", "tan", "tanh", "floor", "ceil", "sign",
+         "wrap")  # opcode 11 + i
+ATAN2, MOD = 40, 41  # binary functions (interp: op >= 40)
 BINOPS = {"+": ADD, "-": SUB, "*": MUL, "/": DIV}
 
 
@@ -122,6 +124,11 @@ def _emit(e: A.Expr, names: list[str], code: list, consts: list) -> int:
             return d
         return _binary(BINOPS.get(e.op, POW), e.left, e.right, names, code, consts)
     if isinstance(e, A.Call):
+        if e.fn == "clip":  # min(max(x, lo), hi), as every backend computes it
+            x, lo, hi = e.args
+            return _emit(A.Call("min", (A.Call("max", (x, lo)), hi)), names, code, consts)
+        if e.fn in ("atan2", "mod"):
+            return _binary(ATAN2 if e.fn == "atan2" else MOD, e.args[0], e.args[1], names, code, consts)
         if e.fn in ("min", "max"):
             op = MIN if e.fn == "min" else MAX
             depth = _emit(e.args[0], names, code, consts)

@@ -17,8 +17,25 @@ from .ast import BinOp, Call, Expr, Neg, Num, Var
 FUNCTIONS: dict[str, tuple[int, int | None]] = {
     "abs": (1, 1), "min": (2, None), "max": (2, None), "sqrt": (1, 1), "exp": (1, 1),
     "log": (1, 1), "sin": (1, 1), "cos": (1, 1), "tan": (1, 1), "tanh": (1, 1),
-    "floor": (1, 1), "ceil": (1, 1),
+    "floor": (1, 1), "ceil": (1, 1), "atan2": (2, 2), "mod": (2, 2), "wrap": (1, 1),
+    "sign": (1, 1), "clip": (3, 3),
 }
+
+#: built-in constants: a name the file defines or declares (or a model state) shadows them
+CONSTANTS: dict[str, float] = {"pi": math.pi, "e": math.e}
+
+TWO_PI = 2.0 * math.pi
+
+
+def _py_mod(a: float, b: float) -> float:
+    """Floored modulo (the sign of b), as torch.remainder and numba's `%` compute it."""
+    if b == 0:
+        raise ZeroDivisionError("mod by zero")
+    return float(a % b)
+
+
+def _py_sign(a: float) -> float:
+    return 1.0 if a > 0 else (-1.0 if a < 0 else (0.0 if a == 0 else a))
 
 
 class Backend:
@@ -47,7 +64,9 @@ def _real_pow(a: float, b: float) -> float:
 MATH = Backend(
     {"abs": abs, "min": min, "max": max, "sqrt": _math_fn(math.sqrt), "exp": _math_fn(math.exp),
      "log": _math_fn(math.log), "sin": math.sin, "cos": math.cos, "tan": math.tan,
-     "tanh": math.tanh, "floor": lambda v: float(math.floor(v)), "ceil": lambda v: float(math.ceil(v))},
+     "tanh": math.tanh, "floor": lambda v: float(math.floor(v)), "ceil": lambda v: float(math.ceil(v)),
+     "atan2": math.atan2, "mod": _py_mod, "wrap": lambda a: math.pi - _py_mod(math.pi - a, TWO_PI),
+     "sign": _py_sign, "clip": lambda x, lo, hi: min(max(x, lo), hi)},
     _math_fn(_real_pow),
 )
 
@@ -66,10 +85,18 @@ def torch_backend():
             return out
         return g
 
+    def tensors(f):
+        def g(*args):
+            like = next(a for a in args if isinstance(a, torch.Tensor))
+            return f(*(torch.as_tensor(a, dtype=like.dtype, device=like.device) for a in args))
+        return g
+
     fns = {"abs": torch.abs, "min": reduce(torch.minimum), "max": reduce(torch.maximum),
            "sqrt": torch.sqrt, "exp": torch.exp, "log": torch.log, "sin": torch.sin,
            "cos": torch.cos, "tan": torch.tan, "tanh": torch.tanh, "floor": torch.floor,
-           "ceil": torch.ceil}
+           "ceil": torch.ceil, "atan2": tensors(torch.atan2), "mod": tensors(torch.remainder),
+           "wrap": lambda a: math.pi - torch.remainder(math.pi - a, TWO_PI), "sign": torch.sign,
+           "clip": tensors(lambda x, lo, hi: torch.minimum(torch.maximum(x, lo), hi))}
     return Backend(fns, torch.pow)
 
 

@@ -27,7 +27,7 @@ from lark import Token, Tree
 from ..errors import Span, StlsynthError, Warning_
 from ..files import read_text
 from ..limits import MAX_STEPS
-from .expr import FUNCTIONS, constant_value, fold
+from .expr import CONSTANTS, FUNCTIONS, constant_value, fold
 from .lines import StatementEnds
 from .nesting import Measure, check_tree
 from .names import NAME_PATTERN, RESERVED
@@ -132,6 +132,7 @@ def parse_expression(text: str, file: str | None = None, constants: Mapping[str,
             raise StlsynthError("expected a single expression", span=_span(tree))
         r = _Resolver(text, file, {}, sorted(names) if names is not None else None)
         r.params = dict(constants or {})
+        r.unknown_hint = "define it under [parameters], or make it a state, action or input"
         return r.expr(tree.children[0])
     except StlsynthError as exc:
         raise exc.located(file, text) from None
@@ -214,6 +215,12 @@ _INFIX = {"until": A.Until, "release": A.Release, "since": A.Since, "trigger": A
 _BINOPS = {"add": "+", "sub": "-", "mul": "*", "div": "/", "pow": "^"}
 
 
+def _define_hint(e: A.Expr) -> str | None:
+    from .expr import variables
+    free = variables(e)
+    return f"`{free[0]}` is not a constant: define one with `param {free[0]} = ...`" if free else None
+
+
 class _Resolver:
     def __init__(self, text: str, file: str | None, overrides: dict[str, float],
                  signals: list[str] | None):
@@ -229,12 +236,16 @@ class _Resolver:
         self.later: dict[str, int] = {}  # names defined further down the file
         self.measure = Measure()
         self.inlined: dict[str, tuple[int, int]] = {}  # let name -> (depth, size) once inlined
+        self.constant_only = False  # resolving a param body or an interval bound
+        self.unknown_hint: str | None = None  # what to suggest for an unknown name (models)
+        self.file_declares = False  # the file has `signal` statements
 
     # -- statements
     def resolve(self, tree: Tree) -> Spec:
         items, final = tree.children[:-1], tree.children[-1]
         for item in items:  # declarations apply to the whole file
             if item.data == "signal_decl":
+                self.file_declares = True
                 self.declared = self.declared or set()
                 self.declared.update(str(tok) for tok in item.children)
             else:
@@ -280,10 +291,10 @@ class _Resolver:
         if name in self.overrides:
             value = float(self.overrides[name])
         else:
-            e = fold(self.expr(body))
+            e = fold(self._constant(body))
             if not isinstance(e, A.Num):
                 raise StlsynthError(f"param `{name}` must be a constant (signals are not allowed)",
-                                    span=_span(body))
+                                    span=_span(body), hint=_define_hint(e))
             value = e.value
         self.params[name] = value
         self.definitions.append(Definition(name, "param", value, tok.line))
@@ -382,6 +393,31 @@ class _Resolver:
             return A.Call(fn, tuple(self.expr(x) for x in c[1:]), sp)
         raise StlsynthError("expected an arithmetic expression, found a formula", span=sp)
 
+    def _constant(self, t: Tree) -> A.Expr:
+        """An expression that must be constant: a free name there is an undefined constant."""
+        self.constant_only = True
+        try:
+            return self.expr(t)
+        finally:
+            self.constant_only = False
+
+    def _unknown(self, name: str, sp: Span | None) -> StlsynthError:
+        """An undefined name, with the hint that fits where it is used."""
+        pool = list(self.declared or ()) + list(self.params) + list(self.lets)
+        close = difflib.get_close_matches(name, pool, n=1)
+        if close:
+            hint = f"did you mean `{close[0]}`?"
+        elif self.constant_only:
+            hint = f"define it with `param {name} = ...`"
+        elif self.unknown_hint:
+            hint = self.unknown_hint
+        elif self.file_declares:
+            hint = f"declare it with `signal {name}`, or define a constant with `param {name} = ...`"
+        else:  # the caller's signals (a model's states): a spec cannot add any
+            hint = f"for a constant, define it with `param {name} = ...`"
+        what = "constant" if self.constant_only else "name"
+        return StlsynthError(f"unknown {what} `{name}`", span=sp, hint=hint)
+
     def _not_a_function(self, tok: Token) -> None:
         """`NAME(...)` where NAME is a param, a definition or a signal: say so, not `unknown function`."""
         name, sp = str(tok), _span(tok)
@@ -414,13 +450,11 @@ class _Resolver:
         elif name in self.later:
             raise StlsynthError(f"`{name}` is used before its definition on line {self.later[name]}",
                                 span=sp)
+        elif name in CONSTANTS and (self.declared is None or name not in self.declared):
+            node = A.Num(CONSTANTS[name], sp)
         else:
             if self.declared is not None and name not in self.declared:
-                pool = list(self.declared) + list(self.params) + list(self.lets)
-                close = difflib.get_close_matches(name, pool, n=1)
-                raise StlsynthError(f"unknown name `{name}`", span=sp,
-                                    hint=f"did you mean `{close[0]}`?" if close else
-                                    "declare it with `signal " + name + "`")
+                raise self._unknown(name, sp)
             node = A.Var(name, sp)
         if want == "formula":
             what = "a parameter" if isinstance(node, A.Num) else "a signal"
@@ -431,10 +465,11 @@ class _Resolver:
     def _interval(self, t: Tree) -> tuple[int, int]:
         bounds = []
         for e in t.children:
-            node = fold(self.expr(e))
+            node = fold(self._constant(e))
             sp = _span(e)
             if not isinstance(node, A.Num):
-                raise StlsynthError("interval bound must be a constant (numbers and params only)", span=sp)
+                raise StlsynthError("interval bound must be a constant (numbers and params only)", span=sp,
+                                    hint=_define_hint(node))
             v = constant_value(node)
             if v > MAX_STEPS.value:  # before int(): a bound like 1e300 or inf never becomes an index
                 MAX_STEPS.check(float(v), "interval bound", span=sp)
