@@ -121,13 +121,16 @@ def check(spec: Path = typer.Argument(..., help="The .stl spec file."),
     for d in s.definitions:
         text = (number(d.value) if d.kind == "param" else
                 "" if d.kind == "signal" else
+                "[" + ", ".join(number(v) for v in d.value) + "]" if d.kind == "table" else
+                f"({', '.join(d.value[0])}) = {d.value[1]}" if d.kind == "family" else
                 ftext(d.value, digits=12) if d.kind == "formula" else _expr_text(d.value))
         defs.append({"name": d.name, "kind": d.kind, "line": d.line, "text": text})
     warnings = [w.render(str(spec)) for w in s.warnings]
     if as_json:
         print(jsonout.dumps({"file": str(spec), "params": s.params, "definitions": defs,
                           "formula": ftext(s.formula), "nnf": ftext(nnf), "horizon": s.horizon,
-                          "signals": s.signals, "predicates": preds, "warnings": warnings}))
+                          "signals": s.signals, "predicates": preds, "warnings": warnings,
+                          "compact": s.compact}))
         return
     for w in warnings:
         print(w, file=sys.stderr)
@@ -141,6 +144,9 @@ def check(spec: Path = typer.Argument(..., help="The .stl spec file."),
         for d in defs:
             t.add_row(escape(d["name"]), d["kind"], str(d["line"]), escape(d["text"]))
         con.print(t)
+    if s.compact is not None:
+        con.print(f"[bold]formula (as written):[/bold] {escape(s.compact)}", soft_wrap=True)
+        con.print(f"[bold]expanded:[/bold] {len(preds)} predicates")
     con.print(f"[bold]formula (positive normal form):[/bold] {escape(ftext(nnf, digits=12))}", soft_wrap=True)
     con.print(f"[bold]horizon:[/bold] {s.horizon} steps (traces need at least {s.horizon + 1})")
     con.print(f"[bold]signals:[/bold] {escape(', '.join(s.signals)) or '(none)'}")

@@ -29,7 +29,7 @@ VIOLATED_CSV = DATA / "violated.csv"  # robustness -0.5: `x > 1` (line 3) at ste
 STLSYNTH = Path(sys.executable).with_name("stlsynth")
 
 CHECK_KEYS = {"file", "params", "definitions", "formula", "nnf", "horizon", "signals", "predicates",
-              "warnings"}
+              "warnings", "compact"}
 SINGLE_KEYS = {"robustness", "satisfied", "horizon", "semantics"}
 BATCH_KEYS = {"semantics", "horizon", "results", "min_robustness", "satisfied"}
 

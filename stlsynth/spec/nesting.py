@@ -116,3 +116,71 @@ class Measure:
             size = 1 + sum(memo[id(k)][2] for k in kids)
             memo[id(node)] = (node, depth, min(size, MAX_NODES + 1))
         return memo[id(root)][1:]
+
+
+#: parametric definitions may call one another at most this deep (they cannot recurse)
+MAX_CALL_DEPTH = 32
+
+
+class Families:
+    """Bounds on what indexed families expand to (parser.py's quantifiers and `let f(i) = ...`).
+
+    The expanded formula obeys the same limits as one written out: MAX_NODES operators and
+    operands, MAX_DEPTH levels; quantifier iterations count against MAX_NODES as they happen, so
+    `and(i in 1..10^9) ...` is refused before it runs, not after.  Instances of a definition are
+    resolved once per argument tuple and shared.
+    """
+
+    def __init__(self):
+        self.used = False
+        self.count = 0  # quantifier iterations so far
+        self.memo: dict[tuple, object] = {}
+        self.active: list[str] = []
+
+    def iterations(self, n: int, span: Span | None) -> None:
+        self.count += n
+        if self.count > MAX_NODES:
+            raise StlsynthError(f"too large: the quantifiers expand to more than {MAX_NODES:,} "
+                                "terms", span=span)
+
+    def instance(self, name: str, values: tuple, span: Span | None, make):
+        if name in self.active:
+            raise StlsynthError(f"recursive definition: `{name}` refers to itself", span=span)
+        key = (name, values)
+        if key not in self.memo:
+            if len(self.active) >= MAX_CALL_DEPTH:
+                raise StlsynthError(f"nested too deeply: definitions call each other more than "
+                                    f"{MAX_CALL_DEPTH} deep", span=span)
+            self.active.append(name)
+            try:
+                self.memo[key] = make()
+            finally:
+                self.active.pop()
+        return self.memo[key]
+
+    @staticmethod
+    def check_depth(formula, measure: "Measure", span: Span | None) -> None:
+        depth, size = measure(formula)
+        if depth > MAX_DEPTH:
+            raise StlsynthError(f"nested too deeply: more than {MAX_DEPTH} levels with the families "
+                                "expanded", span=span)
+        if size > MAX_NODES:
+            raise StlsynthError(f"too large: more than {MAX_NODES:,} operators and operands with the "
+                                "families expanded", span=span)
+
+
+def predicate_count(formula) -> int:
+    """Predicates in the expanded formula (shared nodes counted at every use), iteratively."""
+    memo: dict[int, tuple[object, int]] = {}
+    stack = [(formula, False)]
+    while stack:
+        node, done = stack.pop()
+        if id(node) in memo:
+            continue
+        kids = A.children(node) if not isinstance(node, A.Pred) else ()
+        if not done:
+            stack.append((node, True))
+            stack.extend((k, False) for k in kids if id(k) not in memo)
+            continue
+        memo[id(node)] = (node, 1 if isinstance(node, A.Pred) else sum(memo[id(k)][1] for k in kids))
+    return memo[id(formula)][1]

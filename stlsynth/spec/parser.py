@@ -29,7 +29,7 @@ from ..files import read_text
 from ..limits import MAX_STEPS
 from .expr import CONSTANTS, FUNCTIONS, constant_value, fold
 from .lines import StatementEnds
-from .nesting import Measure, check_tree
+from .nesting import Families, Measure, check_tree
 from .names import NAME_PATTERN, RESERVED
 from . import ast as A
 
@@ -73,6 +73,8 @@ class Spec:
     file: str | None = None
     text: str = ""
     warnings: tuple[Warning_, ...] = field(default=())
+    #: the formula as written, when it uses families (quantifiers, `f(i)`, `x[i]`): the AST is expanded
+    compact: str | None = None
 
     @property
     def horizon(self) -> int:
@@ -105,6 +107,9 @@ def parse_spec(text: str, file: str | None = None, params: Mapping[str, float] |
         return _Resolver(text, file, dict(params or {}), signals).resolve(tree)
     except StlsynthError as exc:
         raise exc.located(file, text) from None
+    except RecursionError:  # families nest definitions; check_tree bounds each one, not the chain
+        raise StlsynthError("nested too deeply: the definitions' bodies, expanded into one another, "
+                            "nest too deep", file=file) from None
 
 
 def load_spec(path: str | Path, params: Mapping[str, float] | None = None,
@@ -236,6 +241,10 @@ class _Resolver:
         self.later: dict[str, int] = {}  # names defined further down the file
         self.measure = Measure()
         self.inlined: dict[str, tuple[int, int]] = {}  # let name -> (depth, size) once inlined
+        self.families = Families()
+        self.tables: dict[str, tuple[float, ...]] = {}
+        self.fns: dict[str, tuple[tuple[str, ...], Tree]] = {}  # let NAME(args) = body
+        self.locals: dict[str, float] = {}  # arguments and loop variables in scope
         self.constant_only = False  # resolving a param body or an interval bound
         self.unknown_hint: str | None = None  # what to suggest for an unknown name (models)
         self.file_declares = False  # the file has `signal` statements
@@ -252,28 +261,42 @@ class _Resolver:
                 tok = item.children[0]
                 self.later.setdefault(str(tok), tok.line)
         for item in items:
-            if item.data in ("param_def", "let_def"):
-                check_tree(item.children[1], self.inlined, root=False)
+            if item.data in ("param_def", "let_def", "let_fn"):
+                check_tree(item.children[-1], self.inlined, root=False)
             if item.data == "param_def":
                 self._param(item)
+            elif item.data == "param_table":
+                self._table(item)
             elif item.data == "let_def":
                 self._let(item)
+            elif item.data == "let_fn":
+                self._let_fn(item)
             else:
                 for tok in item.children:
                     self._check_name(tok)
                     self.definitions.append(Definition(str(tok), "signal", None, tok.line))
-        unknown = sorted(set(self.overrides) - set(self.params))
+        unknown = sorted(set(self.overrides) - set(self.params) - set(self.tables))
         if unknown:
             known = ", ".join(sorted(self.params)) or "none"
             raise StlsynthError(f"unknown parameter `{unknown[0]}` (the spec defines: {known})")
         check_tree(final, self.inlined, root=False)
         self._collect_warnings(final)
         formula = self.formula(final)
+        if self.families.used:
+            self.families.check_depth(formula, self.measure, _span(final))
         from .rewrite import horizon
         MAX_STEPS.check(horizon(formula), "the spec's horizon", span=formula.span)
         declared = tuple(sorted(self.declared)) if self.declared is not None else None
+        compact = self._source(final) if self.families.used else None
         return Spec(formula, dict(self.params), tuple(self.definitions), declared, self.file,
-                    self.text, tuple(self.warnings))
+                    self.text, tuple(self.warnings), compact)
+
+    def _source(self, t: Tree) -> str:
+        """The text of a syntax tree, whitespace collapsed, comments dropped."""
+        if t.meta.empty:
+            return ""
+        lines = self.text[t.meta.start_pos:t.meta.end_pos].splitlines()
+        return " ".join(" ".join(l.split("#", 1)[0].split()) for l in lines if l.split("#", 1)[0].strip())
 
     def _check_name(self, tok: Token) -> None:
         name = str(tok)
@@ -299,6 +322,38 @@ class _Resolver:
         self.params[name] = value
         self.definitions.append(Definition(name, "param", value, tok.line))
 
+    def _table(self, item: Tree) -> None:
+        tok, *cells = item.children
+        self.later.pop(str(tok), None)
+        self._check_name(tok)
+        name = str(tok)
+        if name in self.overrides:
+            raise StlsynthError(f"`{name}` is a table: a single value cannot override it", span=_span(tok))
+        values = []
+        for cell in cells:
+            check_tree(cell, self.inlined, root=False)
+            e = fold(self._constant(cell))
+            if not isinstance(e, A.Num):
+                raise StlsynthError(f"table `{name}` must hold constants", span=_span(cell),
+                                    hint=_define_hint(e))
+            values.append(e.value)
+        self.tables[name] = tuple(values)
+        self.definitions.append(Definition(name, "table", tuple(values), tok.line))
+
+    def _let_fn(self, item: Tree) -> None:
+        tok, *args, body = item.children
+        self.later.pop(str(tok), None)
+        self._check_name(tok)
+        names = tuple(str(a) for a in args)
+        for k, a in enumerate(args):
+            if str(a) in RESERVED or str(a) in FUNCTIONS:
+                raise StlsynthError(f"`{a}` is reserved and cannot be an argument", span=_span(a))
+            if str(a) in names[:k]:
+                raise StlsynthError(f"argument `{a}` is repeated", span=_span(a))
+        self.fns[str(tok)] = (names, body)
+        self._collect_warnings(body)
+        self.definitions.append(Definition(str(tok), "family", (names, self._source(body)), tok.line))
+
     def _let(self, item: Tree) -> None:
         tok, body = item.children
         self.later.pop(str(tok), None)
@@ -318,6 +373,8 @@ class _Resolver:
         t = _unparen(t)
         if isinstance(t, Tree) and t.data == "name":
             return self._name(t.children[0], want=None)
+        if isinstance(t, Tree) and t.data == "call" and str(t.children[0]) in self.fns:
+            return self._instance(t, want=None)
         if isinstance(t, Tree) and t.data in _FORMULA_TREES:
             return self.formula(t)
         return fold(self.expr(t))
@@ -351,6 +408,10 @@ class _Resolver:
             return _PREFIX[d](a, b, self.formula(c[2]), sp)
         if d == "next_":  # `next p` is `eventually[1, 1] p`
             return A.Eventually(1, 1, self.formula(c[0]), sp)
+        if d in ("q_and", "q_or"):
+            return self._quantified(t, d == "q_and")
+        if d == "call" and str(c[0]) in self.fns:
+            return self._instance(t, want="formula")
         if d in _INFIX:
             a, b = self._interval(c[2])
             return _INFIX[d](a, b, self.formula(c[0]), self.formula(c[3]), sp)
@@ -377,6 +438,10 @@ class _Resolver:
             return A.Neg(self.expr(c[0]), sp)
         if d in _BINOPS:
             return A.BinOp(_BINOPS[d], self.expr(c[0]), self.expr(c[1]), sp)
+        if d == "index":
+            return self._index(t)
+        if d == "call" and str(c[0]) in self.fns:
+            return self._instance(t, want="expression")
         if d == "call":
             fn = str(c[0])
             if fn not in FUNCTIONS:
@@ -433,10 +498,104 @@ class _Resolver:
                             span=sp, hint=f"for a product write `{name} * (...)`; a definition ends "
                                           "at the end of its line, so a formula may start on the next")
 
+    # -- families: tables, indexed signals, parametric definitions, quantifiers
+    def _integer(self, t: Tree, what: str) -> int:
+        """A constant integer (literals, params, arguments, loop variables)."""
+        e = fold(self._constant(t))
+        if not isinstance(e, A.Num):
+            raise StlsynthError(f"{what} must be a constant integer (signals are not allowed)",
+                                span=_span(t), hint=_define_hint(e))
+        v = constant_value(e)
+        if not float(v).is_integer() or abs(v) > 2 ** 53:
+            raise StlsynthError(f"{what} {v:g} is not an integer", span=_span(t))
+        return int(v)
+
+    def _index(self, t: Tree) -> A.Expr:
+        tok, sub = t.children
+        name, sp = str(tok), _span(t)
+        i = self._integer(sub, "an index")
+        self.families.used = True
+        if name in self.tables:
+            table = self.tables[name]
+            if not 1 <= i <= len(table):
+                raise StlsynthError(f"index {i} is out of range: table `{name}` has {len(table)} "
+                                    f"entries, numbered 1 to {len(table)}", span=_span(sub))
+            return A.Num(table[i - 1], sp)
+        if name in self.params or name in self.lets or name in self.fns or name in self.locals:
+            raise StlsynthError(f"`{name}` is not a table or a signal family: it cannot be indexed",
+                                span=_span(tok))
+        if i < 0:
+            raise StlsynthError(f"index {i} is negative: `{name}[{i}]` names no signal", span=_span(sub))
+        return self._name(Token.new_borrow_pos("NAME", f"{name}{i}", tok), want="expression")
+
+    def _instance(self, t: Tree, want: str | None):
+        """`f(a, b)` of `let f(i, j) = body`: the body resolved with i, j bound to integers."""
+        tok, *args = t.children
+        name, sp = str(tok), _span(tok)
+        params, body = self.fns[name]
+        if len(args) != len(params):
+            raise StlsynthError(f"`{name}` takes {len(params)} argument(s), got {len(args)}", span=sp)
+        values = tuple(self._integer(a, f"argument `{p}` of `{name}`") for a, p in zip(args, params))
+        node = self.families.instance(name, values, sp, lambda: self._resolve_body(name, params, values, body))
+        is_expr = isinstance(node, (A.Num, A.Var, A.Neg, A.BinOp, A.Call))
+        if want == "formula" and is_expr:
+            raise StlsynthError(f"`{name}(...)` is an expression, not a formula", span=sp)
+        if want == "expression" and not is_expr:
+            raise StlsynthError(f"`{name}(...)` is a formula, not an expression", span=sp)
+        return node
+
+    def _resolve_body(self, name: str, params, values, body: Tree):
+        outer, self.locals = self.locals, dict(zip(params, map(float, values)))
+        try:
+            return self.any(body)
+        finally:
+            self.locals = outer
+
+    def _quantified(self, t: Tree, conj: bool) -> A.Formula:
+        binders, body = t.children[1:-1], t.children[-1]
+        sp = _span(t)
+        word = "and" if conj else "or"
+        self.families.used = True
+        parts: list[A.Formula] = []
+        outer = dict(self.locals)
+
+        def expand(k: int) -> None:
+            if k == len(binders):
+                parts.append(self.formula(body))
+                return
+            var, lo_t, hi_t = binders[k].children
+            lo, hi = self._integer(lo_t, "a range bound"), self._integer(hi_t, "a range bound")
+            self.families.iterations(max(0, hi - lo + 1), _span(binders[k]))
+            for v in range(lo, hi + 1):
+                self.locals[str(var)] = float(v)
+                expand(k + 1)
+            self.locals.pop(str(var), None)
+
+        try:
+            expand(0)
+        finally:
+            self.locals = outer
+        if not parts:
+            self.warnings.append(Warning_(f"`{word}(...)` ranges over nothing: it is "
+                                          f"`{'true' if conj else 'false'}`", sp))
+            return A.Const(conj, sp)
+        if len(parts) == 1:
+            return parts[0]
+        return (A.And if conj else A.Or)(tuple(parts), sp)
+
     def _name(self, tok: Token, want: str | None):
         name, sp = str(tok), _span(tok)
         if name == self.defining:
             raise StlsynthError(f"recursive definition: `{name}` refers to itself", span=sp)
+        if name in self.locals:
+            node = A.Num(self.locals[name], sp)
+            if want == "formula":
+                raise StlsynthError(f"`{name}` is an integer, not a formula", span=sp)
+            return node
+        if name in self.tables:
+            raise StlsynthError(f"`{name}` is a table: index it, e.g. `{name}[1]`", span=sp)
+        if name in self.fns:
+            raise StlsynthError(f"`{name}` takes arguments: `{name}(...)`", span=sp)
         if name in self.params:
             node = A.Num(self.params[name], sp)
         elif name in self.lets:
