@@ -134,6 +134,8 @@ class Families:
     def __init__(self):
         self.used = False
         self.count = 0  # quantifier iterations so far
+        self.size = 0  # nodes the innermost quantifier bodies expanded to so far
+        self.quantifiers = 0  # quantifiers entered so far
         self.memo: dict[tuple, object] = {}
         self.active: list[str] = []
 
@@ -142,6 +144,12 @@ class Families:
         if self.count > MAX_NODES:
             raise StlsynthError(f"too large: the quantifiers expand to more than {MAX_NODES:,} "
                                 "terms", span=span)
+
+    def grow(self, nodes: int, span: Span | None) -> None:
+        self.size += nodes
+        if self.size > MAX_NODES:
+            raise StlsynthError(f"too large: the quantifiers expand to more than {MAX_NODES:,} "
+                                "operators and operands", span=span)
 
     def instance(self, name: str, values: tuple, span: Span | None, make):
         if name in self.active:

@@ -559,9 +559,15 @@ class _Resolver:
         parts: list[A.Formula] = []
         outer = dict(self.locals)
 
+        fam = self.families
+        fam.quantifiers += 1
+
         def expand(k: int) -> None:
             if k == len(binders):
+                before = fam.quantifiers
                 parts.append(self.formula(body))
+                if fam.quantifiers == before:  # an innermost body: count what it expands to
+                    fam.grow(self.measure(parts[-1])[1], sp)
                 return
             var, lo_t, hi_t = binders[k].children
             lo, hi = self._integer(lo_t, "a range bound"), self._integer(hi_t, "a range bound")

@@ -45,5 +45,5 @@ def test_a_chain_of_definitions_too_deep():
 
 
 def test_within_the_limit_it_expands():
-    spec = parse_spec("and(i in 1..200, j in i+1..200) x[i] - x[j] > 0")
-    assert len(spec.formula.args) == 200 * 199 // 2
+    spec = parse_spec("and(i in 1..100, j in i+1..100) x[i] - x[j] > 0")
+    assert len(spec.formula.args) == 100 * 99 // 2
