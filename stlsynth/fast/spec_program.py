@@ -24,20 +24,23 @@ from ..errors import Unsupported
 from ..spec import ast as A
 
 KIND = {A.Pred: 0, A.Const: 1, A.And: 2, A.Or: 3, A.Always: 4, A.Eventually: 5, A.Until: 6,
-        A.Release: 7}
+        A.Release: 7, A.Once: 8, A.Historically: 9, A.Since: 10, A.Trigger: 11}
 
 # predicate program opcodes (interp.pred_matrix)
 SIG, CONST, NEG, ADD, SUB, MUL, DIV, SQUARE, POW, MIN, MAX = range(11)
-FUNCS = ("abs", "sqrt", "exp", "log", "sin", "cos", "tan", "tanh", "floor", "ceil")  # opcode 11 + i
+FUNCS = ("abs", "sqrt", "exp", "log", "sin", "cos", "tan", "tanh", "floor", "ceil", "sign",
+         "wrap")  # opcode 11 + i
+ATAN2, MOD = 40, 41  # binary functions (interp: op >= 40)
 BINOPS = {"+": ADD, "-": SUB, "*": MUL, "/": DIV}
 
 
 def node_table(formula: A.Formula):
     """(table arrays, predicates in id order, buffer size) for `formula`'s post-order traversal.
 
-    Row fields: kind, arg (predicate id / constant sign / until's a), win (window width / until's
-    b), start and length (the times the node is evaluated on), off (its slice of the buffers) and
-    its children.
+    Row fields: kind, arg (predicate id / constant sign / until's and the past operators' a), win
+    (window width / until's and the past operators' b), start and length (the times the node is
+    evaluated on), off (its slice of the buffers) and its children.  A past operator's children
+    start at step max(0, start - b): steps before 0 do not exist.
     """
     rows: list[dict] = []
     preds: list[A.Pred] = []
@@ -57,6 +60,14 @@ def node_table(formula: A.Formula):
         elif isinstance(f, (A.Until, A.Release)):
             row["arg"], row["win"] = f.a, f.b
             row["kids"] = [visit(f.left, start, length + f.b), visit(f.right, start, length + f.b)]
+        elif isinstance(f, A.PAST):
+            row["arg"], row["win"] = f.a, f.b
+            lo = max(0, start - f.b)
+            upto = max(lo, start + length - f.a)  # the operand is read on [lo, upto)
+            if isinstance(f, (A.Once, A.Historically)):
+                row["kids"] = [visit(f.arg, lo, upto - lo)]
+            else:  # left on [k-b, k], right on [k-b, k-a]
+                row["kids"] = [visit(f.left, lo, start + length - lo), visit(f.right, lo, upto - lo)]
         else:
             w = f.b - f.a + 1
             row["win"] = w
@@ -110,6 +121,11 @@ def _emit(e: A.Expr, names: list[str], code: list, consts: list) -> int:
             return d
         return _binary(BINOPS.get(e.op, POW), e.left, e.right, names, code, consts)
     if isinstance(e, A.Call):
+        if e.fn == "clip":  # min(max(x, lo), hi), as every backend computes it
+            x, lo, hi = e.args
+            return _emit(A.Call("min", (A.Call("max", (x, lo)), hi)), names, code, consts)
+        if e.fn in ("atan2", "mod"):
+            return _binary(ATAN2 if e.fn == "atan2" else MOD, e.args[0], e.args[1], names, code, consts)
         if e.fn in ("min", "max"):
             op = MIN if e.fn == "min" else MAX
             depth = _emit(e.args[0], names, code, consts)
