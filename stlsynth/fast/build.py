@@ -1,10 +1,11 @@
 """Generate, cache and import the numba kernels of one model.
 
-The module source is the generated `rhs`/`rhs_jac` (codegen.py) plus the generic kernels
-(template.py) with the model's constants.  It is written under stlsynth's private cache folder
-(stlsynth/cache.py: 0700, refused if someone else could write it) named by the hash of its text,
-of every source file the kernels depend on and of stlsynth's version, so numba's on-disk cache
-(`cache=True`) makes the second run of a model start fast and never serves stale machine code.
+The module source is a header with the model's constants, its generated `rhs`/`rhs_jac`/
+`jac_chain` (codegen.py) and the generic kernels (kernels.py.in, which says why it is text, not a
+module).  It is written under stlsynth's private cache folder (stlsynth/cache.py: 0700, refused
+if someone else could write it) named by the hash of its text, of every source file the kernels
+depend on and of stlsynth's version, so numba's on-disk cache (`cache=True`) makes the second
+run of a model start fast and never serves stale machine code.
 
 The source holds no user text: positional identifiers (codegen.py), integers and float literals.
 """
@@ -16,7 +17,6 @@ import importlib.util
 import math
 import os
 import sys
-from collections import namedtuple
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
@@ -39,14 +39,11 @@ SUBSTEPS = {substeps}
 H = {h!r}
 
 '''
-
-WORK_FIELDS = ("cur", "f", "tmp", "k1", "k2", "k3", "Fs", "Fa", "Ts", "Ta",
-               "K1s", "K1a", "K2s", "K2a", "K3s", "K3a", "K4s", "K4a")
-Work = namedtuple("Work", WORK_FIELDS)
+KERNELS = "kernels.py.in"  # the generic kernels, appended after the model (not a module itself)
 
 _loaded: dict[str, object] = {}
-GENERATOR_VERSION = "3"  # bump when codegen/template change in a way the source text does not show
-DEPENDS = ("build.py", "codegen.py", "template.py", "vmath.py")  # what a generated module is made of
+GENERATOR_VERSION = "4"  # bump when codegen/kernels change in a way the source text does not show
+DEPENDS = ("build.py", "codegen.py", KERNELS, "vmath.py")  # what a generated module is made of
 
 
 def available() -> bool:
@@ -73,8 +70,8 @@ def source(dynamics) -> str:
         raise ValueError(f"the integration step {h} is not finite")
     head = HEADER.format(n=int(n), m=int(m), continuous=bool(dynamics.continuous),
                          method=0 if dynamics.method == "euler" else 1, substeps=int(dynamics.substeps), h=h)
-    template = resources.files(__package__).joinpath("template.py").read_text()
-    return head + model_source(dynamics) + "\n\n" + template
+    kernels = resources.files(__package__).joinpath(KERNELS).read_text()
+    return head + model_source(dynamics) + "\n\n" + kernels
 
 
 def load(dynamics):
@@ -119,14 +116,8 @@ def clear_numba_cache(mod) -> None:
 
 
 def make_work(n: int, m: int):
+    """The scratch buffers of `replay_jacobians`: six value vectors [n] and six tangents [n, n],
+    [n, m] (kernels.py.in names them)."""
     import numpy as np
-    shapes = {"cur": (n,), "f": (n,), "tmp": (n,), "k1": (n,), "k2": (n,), "k3": (n,)}
-    arrays = []
-    for f in WORK_FIELDS:
-        if f in shapes:
-            arrays.append(np.zeros(shapes[f]))
-        elif f.endswith("s"):
-            arrays.append(np.zeros((n, n)))
-        else:
-            arrays.append(np.zeros((n, m)))
-    return Work(*arrays)
+    return (tuple(np.zeros(n) for _ in range(6)), tuple(np.zeros((n, n)) for _ in range(6)),
+            tuple(np.zeros((n, m)) for _ in range(6)))

@@ -86,7 +86,7 @@ def test_unsafe_cache_falls_back_to_torch_and_says_why(tmp_path, monkeypatch):
 
 def test_kernel_key_covers_sources_and_version(monkeypatch):
     deps = set(build.DEPENDS)
-    assert {"template.py", "vmath.py", "codegen.py", "build.py"} <= deps
+    assert {"kernels.py.in", "vmath.py", "codegen.py", "build.py"} <= deps
     imported = re.findall(r"from stlsynth\.fast\.(\w+) import", build.HEADER)
     assert imported and {f"{m}.py" for m in imported} <= deps  # whatever the generated module imports
     key = build._depends_hash.__wrapped__()

@@ -54,8 +54,8 @@ def test_hostile_state_names_never_reach_the_source(name):
     dyn = Dynamics(unchecked_model([name, "x"], inputs={"u": "2*a"}))
     model_src = codegen.model_source(dyn)
     full = build.source(dyn)
-    template = (Path(build.__file__).parent / "template.py").read_text()
-    generated = full.replace(template, "")  # the header and the model's part: all that varies
+    kernels = (Path(build.__file__).parent / build.KERNELS).read_text()
+    generated = full.replace(kernels, "")  # the header and the model's part: all that varies
     assert generated != full and model_src in generated
     if len(name) > 2:  # short ones (`t0`) are also positional names; the identifier check covers them
         assert name not in generated
