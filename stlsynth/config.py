@@ -76,23 +76,47 @@ class ModelConfig(_Frozen):
 # ---------------------------------------------------------------------------- task
 
 Point = dict[Name, float]
+_PER_AGENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\[[A-Za-z_][A-Za-z0-9_]*\]")
+
+
+def _point_key(name: str) -> str:
+    """A state, or `NAME[i]`: a per-agent state of a model with `[agents]` (task.py expands it)."""
+    return name if _PER_AGENT.fullmatch(name) else check_name(name)
+
+
+#: values per state; a per-agent key `"x[i]"` takes one number (every agent) or one per agent
+AgentPoint = dict[Annotated[str, AfterValidator(_point_key)], Union[float, list[float]]]
+
+
+def _flat_values(point: dict) -> dict:
+    for k, v in point.items():
+        if isinstance(v, list) and not _PER_AGENT.fullmatch(k):
+            raise ValueError(f"`{k}` takes one number (a list is for a per-agent key `{k}[i]`)")
+    return point
 
 
 class InitialSet(_Frozen):
     """A box over the states (a point where low == high); unnamed states are 0."""
 
-    low: Point
-    high: Point
+    low: AgentPoint
+    high: AgentPoint
     train_samples: Union[Literal["corners+center", "corners", "center"], int, list[Point]] = "corners+center"
     distribution: Literal["uniform"] = "uniform"
+
+    _values = field_validator("low", "high")(_flat_values)
 
     @model_validator(mode="after")
     def _box(self) -> "InitialSet":
         if set(self.low) != set(self.high):
             raise ValueError("[initial] low and high must name the same states")
         for k in self.low:
-            if self.low[k] > self.high[k]:
-                raise ValueError(f"[initial] low.{k} = {self.low[k]} exceeds high.{k} = {self.high[k]}")
+            lo, hi = self.low[k], self.high[k]
+            n = max(len(v) if isinstance(v, list) else 1 for v in (lo, hi))
+            los, his = (v if isinstance(v, list) else [v] * n for v in (lo, hi))
+            for j, (a, b) in enumerate(zip(los, his)):
+                if a > b:
+                    at = f"[{j + 1}]" if n > 1 else ""
+                    raise ValueError(f"[initial] low.{k}{at} = {a} exceeds high.{k}{at} = {b}")
         if isinstance(self.train_samples, int) and self.train_samples < 1:
             raise ValueError("[initial] train_samples must be >= 1")
         return self
@@ -101,9 +125,11 @@ class InitialSet(_Frozen):
 class Noise(_Frozen):
     """Gaussian noise: `process` std per state added after every step, `initial` std per state."""
 
-    process: Point = {}
-    initial: Point = {}
+    process: AgentPoint = {}
+    initial: AgentPoint = {}
     enabled: bool = True
+
+    _values = field_validator("process", "initial")(_flat_values)
 
 
 class ControllerConfig(_Frozen):
@@ -403,9 +429,11 @@ def _validate(cls, data: dict, path: Path, text: str):
 
 
 def load_model(path: str | Path) -> ModelConfig:
+    """A model file as its flat ModelConfig (an `[agents]` block expanded: stlsynth/agents.py)."""
+    from .agents import model_from_data
     path = Path(path)
     text, data = _read_toml(path)
-    return _validate(ModelConfig, data, path, text)
+    return model_from_data(data, path, text)[0]
 
 
 def load_task_config(path: str | Path, text: str | None = None,

@@ -51,6 +51,8 @@ MAX_ELEMENTS = Limit("STLSYNTH_MAX_ELEMENTS", 100_000_000, "values")
 # Training initial states (box corners, `train_samples = N` or a list): each is simulated every
 # iteration.  4096 = the corners of a 12-D box.
 MAX_TRAIN_STATES = Limit("STLSYNTH_MAX_TRAIN_STATES", 4096, "training states")
+# Agents of a model's `[agents]` table (each repeats the per-agent states, actions and equations).
+MAX_AGENTS = Limit("STLSYNTH_MAX_AGENTS", 10_000, "agents")
 
 
 def check_trajectories(batch: int, steps: int, width: int, what: str, hint: str | None = None,

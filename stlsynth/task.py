@@ -13,7 +13,8 @@ from pathlib import Path
 
 import torch
 
-from .config import ModelConfig, TaskConfig, _read_toml, _validate, key_line, load_task_config
+from .agents import expand_task, model_from_data
+from .config import ModelConfig, TaskConfig, _read_toml, key_line, load_task_config
 from .errors import Span, StlsynthError
 from .limits import MAX_STEPS, MAX_TRAIN_STATES, check_trajectories
 from .files import read_text
@@ -161,7 +162,8 @@ def load_task(path: str | Path, params: dict[str, float] | None = None,
     cfg, text = load_task_config(path, _embedded(texts, path), overrides)
     model_path = _file(path, text, ("model",), cfg.model, texts)
     model_text, model_data = _read_toml(model_path, _embedded(texts, model_path))
-    model = _validate(ModelConfig, model_data, model_path, model_text)
+    model, agents = model_from_data(model_data, model_path, model_text)
+    cfg = expand_task(cfg, agents, path, text)
     spec_path = _file(path, text, ("spec",), cfg.spec, texts)
     if cfg.controller.weights is not None:
         _file(path, text, ("controller", "weights"), cfg.controller.weights, texts)
