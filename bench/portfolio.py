@@ -24,6 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import benchlib as bl  # noqa: E402
 from stlsynth.train.portfolio import train_portfolio  # noqa: E402
+from stlsynth.train.request import TrainRequest  # noqa: E402
 
 ROOT = bl.ROOT
 
@@ -54,9 +55,9 @@ def main() -> None:
     for task in args.tasks.split(","):
         ok, walls = 0, []
         for r in range(args.runs):
-            rep = train_portfolio(ROOT / "specs" / task / "task.toml", out / f"{task}_{r}", args.restarts,
-                                  args.workers, force=True, max_iterations=args.cap,
-                                  seed=args.seed_base + args.restarts * r)
+            request = TrainRequest(ROOT / "specs" / task / "task.toml", out / f"{task}_{r}", force=True,
+                                   max_iterations=args.cap, restarts=args.restarts, workers=args.workers)
+            rep = train_portfolio(request, seed=args.seed_base + args.restarts * r)
             sat = bool(rep.get("satisfied", rep["robustness"] > 0))
             ok += sat
             wall = rep["portfolio"]["wall_s"]

@@ -45,17 +45,15 @@ class Task:
         from .semantics import compile_spec
         return compile_spec(self.spec)
 
-    # -- initial states
-    def _box(self, dtype=torch.float64) -> tuple[torch.Tensor, torch.Tensor]:
-        ini = self.config.initial
-        low = torch.tensor([float(ini.low.get(s, 0.0)) for s in self.states], dtype=dtype)
-        high = torch.tensor([float(ini.high.get(s, 0.0)) for s in self.states], dtype=dtype)
-        return low, high
+    # -- initial states (the random draws themselves: draws.py)
+    def initial_box(self, dtype=torch.float64) -> tuple[torch.Tensor, torch.Tensor]:
+        from .draws import initial_box
+        return initial_box(self, dtype)
 
     def train_states(self, seed: int = 0, dtype=torch.float64) -> torch.Tensor:
         """The training initial states [N, n]: box corners and/or centre, N uniform, or a list."""
         ini = self.config.initial
-        low, high = self._box(dtype)
+        low, high = self.initial_box(dtype)
         mode = ini.train_samples
         self._check_train_count(low, high)
         if isinstance(mode, list):
@@ -92,18 +90,13 @@ class Task:
                                    hint='use `train_samples = N` (N uniform samples) or "center"', **where)
 
     def sample_initial(self, n: int, seed: int = 0, dtype=torch.float64) -> torch.Tensor:
-        """`n` i.i.d. initial states, uniform in the initial box."""
+        """The start states of the first `n` runs of `seed` (uniform in the initial box)."""
         return self.initial_draws(seed, dtype)(n)
 
     def initial_draws(self, seed: int = 0, dtype=torch.float64):
-        """`draw(n)` -> the next `n` states of the stream `sample_initial` draws from: drawing M in
-        chunks gives exactly `sample_initial(M, seed)` without holding all M at once."""
-        low, high = self._box(dtype)
-        gen = torch.Generator().manual_seed(seed)
-
-        def draw(n: int) -> torch.Tensor:
-            return low + (high - low) * torch.rand((n, len(self.states)), generator=gen, dtype=dtype)
-        return draw
+        """`draw(n)` -> the next `n` states of the stream `sample_initial` draws from."""
+        from .draws import uniform_states
+        return uniform_states(self, seed, dtype)
 
     def check_batch(self, batch: int, what: str, hint: str | None = None) -> None:
         """`batch` trajectories of this task (K + 1 states each) fit MAX_ELEMENTS, checked before allocating."""

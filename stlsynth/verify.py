@@ -1,7 +1,7 @@
 """Statistical verification of a trained controller by order statistics (paper: "Statistical
 verification of synthesized controllers").
 
-Draw M i.i.d. initial states (and noise, if the task has it), simulate, and let R_i = -rho_i be
+Draw M i.i.d. initial states (and noise, if the task has it: the runs of a seed, `draws.py`), simulate, and let R_i = -rho_i be
 the negated exact robustness, sorted ascending.  For the l-th order statistic R_(l),
 
     Pr[ Pr[R < R_(l)] >= delta1 ] >= delta2,   delta2 = 1 - I_{delta1}(l, M + 1 - l)
@@ -31,9 +31,12 @@ import numpy as np
 import torch
 from scipy.special import betainc
 
+from .draws import NOISE_BLOCK, Runs, has_noise
 from .limits import MAX_ELEMENTS
+from .train.rundir import VERIFY_OUTPUTS as OUTPUTS  # the files a verification adds to a run folder
 
-NOISE_BLOCK = 256  # noise is drawn per block of samples, so results do not depend on --batch-size
+__all__ = ["NOISE_BLOCK", "OUTPUTS", "VerifyResult", "confidence", "markdown", "order_level", "plot_histogram",
+           "prepare_folder", "save", "verify"]
 HIST_SAMPLE = 100_000  # robustness values kept for the histogram (every value when M <= this)
 
 
@@ -77,32 +80,6 @@ class VerifyResult:
                 "table": [{"coverage": c, "confidence": d} for c, d in self.table],
                 "noise": self.noise, "runtime_s": self.runtime_s, "simulate_s": self.simulate_s,
                 "robustness_s": self.robustness_s}
-
-
-def _noise(task, seed: int, start: int, stop: int, dtype):
-    """(initial noise [B, n], process noise [B, K, n]) for samples start..stop-1 (None if absent).
-
-    A block's draws are generated row by row (the same stream as one [NOISE_BLOCK, K, n] draw), so
-    only the rows of samples start..stop-1 are ever held."""
-    std_i, std_p = task.initial_std(dtype), task.process_std(dtype)
-    n, K = len(task.states), task.steps
-    ini, proc = [], []
-    for blk in range(start // NOISE_BLOCK, (stop - 1) // NOISE_BLOCK + 1):
-        rng = np.random.default_rng([seed, 7, blk])
-        zi = rng.standard_normal((NOISE_BLOCK, n))
-        lo = max(start - blk * NOISE_BLOCK, 0)
-        hi = min(stop - blk * NOISE_BLOCK, NOISE_BLOCK)
-        ini.append(zi[lo:hi])
-        if std_p is not None:
-            rows = []
-            for r in range(hi):
-                z = rng.standard_normal((K, n))  # rows before lo are drawn to advance the stream
-                if r >= lo:
-                    rows.append(z)
-            proc.append(np.stack(rows))
-    d0 = None if std_i is None else std_i * torch.as_tensor(np.concatenate(ini), dtype=dtype)
-    w = None if std_p is None else std_p * torch.as_tensor(np.concatenate(proc), dtype=dtype)
-    return d0, w
 
 
 class _Smallest:
@@ -160,8 +137,8 @@ def verify(task, engine, theta: torch.Tensor, samples: int = 100_000, coverage: 
     from .semantics import compile_spec, critical, robustness
     t0 = time.perf_counter()
     dtype = torch.float64
-    has_noise = task.process_std() is not None or task.initial_std() is not None
-    use_noise = has_noise if noise is None else (noise and has_noise)
+    noisy = has_noise(task)
+    use_noise = noisy if noise is None else (noise and noisy)
     ell = ell if ell is not None else order_level(samples, miss)
     # R_(l) is the l-th smallest R = -rho: keep the l smallest R, or the M + 1 - l smallest rho
     low_side = ell <= samples + 1 - ell
@@ -174,19 +151,14 @@ def verify(task, engine, theta: torch.Tensor, samples: int = 100_000, coverage: 
     if engine.compiled:
         from .fast.spec_engine import fast_critical
         fast = fast_critical(cs, task.states)
-    draw = task.initial_draws(seed, dtype)
+    runs = Runs(task, seed, use_noise, dtype)
     hist = _Reservoir(HIST_SAMPLE, seed)
     worst_states, worst_rho, worst = None, math.inf, 0  # the worst run, kept to explain it (no re-simulation)
     satisfied = 0
     t_sim = t_rob = 0.0
     for start in range(0, samples, batch_size):
         stop = min(start + batch_size, samples)
-        s0 = draw(stop - start)
-        w = None
-        if use_noise:
-            d0, w = _noise(task, seed, start, stop, dtype)
-            if d0 is not None:
-                s0 = s0 + d0
+        s0, w = runs.take(stop - start)
         t1 = time.perf_counter()
         states, _ = engine.simulate(theta, s0, w)
         t2 = time.perf_counter()
@@ -256,3 +228,26 @@ def plot_histogram(path, res: VerifyResult) -> None:
     ax.set_title(f"{res.samples} runs: {100 * res.empirical_satisfaction:.2f} % satisfy")
     ax.legend(loc="best")
     save_figure(fig, path)
+
+
+def prepare_folder(out, force: bool) -> None:
+    """Refuse to overwrite an earlier verification without `force`; create `out` (before the runs,
+    so a folder that cannot be written fails fast)."""
+    from .atomic import write_error
+    from .errors import StlsynthError
+    files = [out / f for f in OUTPUTS]
+    if not force and any(f.exists() for f in files):
+        raise StlsynthError(f"{next(f for f in files if f.exists())} exists; pass --force to overwrite it")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise write_error(out, exc) from None
+
+
+def save(res: VerifyResult, out, controller: str) -> None:
+    """verify.json, verify.md and robustness_hist.png in `out`, each written atomically."""
+    from . import jsonout
+    from .atomic import atomic_text
+    atomic_text(out / "verify.json", jsonout.dumps(res.to_json(), indent=2) + "\n")
+    atomic_text(out / "verify.md", markdown(res, controller))
+    plot_histogram(out / "robustness_hist.png", res)

@@ -14,7 +14,7 @@ from stlsynth.dynamics import Dynamics
 from stlsynth.dynamics.controller import MLPController, OpenLoopController
 from stlsynth.task import load_task
 from stlsynth.train.engine import TorchEngine
-from stlsynth.train.run import build_controller_for
+from stlsynth.artifacts import build_controller_for
 from stlsynth.train.sampling import live_steps, smooth_subsets
 
 pytest.importorskip("numba")
@@ -208,13 +208,13 @@ def test_paired_training_is_identical(monkeypatch, tmp_path):
     import numba
 
     from stlsynth.fast import engine as fe
-    from stlsynth.train.run import train
+    from stlsynth.train.run import TrainRequest, train
     if numba.get_num_threads() < 2:
         pytest.skip("one thread: pairing is off")
     over = {"train": {"max_iterations": 4, "N1": 5}, "params": {}}
-    a = train(ROOT / "specs" / "dubins_100" / "task.toml", tmp_path / "a", overrides=over, force=True)
+    a = train(TrainRequest(ROOT / "specs" / "dubins_100" / "task.toml", tmp_path / "a", overrides=over, force=True))
     monkeypatch.setattr(fe, "PAIR_ROLLOUT_S", 0.0)
-    b = train(ROOT / "specs" / "dubins_100" / "task.toml", tmp_path / "b", overrides=over, force=True)
+    b = train(TrainRequest(ROOT / "specs" / "dubins_100" / "task.toml", tmp_path / "b", overrides=over, force=True))
     import json
 
     def history(run):

@@ -16,7 +16,7 @@ import torch
 from .cli_util import history, invoke
 from stlsynth.semantics import compile_spec, robustness
 from stlsynth.train.checkpoint import load_checkpoint
-from stlsynth.train.run import controller_from_checkpoint, make_engine, task_from_checkpoint
+from stlsynth.artifacts import controller_from_checkpoint, make_engine, task_from_checkpoint
 
 ROOT = Path(__file__).resolve().parents[1]
 TASKS = sorted(p.parent.name for p in (ROOT / "specs").glob("*/task.toml"))

@@ -13,7 +13,7 @@ from .cli_util import invoke
 from .deps import dev_dependency
 from stlsynth.dynamics import load_weights_json
 from stlsynth.train.checkpoint import load_checkpoint
-from stlsynth.train.run import controller_from_checkpoint, make_engine, task_from_checkpoint
+from stlsynth.artifacts import controller_from_checkpoint, make_engine, task_from_checkpoint
 from stlsynth.verify import confidence, order_level, verify
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -23,19 +23,19 @@ from pathlib import Path
 from .. import jsonout
 from ..atomic import atomic_copy, atomic_text, write_error
 from ..errors import StlsynthError
-from .run import OUTPUTS, VERIFY_OUTPUTS, prepare_out
+from .request import TrainRequest
+from .rundir import OUTPUTS, VERIFY_OUTPUTS, prepare_out
 
 
-def _attempt(i: int, seed: int, task_path: str, out: str, params, overrides, device, engine_name,
-             max_iterations, stop, events) -> dict:
+def _attempt(i: int, request: TrainRequest, stop, events) -> dict:
+    """Attempt i in its worker process: `request` is already its own (seed, folder)."""
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
     import torch
     torch.set_num_threads(1)
     from .run import Interrupted, train
+    seed = request.overrides["train"]["seed"]
     if stop.is_set():
         return {"attempt": i, "seed": seed, "skipped": True, "satisfied": False}
-    over = json.loads(json.dumps(overrides or {}))
-    over.setdefault("train", {})["seed"] = seed
 
     def on_record(record, state):
         events.put((i, record))
@@ -43,8 +43,7 @@ def _attempt(i: int, seed: int, task_path: str, out: str, params, overrides, dev
             raise KeyboardInterrupt  # another attempt won: checkpoint and stop
 
     try:
-        s = train(Path(task_path), Path(out), params=params, overrides=over, device=device,
-                  engine_name=engine_name, force=True, max_iterations=max_iterations, on_record=on_record)
+        s = train(request, on_record=on_record)
     except Interrupted as exc:
         s = exc.summary
     except StlsynthError as exc:
@@ -55,27 +54,27 @@ def _attempt(i: int, seed: int, task_path: str, out: str, params, overrides, dev
                                                               "runtime_s", "updates", "interrupted")}}
 
 
-def train_portfolio(task_path: Path, out: Path, restarts: int, workers: int, *, params=None, overrides=None,
-                    device="cpu", engine_name="auto", force=False, max_iterations=None, seed: int = 0,
-                    on_event=None) -> dict:
-    if restarts < 1 or workers < 1:
+def train_portfolio(request: TrainRequest, seed: int = 0, on_event=None) -> dict:
+    """`request.restarts` attempts with seeds seed, seed + 1, ... on `request.workers` processes
+    (None: min(restarts, CPU cores)); returns the winner's report with a `portfolio` section.
+    `on_event(i, record)` after each iteration of attempt i."""
+    workers = request.workers if request.workers is not None else min(request.restarts, os.cpu_count() or 1)
+    if request.restarts < 1 or workers < 1:
         raise StlsynthError("--restarts and --workers must be >= 1")
-    prepare_out(out, resume=False, force=force)
+    prepare_out(request.out, resume=False, force=request.force)
+    base = TrainRequest(**{**vars(request), "task": Path(request.task).resolve(), "workers": workers})
     ctx = mp.get_context("spawn")
     with ctx.Manager() as manager:  # shut down on the way out, so no process outlives the call
-        return _run_attempts(manager, ctx, task_path, out, restarts, workers, params, overrides, device,
-                             engine_name, max_iterations, seed, on_event)
+        return _run_attempts(manager, ctx, base, seed, on_event)
 
 
-def _run_attempts(manager, ctx, task_path, out, restarts, workers, params, overrides, device, engine_name,
-                  max_iterations, seed, on_event) -> dict:
+def _run_attempts(manager, ctx, request: TrainRequest, seed: int, on_event) -> dict:
     stop, events = manager.Event(), manager.Queue()
+    restarts, workers, out = request.restarts, request.workers, request.out
     t0 = time.perf_counter()
     from concurrent.futures import ProcessPoolExecutor
     with ProcessPoolExecutor(max_workers=min(workers, restarts), mp_context=ctx) as pool:
-        futures = [pool.submit(_attempt, i, seed + i, str(Path(task_path).resolve()), str(out / "attempts" / str(i)),
-                               params, overrides, device, engine_name, max_iterations, stop, events)
-                   for i in range(restarts)]
+        futures = [pool.submit(_attempt, i, request.attempt(i, seed + i), stop, events) for i in range(restarts)]
         try:
             while not all(f.done() for f in futures):
                 try:

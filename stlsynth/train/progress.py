@@ -111,3 +111,11 @@ class PortfolioProgress:
             return
         self._bar.update(self._rows[i], completed=record.iteration, rho=f"{record.robustness:.5g}",
                          method=record.method)
+
+    def summary(self, report: dict, out) -> None:
+        pf = report["portfolio"]
+        mark = "[green]satisfied[/green]" if report["satisfied"] else "[red]NOT satisfied[/red]"
+        self.console.print(f"{mark}: attempt {pf['winner']} (seed {pf['seed']}) of {self.restarts}: min robustness "
+                           f"{report['robustness']:.6g} after {report['iterations']} iterations; "
+                           f"wall {pf['wall_s']:.1f} s")
+        self.console.print(f"controller: {escape(str(report['controller']))}\nattempts:   {escape(str(out))}/attempts/")

@@ -20,7 +20,8 @@ from stlsynth import cache
 from stlsynth.fast import build
 from stlsynth.spec import parser
 from stlsynth.task import load_task
-from stlsynth.train.run import build_controller_for, engine_description, make_engine
+from stlsynth.artifacts import build_controller_for, make_engine
+from stlsynth.train.run import engine_description
 from stlsynth.errors import StlsynthError
 
 ROOT = Path(__file__).resolve().parents[2]

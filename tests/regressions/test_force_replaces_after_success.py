@@ -13,6 +13,7 @@ from ..cli_util import history, invoke
 from stlsynth.errors import StlsynthError
 from stlsynth.train import run as run_mod
 from stlsynth.train.algorithm import Trainer
+from stlsynth.train.request import TrainRequest
 
 ROOT = Path(__file__).resolve().parents[2]
 DUBINS10 = ROOT / "specs" / "dubins_10" / "task.toml"
@@ -61,7 +62,7 @@ def test_old_files_stay_until_the_first_checkpoint(old_run):
         if record.iteration == 1:  # before any checkpoint of the new run
             now = _snapshot(old_run)
             seen.append(now.pop(Path(run_mod.PARTIAL_HISTORY), None) is not None and now == before)
-    run_mod.train(DUBINS10, old_run, overrides={"train": {"lr": 1e-4}}, force=True, max_iterations=2,
+    run_mod.train(TrainRequest(DUBINS10, old_run, overrides={"train": {"lr": 1e-4}}, force=True, max_iterations=2),
                   on_record=on_record)
     assert seen == [True]
     names = {p.name for p in old_run.iterdir()}
@@ -79,8 +80,8 @@ def test_force_over_a_run_with_a_periodic_checkpoint(old_run):
     def on_record(record, state):
         if (old_run / "history.jsonl").exists():
             lines.append(len(history(old_run)))
-    run_mod.train(DUBINS10, old_run, overrides={"train": {"lr": 1e-4}}, force=True, max_iterations=4,
-                  on_record=on_record, checkpoint_every_s=0.0)
+    run_mod.train(TrainRequest(DUBINS10, old_run, overrides={"train": {"lr": 1e-4}}, force=True, max_iterations=4,
+                               checkpoint_every_s=0.0), on_record=on_record)
     assert lines[0] == 3 and lines[1:] == [2, 3, 4]  # the old run's 3 lines until the first checkpoint
     assert not {p.name for p in old_run.iterdir()} & {*STALE, "attempts", run_mod.PARTIAL_HISTORY}
     assert [h["iteration"] for h in history(old_run)] == [1, 2, 3, 4]

@@ -14,7 +14,7 @@ from stlsynth import verify as V
 from stlsynth.errors import StlsynthError
 from stlsynth.semantics import compile_spec, critical, robustness
 from stlsynth.task import load_task
-from stlsynth.train.run import build_controller_for, make_engine
+from stlsynth.artifacts import build_controller_for, make_engine
 
 ROOT = Path(__file__).resolve().parents[2]
 WIDE = {"initial": {"low": {"x": -1.2, "y": -1.2}, "high": {"x": -0.8, "y": -0.8}}}

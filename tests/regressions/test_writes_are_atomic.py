@@ -129,13 +129,13 @@ def test_plots_are_written_through_a_temporary_file(tmp_path, monkeypatch):
 
 
 def test_history_truncation_on_resume_is_atomic(tmp_path, monkeypatch):
-    from stlsynth.train import run as run_mod
+    from stlsynth.train import rundir
     out = tmp_path / "run"
     assert invoke("train", DUBINS10, "--out", out, "--max-iterations", "1").exit_code == 2
     with (out / "history.jsonl").open("a") as fh:
         fh.write('{"iteration": 7}\n')  # written after the checkpoint, before a crash
     written = []
-    monkeypatch.setattr(run_mod, "atomic_text", lambda p, t: written.append(Path(p).name) or atomic.atomic_text(p, t))
+    monkeypatch.setattr(rundir, "atomic_text", lambda p, t: written.append(Path(p).name) or atomic.atomic_text(p, t))
     assert invoke("train", DUBINS10, "--out", out, "--resume", "--max-iterations", "2").exit_code == 2
     assert written[0] == "history.jsonl"
     assert [__import__("json").loads(l)["iteration"] for l in (out / "history.jsonl").read_text().splitlines()] == [1, 2]

@@ -1,0 +1,5 @@
+"""`python -m stlsynth.cli`."""
+
+from . import main
+
+main()

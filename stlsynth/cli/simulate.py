@@ -1,0 +1,79 @@
+"""`stlsynth simulate TARGET`: roll the closed loop out, report the robustness per initial state."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from .. import jsonout
+from ..errors import StlsynthError
+from .base import DType, app, choice, parse_params, refuse_existing, torch_device, user_errors
+
+
+@app.command()
+@user_errors
+def simulate(target: Path = typer.Argument(..., help="A task .toml (random initial weights from --seed) "
+                                           "or a trained controller .pt."),
+             samples: Optional[int] = typer.Option(None, help="Simulate the first N runs of --seed (uniform "
+                                                   "initial states, the task's noise: the runs `verify --seed` "
+                                                   "draws first) instead of the training states."),
+             seed: int = typer.Option(0, help="Seed for initial weights and sampled states."),
+             csv: Optional[Path] = typer.Option(None, "--csv", help="Write one CSV per trajectory here."),
+             plot: Optional[Path] = typer.Option(None, "--plot", help="Write a PNG of the trajectories."),
+             as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+             device: str = typer.Option("cpu", help="cpu or cuda."),
+             dtype: DType = choice(DType, DType.float64, "--dtype", "float32 or float64."),
+             weights: Optional[Path] = typer.Option(None, "--weights", help="Controller weights JSON "
+                                                    "(export format or the reference code's format)."),
+             param: Optional[list[str]] = typer.Option(None, "--param", help="Override a spec param."),
+             force: bool = typer.Option(False, "--force", help="Overwrite existing output files.")) -> None:
+    """Roll the closed loop out and report the robustness per initial state."""
+    from .. import simulate as sim
+    if samples is not None and samples < 1:
+        raise StlsynthError("--samples must be >= 1")
+    refuse_existing(plot, force)
+    dt = dtype.torch
+    task, ctrl = sim.controller(target, parse_params(param), weights, seed, dt)
+    dev = torch_device(device)
+    s0, noise = sim.start_states(task, samples, seed, dt)
+    run = sim.simulate(task, ctrl, s0, noise, dev)
+    rob = run.robustness
+    if plot is not None and task.config.plot is None:
+        raise StlsynthError("the task has no [plot] section (x = ..., y = ...)", file=str(task.path))
+    states_np, actions_np = run.states.cpu().numpy(), run.actions.cpu().numpy()
+    if csv is not None:
+        sim.write_csvs(csv, task, states_np, actions_np, force)
+    if plot is not None:
+        from ..plot import plot_trajectories
+        plot_trajectories(plot, states_np, task.states, task.spec.formula, task.config.plot.x,
+                          task.config.plot.y, f"{task.path.parent.name}: {len(rob)} trajectories", rob)
+    if as_json:
+        print(jsonout.dumps({"robustness": [float(r) for r in rob], "min_robustness": float(rob.min()),
+                             "initial_states": run.s0.cpu().tolist()}))
+        return
+    _print(task, run, plot, csv)
+
+
+def _print(task, run, plot: Path | None, csv: Path | None) -> None:
+    """The table of runs; every user text is escaped (it is not rich markup)."""
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.table import Table
+    rob, crit = run.robustness, run.critical
+    con = Console(highlight=False)
+    t = Table("#", "initial state", "robustness", "", "critical predicate (step)",
+              title=f"{escape(str(task.path))} ({len(rob)} initial states, K = {task.steps})")
+    for i in range(len(rob)):
+        init = ", ".join(f"{v:.4g}" for v in run.s0[i].cpu().tolist())
+        r = float(rob[i])
+        pid = int(crit.pred[i])
+        t.add_row(str(i), init, f"{r:.6g}", "[green]ok[/green]" if r > 0 else "[red]violated[/red]",
+                  f"{escape(run.spec.predicate_text(pid))} ({int(crit.time[i])})")
+    con.print(t)
+    con.print(f"min robustness {float(rob.min()):.6g}; {int((rob > 0).sum())}/{len(rob)} satisfy the spec")
+    if plot is not None:
+        con.print(f"plot: {escape(str(plot))}")
+    if csv is not None:
+        con.print(f"CSV traces: {escape(str(csv))}/")

@@ -1,0 +1,110 @@
+"""`stlsynth train TASK.toml`: one run, or a portfolio of seeded attempts (--restarts)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from .. import jsonout
+from ..errors import StlsynthError
+from ..train.request import TrainRequest
+from .base import Algorithm, EngineName, app, choice, parse_params, parse_sets, torch_device, user_errors
+
+JSON_KEYS = ("robustness", "iterations", "runtime_s", "controller", "updates", "satisfied")
+
+
+@app.command()
+@user_errors
+def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The task to train."),
+          out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default: runs/<task folder name>)."),
+          seed: Optional[int] = typer.Option(None, help="Seed (initial weights and all sampling); overrides train.seed."),
+          algorithm: Optional[Algorithm] = choice(Algorithm, None, "--algorithm",
+                                                  "dropout (Algorithm 1) | standard (Algorithm 2)."),
+          max_iterations: Optional[int] = typer.Option(None, "--max-iterations", help="Iteration cap."),
+          device: str = typer.Option("cpu", help="cpu | cuda"),
+          engine: EngineName = choice(EngineName, EngineName.auto, "--engine",
+                                      "auto (compiled numba kernels on CPU, else torch) | numba | torch."),
+          resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its checkpoint."),
+          force: bool = typer.Option(False, "--force", help="Overwrite an existing run in --out."),
+          faithful: bool = typer.Option(False, "--faithful", help="The paper's Algorithm 1 as published (lr 1e-3, "
+                                        "unguarded re-smoothing, no restarts): to rerun its tables."),
+          quiet: bool = typer.Option(False, "--quiet", help="No progress bar; a plain log line every 50 iterations."),
+          as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+          restarts: int = typer.Option(1, "--restarts", help="Independent attempts (seeds S, S+1, ...) in parallel; "
+                                       "the first to satisfy the spec stops the others."),
+          workers: Optional[int] = typer.Option(None, "--workers", help="Worker processes for --restarts "
+                                                "(default: min(restarts, CPU cores))."),
+          set_: Optional[list[str]] = typer.Option(None, "--set", help="Override a task key, e.g. train.N1=60."),
+          param: Optional[list[str]] = typer.Option(None, "--param", help="Override a spec param, e.g. K=500.")) -> None:
+    """Train a controller for a task (Algorithm 1 by default) and write checkpoint and reports."""
+    overrides = parse_sets(set_)
+    if seed is not None:
+        overrides.setdefault("train", {})["seed"] = seed
+    if faithful:
+        overrides.setdefault("train", {})["faithful"] = True
+    if algorithm is not None:
+        overrides.setdefault("train", {})["algorithm"] = algorithm.value
+    if max_iterations is not None and max_iterations < 1:
+        raise StlsynthError("--max-iterations must be >= 1")
+    if resume and (overrides or param):
+        raise StlsynthError("--resume continues the run as it was; only --max-iterations may change")
+    dev = str(torch_device(device))
+    if restarts < 1:
+        raise StlsynthError("--restarts must be >= 1")
+    if restarts > 1 and resume:
+        raise StlsynthError("--resume continues a single run; resume one of DIR/attempts/N instead")
+    request = TrainRequest(task=task_file, out=out if out is not None else Path("runs") / task_file.resolve().parent.name,
+                           params=parse_params(param), overrides=overrides, device=dev, engine=engine.value,
+                           resume=resume, force=force, max_iterations=max_iterations, restarts=restarts,
+                           workers=workers)
+    run = _portfolio if restarts > 1 else _single
+    summary = run(request, quiet=quiet or as_json, report=not as_json)
+    if as_json:
+        extra = {}
+        if restarts > 1:
+            pf = summary["portfolio"]
+            extra = {"attempt": pf["winner"], "seed": pf["seed"], "restarts": restarts}
+        print(jsonout.dumps({**{k: summary[k] for k in JSON_KEYS}, **extra}))
+    if not summary["satisfied"]:
+        raise typer.Exit(2)
+
+
+def _single(request: TrainRequest, quiet: bool, report: bool) -> dict:
+    from ..train.progress import Progress
+    from ..train.run import Interrupted, train as run_train
+    progress = Progress(quiet=quiet)
+    try:
+        with progress:
+            summary = run_train(request, on_start=progress.start, on_record=progress.update)
+    except Interrupted as exc:
+        print(f"stlsynth: interrupted; checkpoint saved to {exc.summary['controller']} "
+              f"(continue with --resume)", file=sys.stderr)
+        raise typer.Exit(130)
+    if report:
+        progress.summary(summary, request.out)
+    return summary
+
+
+def _portfolio(request: TrainRequest, quiet: bool, report: bool) -> dict:
+    from ..task import load_task
+    from ..train.portfolio import train_portfolio
+    from ..train.progress import PortfolioProgress
+    task = load_task(request.task, request.params, request.overrides or None)  # validate before spawning
+    for line in task.config.notices:
+        print(line, file=sys.stderr)
+    task.check_training(len(task.train_states(task.config.train.seed)))
+    out = request.out
+    try:
+        cap = request.max_iterations or task.config.train.max_iterations
+        with PortfolioProgress(request.restarts, cap, quiet) as prog:
+            summary = train_portfolio(request, seed=task.config.train.seed, on_event=prog.update)
+    except KeyboardInterrupt:  # the attempts checkpoint themselves, like a single run
+        print(f"stlsynth: interrupted; each attempt's checkpoint is in {out / 'attempts'}/N "
+              f"(continue one with --resume --out {out / 'attempts'}/N)", file=sys.stderr)
+        raise typer.Exit(130)
+    if report:
+        prog.summary(summary, out)
+    return summary
