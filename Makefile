@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install test test-slow test-explore demo clean bench bench-quick bench-monitor bench-semantics \
+.PHONY: install test test-slow test-explore lint demo clean bench bench-quick bench-monitor bench-semantics \
 	bench-rollout bench-fast bench-verify bench-cases bench-faithful bench-reliability bench-tie \
 	bench-multi-dubins bench-ablation-dubins bench-ablation-quad bench-portfolio bench-noise
 
@@ -23,6 +23,11 @@ install: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest
+
+# ruff (pyflakes, bugbear, isort, pyupgrade, complexity) and mypy, configured in pyproject.toml
+lint: $(STAMP)
+	$(PY) -m ruff check stlsynth tests bench
+	$(PY) -m mypy
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -m slow
@@ -103,4 +108,4 @@ bench-noise: $(STAMP)
 	$(BENCH)/noise_robustness.py --markdown $(BENCH_OUT)/$@.md
 
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis demo-out
+	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis .mypy_cache .ruff_cache demo-out

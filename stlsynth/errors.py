@@ -29,7 +29,7 @@ class StlsynthError(Exception):
         self.hint = hint
         super().__init__(self.render())
 
-    def located(self, file: str | None, source: str | None = None) -> "StlsynthError":
+    def located(self, file: str | None, source: str | None = None) -> StlsynthError:
         """The same error, attributed to `file` (keeps an existing location)."""
         return StlsynthError(self.message, file=self.file or file, span=self.span,
                              source=self.source if self.source is not None else source, hint=self.hint)

@@ -15,8 +15,8 @@ import torch
 
 from .config import ModelConfig, TaskConfig, _read_toml, _validate, key_line, load_task_config
 from .errors import Span, StlsynthError
-from .limits import MAX_STEPS, MAX_TRAIN_STATES, check_trajectories
 from .files import read_text
+from .limits import MAX_STEPS, MAX_TRAIN_STATES, check_trajectories
 from .spec import Spec, parse_spec
 
 
@@ -65,7 +65,7 @@ class Task:
             free = [i for i in range(len(self.states)) if high[i] > low[i]]
             for signs in itertools.product((1, 0), repeat=len(free)):
                 s = low.clone()
-                for i, up in zip(free, signs):
+                for i, up in zip(free, signs, strict=True):
                     s[i] = high[i] if up else low[i]
                 out.append(s)
         if mode in ("center", "corners+center"):

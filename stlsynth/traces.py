@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import Span, StlsynthError
-from .limits import MAX_ELEMENTS
 from .files import os_reason
+from .limits import MAX_ELEMENTS
 
 
 @dataclass(frozen=True)

@@ -190,7 +190,7 @@ def verify(task, engine, theta: torch.Tensor, samples: int = 100_000, coverage: 
         samples=samples, ell=ell, R_ell=R_ell, guarantee_holds=R_ell < 0, coverage=coverage,
         confidence=confidence(coverage, ell, samples),
         empirical_satisfaction=satisfied / samples, min_robustness=float(worst_rho),
-        worst_initial_state={n: float(v) for n, v in zip(task.states, s0[0].tolist())},
+        worst_initial_state={n: float(v) for n, v in zip(task.states, s0[0].tolist(), strict=True)},
         worst_index=worst, worst_critical=crit, table=table, noise=use_noise,
         runtime_s=time.perf_counter() - t0, robustness=hist.values, simulate_s=t_sim, robustness_s=t_rob)
 

@@ -13,7 +13,7 @@ import functools
 import math
 import os
 import sys
-from enum import Enum
+from enum import Enum, StrEnum
 
 import typer
 from typer.core import TyperGroup
@@ -97,7 +97,7 @@ def _main(version: bool = typer.Option(False, "--version", callback=_version, is
 
 # ------------------------------------------------------------------ enumerated options
 
-class DType(str, Enum):
+class DType(StrEnum):
     float32 = "float32"
     float64 = "float64"
 
@@ -107,24 +107,24 @@ class DType(str, Enum):
         return getattr(torch, self.value)
 
 
-class EngineName(str, Enum):
+class EngineName(StrEnum):
     auto = "auto"
     numba = "numba"
     torch = "torch"
 
 
-class Algorithm(str, Enum):
+class Algorithm(StrEnum):
     dropout = "dropout"
     standard = "standard"
 
 
-class Semantics(str, Enum):
+class Semantics(StrEnum):
     exact = "exact"
     lb4tl = "lb4tl"
     logsumexp = "logsumexp"
 
 
-class ExportFormat(str, Enum):  # stlsynth.export.FORMATS
+class ExportFormat(StrEnum):  # stlsynth.export.FORMATS
     onnx = "onnx"
     torchscript = "torchscript"
     json = "json"

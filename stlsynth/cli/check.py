@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -15,9 +14,9 @@ from .base import app, parse_params, user_errors
 @app.command()
 @user_errors
 def check(spec: Path = typer.Argument(..., help="The .stl spec file."),
-          signals: Optional[str] = typer.Option(None, help="Comma-separated signal names; "
+          signals: str | None = typer.Option(None, help="Comma-separated signal names; "
                                                 "any other free name is then an error."),
-          param: Optional[list[str]] = typer.Option(None, "--param", help="Override a param: NAME=VALUE."),
+          param: list[str] | None = typer.Option(None, "--param", help="Override a param: NAME=VALUE."),
           as_json: bool = typer.Option(False, "--json", help="Print one JSON object.")) -> None:
     """Parse and validate a spec; print its definitions, positive normal form, horizon, predicates."""
     from ..spec import load_spec

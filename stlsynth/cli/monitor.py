@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -18,7 +17,7 @@ def monitor(spec: Path = typer.Argument(..., help="The .stl spec file."),
             trace: Path = typer.Argument(..., help="A CSV trace, a directory of CSVs, or an .npz batch."),
             as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
             dtype: DType = choice(DType, DType.float64, "--dtype", "float32 or float64."),
-            param: Optional[list[str]] = typer.Option(None, "--param", help="Override a param: NAME=VALUE."),
+            param: list[str] | None = typer.Option(None, "--param", help="Override a param: NAME=VALUE."),
             semantics: Semantics = choice(Semantics, Semantics.exact, "--semantics",
                                           "exact, lb4tl (smooth lower bound) or logsumexp (stlcg soft "
                                           "min/max, not a bound)."),
@@ -77,7 +76,7 @@ def _json(results: list, batch: bool, sem: str, horizon: int, b: float) -> dict:
 
 
 def _print(results: list, exact: list[float], batch: bool, sem: str, show_critical: bool) -> None:
-    for (name, r), ex in zip(results, exact):
+    for (name, r), ex in zip(results, exact, strict=True):
         prefix = f"{name}: " if batch else ""
         verdict = "satisfied" if r["satisfied"] else "violated"
         also = "" if sem == "exact" else f", exact {ex:.6g}"

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -16,18 +15,18 @@ from .base import DType, app, choice, parse_params, refuse_existing, torch_devic
 @user_errors
 def simulate(target: Path = typer.Argument(..., help="A task .toml (random initial weights from --seed) "
                                            "or a trained controller .pt."),
-             samples: Optional[int] = typer.Option(None, help="Simulate the first N runs of --seed (uniform "
+             samples: int | None = typer.Option(None, help="Simulate the first N runs of --seed (uniform "
                                                    "initial states, the task's noise: the runs `verify --seed` "
                                                    "draws first) instead of the training states."),
              seed: int = typer.Option(0, help="Seed for initial weights and sampled states."),
-             csv: Optional[Path] = typer.Option(None, "--csv", help="Write one CSV per trajectory here."),
-             plot: Optional[Path] = typer.Option(None, "--plot", help="Write a PNG of the trajectories."),
+             csv: Path | None = typer.Option(None, "--csv", help="Write one CSV per trajectory here."),
+             plot: Path | None = typer.Option(None, "--plot", help="Write a PNG of the trajectories."),
              as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
              device: str = typer.Option("cpu", help="cpu or cuda."),
              dtype: DType = choice(DType, DType.float64, "--dtype", "float32 or float64."),
-             weights: Optional[Path] = typer.Option(None, "--weights", help="Controller weights JSON "
+             weights: Path | None = typer.Option(None, "--weights", help="Controller weights JSON "
                                                     "(export format or the reference code's format)."),
-             param: Optional[list[str]] = typer.Option(None, "--param", help="Override a spec param."),
+             param: list[str] | None = typer.Option(None, "--param", help="Override a spec param."),
              force: bool = typer.Option(False, "--force", help="Overwrite existing output files.")) -> None:
     """Roll the closed loop out and report the robustness per initial state."""
     from .. import simulate as sim

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -19,11 +18,11 @@ JSON_KEYS = ("robustness", "iterations", "runtime_s", "controller", "updates", "
 @app.command()
 @user_errors
 def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The task to train."),
-          out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default: runs/<task folder name>)."),
-          seed: Optional[int] = typer.Option(None, help="Seed (initial weights and all sampling); overrides train.seed."),
-          algorithm: Optional[Algorithm] = choice(Algorithm, None, "--algorithm",
+          out: Path | None = typer.Option(None, "--out", help="Output folder (default: runs/<task folder name>)."),
+          seed: int | None = typer.Option(None, help="Seed (initial weights and all sampling); overrides train.seed."),
+          algorithm: Algorithm | None = choice(Algorithm, None, "--algorithm",
                                                   "dropout (Algorithm 1) | standard (Algorithm 2)."),
-          max_iterations: Optional[int] = typer.Option(None, "--max-iterations", help="Iteration cap."),
+          max_iterations: int | None = typer.Option(None, "--max-iterations", help="Iteration cap."),
           device: str = typer.Option("cpu", help="cpu | cuda"),
           engine: EngineName = choice(EngineName, EngineName.auto, "--engine",
                                       "auto (compiled numba kernels on CPU, else torch) | numba | torch."),
@@ -35,10 +34,10 @@ def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
           as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
           restarts: int = typer.Option(1, "--restarts", help="Independent attempts (seeds S, S+1, ...) in parallel; "
                                        "the first to satisfy the spec stops the others."),
-          workers: Optional[int] = typer.Option(None, "--workers", help="Worker processes for --restarts "
+          workers: int | None = typer.Option(None, "--workers", help="Worker processes for --restarts "
                                                 "(default: min(restarts, CPU cores))."),
-          set_: Optional[list[str]] = typer.Option(None, "--set", help="Override a task key, e.g. train.N1=60."),
-          param: Optional[list[str]] = typer.Option(None, "--param", help="Override a spec param, e.g. K=500.")) -> None:
+          set_: list[str] | None = typer.Option(None, "--set", help="Override a task key, e.g. train.N1=60."),
+          param: list[str] | None = typer.Option(None, "--param", help="Override a spec param, e.g. K=500.")) -> None:
     """Train a controller for a task (Algorithm 1 by default) and write checkpoint and reports."""
     overrides = parse_sets(set_)
     if seed is not None:
@@ -82,7 +81,7 @@ def _single(request: TrainRequest, quiet: bool, report: bool) -> dict:
     except Interrupted as exc:
         print(f"stlsynth: interrupted; checkpoint saved to {exc.summary['controller']} "
               f"(continue with --resume)", file=sys.stderr)
-        raise typer.Exit(130)
+        raise typer.Exit(130) from None
     if report:
         progress.summary(summary, request.out)
     return summary
@@ -104,7 +103,7 @@ def _portfolio(request: TrainRequest, quiet: bool, report: bool) -> dict:
     except KeyboardInterrupt:  # the attempts checkpoint themselves, like a single run
         print(f"stlsynth: interrupted; each attempt's checkpoint is in {out / 'attempts'}/N "
               f"(continue one with --resume --out {out / 'attempts'}/N)", file=sys.stderr)
-        raise typer.Exit(130)
+        raise typer.Exit(130) from None
     if report:
         prog.summary(summary, out)
     return summary

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -17,13 +16,13 @@ from .base import EngineName, app, choice, torch_device, user_errors
 def verify(controller: Path = typer.Argument(..., metavar="CONTROLLER.pt", help="A checkpoint from `stlsynth train`."),
            samples: int = typer.Option(100_000, "--samples", help="M, the number of i.i.d. initial states."),
            coverage: float = typer.Option(0.9998, help="delta1 of the guarantee Pr\\[Pr\\[satisfy] >= delta1] >= delta2."),
-           level: Optional[int] = typer.Option(None, "--level", help="The order statistic l (default ceil((M+1)(1-1e-4)))."),
+           level: int | None = typer.Option(None, "--level", help="The order statistic l (default ceil((M+1)(1-1e-4)))."),
            seed: int = typer.Option(0, help="Seed of the initial states and noise."),
-           noise: Optional[bool] = typer.Option(None, "--noise/--no-noise", help="Simulate the task's noise (default: if it has any)."),
+           noise: bool | None = typer.Option(None, "--noise/--no-noise", help="Simulate the task's noise (default: if it has any)."),
            batch_size: int = typer.Option(2000, "--batch-size", help="Runs simulated at once (bounds memory)."),
            device: str = typer.Option("cpu", help="cpu | cuda"),
            engine: EngineName = choice(EngineName, EngineName.auto, "--engine", "auto | numba | torch"),
-           out: Optional[Path] = typer.Option(None, "--out", help="Folder for verify.json/.md and robustness_hist.png "
+           out: Path | None = typer.Option(None, "--out", help="Folder for verify.json/.md and robustness_hist.png "
                                               "(default: the checkpoint's folder)."),
            force: bool = typer.Option(False, "--force", help="Overwrite existing verification files."),
            as_json: bool = typer.Option(False, "--json", help="Print the result as JSON.")) -> None:

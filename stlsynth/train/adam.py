@@ -25,10 +25,10 @@ class Moments:
     v: torch.Tensor
 
     @staticmethod
-    def zeros_like(theta: torch.Tensor) -> "Moments":
+    def zeros_like(theta: torch.Tensor) -> Moments:
         return Moments(torch.zeros_like(theta), torch.zeros_like(theta))
 
-    def blend(self, other: "Moments", weight: float) -> "Moments":
+    def blend(self, other: Moments, weight: float) -> Moments:
         """self + (other - self) * weight (the back-off step's moment update)."""
         return Moments(self.m + (other.m - self.m) * weight, self.v + (other.v - self.v) * weight)
 

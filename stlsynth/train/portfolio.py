@@ -18,6 +18,7 @@ import os
 import queue
 import shutil
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from .. import jsonout
@@ -62,15 +63,15 @@ def train_portfolio(request: TrainRequest, seed: int = 0, on_event=None) -> dict
     if request.restarts < 1 or workers < 1:
         raise StlsynthError("--restarts and --workers must be >= 1")
     prepare_out(request.out, resume=False, force=request.force)
-    base = TrainRequest(**{**vars(request), "task": Path(request.task).resolve(), "workers": workers})
+    base = replace(request, task=Path(request.task).resolve(), workers=workers)
     ctx = mp.get_context("spawn")
     with ctx.Manager() as manager:  # shut down on the way out, so no process outlives the call
-        return _run_attempts(manager, ctx, base, seed, on_event)
+        return _run_attempts(manager, ctx, base, workers, seed, on_event)
 
 
-def _run_attempts(manager, ctx, request: TrainRequest, seed: int, on_event) -> dict:
+def _run_attempts(manager, ctx, request: TrainRequest, workers: int, seed: int, on_event) -> dict:
     stop, events = manager.Event(), manager.Queue()
-    restarts, workers, out = request.restarts, request.workers, request.out
+    restarts, out = request.restarts, request.out
     t0 = time.perf_counter()
     from concurrent.futures import ProcessPoolExecutor
     with ProcessPoolExecutor(max_workers=min(workers, restarts), mp_context=ctx) as pool:

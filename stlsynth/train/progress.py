@@ -7,7 +7,7 @@ import time
 
 from rich.console import Console
 from rich.markup import escape
-from rich.progress import BarColumn, Progress as RichProgress, TextColumn, TimeElapsedColumn
+from rich.progress import BarColumn, Progress as RichProgress, TaskID, TextColumn, TimeElapsedColumn
 
 LOG_EVERY = 50
 
@@ -16,8 +16,8 @@ class Progress:
     def __init__(self, quiet: bool = False):
         self.quiet = quiet
         self.console = Console(stderr=True, highlight=False)
-        self._bar = None
-        self._task = None
+        self._bar: RichProgress | None = None
+        self._task: TaskID | None = None
         self._t0 = time.monotonic()
 
     def __enter__(self):
@@ -41,13 +41,13 @@ class Progress:
             print(head, file=sys.stderr)
             return
         self.console.print(escape(head))
-        self._bar = RichProgress(
+        self._bar = bar = RichProgress(
             TextColumn("it {task.completed:>5.0f}/{task.total:.0f}"), BarColumn(bar_width=24),
             TextColumn("rho {task.fields[rho]:>10}"), TextColumn("{task.fields[method]:<9}"),
             TextColumn("w/c/s {task.fields[counts]}"), TimeElapsedColumn(),
             console=self.console, transient=False, refresh_per_second=5)
-        self._bar.start()
-        self._task = self._bar.add_task("train", total=settings.max_iterations, completed=state.iteration,
+        bar.start()
+        self._task = bar.add_task("train", total=settings.max_iterations, completed=state.iteration,
                                         rho="-", method="", counts="0/0/0")
 
     def update(self, record, state) -> None:
@@ -60,7 +60,7 @@ class Progress:
                 print(f"it {j}: min robustness {record.robustness:.6g}, objective {record.method}, "
                       f"updates w/c/s {counts}, {time.monotonic() - self._t0:.1f} s", file=sys.stderr)
             return
-        if self._bar is not None:
+        if self._bar is not None and self._task is not None:
             self._bar.update(self._task, completed=record.iteration, rho=f"{record.robustness:.5g}",
                              method=record.method, counts=counts)
 
@@ -87,7 +87,7 @@ class PortfolioProgress:
             BarColumn(bar_width=20), TextColumn("rho {task.fields[rho]:>10}"),
             TextColumn("{task.fields[method]:<9}"), TimeElapsedColumn(),
             console=self.console, refresh_per_second=4)
-        self._rows = {}
+        self._rows: dict[int, TaskID] = {}
         self._max = max_iterations
 
     def __enter__(self):

@@ -27,7 +27,7 @@ class TrainRequest:
     workers: int | None = None         # processes of a portfolio (None: min(restarts, CPU cores))
     checkpoint_every_s: float = CHECKPOINT_EVERY_S
 
-    def attempt(self, i: int, seed: int) -> "TrainRequest":
+    def attempt(self, i: int, seed: int) -> TrainRequest:
         """Attempt i of a portfolio: a single run with `seed`, in out/attempts/i."""
         train = {**self.overrides.get("train", {}), "seed": seed}
         return replace(self, out=self.out / "attempts" / str(i), overrides={**self.overrides, "train": train},

@@ -23,8 +23,14 @@ import numpy as np
 import torch
 
 from .. import jsonout
-from ..artifacts import (build_controller_for, build_controller_for_checkpoint, controller_from_checkpoint,
-                         controller_info, make_engine, task_from_checkpoint)
+from ..artifacts import (
+    build_controller_for,
+    build_controller_for_checkpoint,
+    controller_from_checkpoint,
+    controller_info,
+    make_engine,
+    task_from_checkpoint,
+)
 from ..draws import training_initial, training_noise
 from ..errors import StlsynthError
 from ..task import Task, load_task

@@ -65,11 +65,12 @@ class History:
 
     def __init__(self, out: Path, resume: bool):
         self.out, self.path = out, out / "history.jsonl"
-        self.pending = None if resume else out / PARTIAL_HISTORY
+        self.pending: Path | None = None if resume else out / PARTIAL_HISTORY
+        target = self.pending or self.path
         try:
-            self.fh = open(self.path if resume else self.pending, "a" if resume else "w")
+            self.fh = open(target, "a" if resume else "w")
         except OSError as exc:
-            raise write_error(self.pending or self.path, exc) from None
+            raise write_error(target, exc) from None
 
     def write(self, line: str) -> None:
         try:
