@@ -87,8 +87,8 @@ class _Where:
 
 def _uses_indices(data: dict) -> str | None:
     """The first per-agent-looking entry of a model without [agents] (for a helpful error)."""
-    for field in ("states", "actions"):
-        entries = data.get(field)
+    for key in ("states", "actions"):
+        entries = data.get(key)
         for v in entries if isinstance(entries, list) else ():
             if isinstance(v, str) and "[" in v:
                 return v
@@ -315,9 +315,9 @@ class _Expander:
         return self.integers[text]
 
     def _evaluate(self, text: str, fail) -> int:
-        from .spec.parser import parse_expression
-        from .spec.expr import fold, constant_value
         from .spec import ast as A
+        from .spec.expr import constant_value, fold
+        from .spec.parser import parse_expression
         try:
             e = fold(parse_expression(text, constants=self.params, names=set()))
         except StlsynthError as exc:
@@ -379,9 +379,9 @@ def expand(data: dict, path: Path, text: str) -> tuple[dict, Agents | None]:
         return data, None
     x = _Expander(data, where)
     flat = {k: v for k, v in data.items() if k != "agents"}
-    for field in ("states", "actions"):
-        if isinstance(data.get(field), list):
-            flat[field] = x.vector(field, data[field])
+    for key in ("states", "actions"):
+        if isinstance(data.get(key), list):
+            flat[key] = x.vector(key, data[key])
     if isinstance(data.get("parameters"), dict):
         flat["parameters"] = {k: v for k, v in data["parameters"].items() if k not in x.tables}
         for k in flat["parameters"]:
@@ -458,7 +458,7 @@ def _per_agent_point(point: dict, agents: Agents | None, where: _Where, loc: tup
         if len(values) != len(agents.indices):
             raise where.error(f"`{what}`: `{key}` has {len(values)} values but the model has "
                               f"{len(agents.indices)} agents (give one number, or one per agent)", line)
-        for k, v in zip(agents.indices, values):
+        for k, v in zip(agents.indices, values, strict=True):
             put(f"{base}{k}", v, f"`{key}` for agent {k}")
     return out
 

@@ -113,7 +113,9 @@ class InitialSet(_Frozen):
             lo, hi = self.low[k], self.high[k]
             n = max(len(v) if isinstance(v, list) else 1 for v in (lo, hi))
             los, his = (v if isinstance(v, list) else [v] * n for v in (lo, hi))
-            for j, (a, b) in enumerate(zip(los, his)):
+            if len(los) != len(his):
+                raise ValueError(f"[initial] low.{k} and high.{k} give {len(los)} and {len(his)} per-agent values")
+            for j, (a, b) in enumerate(zip(los, his, strict=True)):
                 if a > b:
                     at = f"[{j + 1}]" if n > 1 else ""
                     raise ValueError(f"[initial] low.{k}{at} = {a} exceeds high.{k}{at} = {b}")

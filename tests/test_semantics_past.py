@@ -251,7 +251,7 @@ def test_smooth_gradient_matches_finite_differences():
     x = torch.randn(2, 5, 2, dtype=torch.float64, generator=torch.Generator().manual_seed(3))
     cs = compile_spec(f)
     for sem in ("lb4tl", "logsumexp"):
-        assert torch.autograd.gradcheck(lambda t: robustness(cs, t, NAMES, semantics=sem, b=2.0),
+        assert torch.autograd.gradcheck(lambda t, sem=sem: robustness(cs, t, NAMES, semantics=sem, b=2.0),
                                         (x.requires_grad_(True),), eps=1e-6, atol=1e-5, rtol=1e-4)
 
 

@@ -167,7 +167,7 @@ class Families:
         return self.memo[key]
 
     @staticmethod
-    def check_depth(formula, measure: "Measure", span: Span | None) -> None:
+    def check_depth(formula, measure: Measure, span: Span | None) -> None:
         depth, size = measure(formula)
         if depth > MAX_DEPTH:
             raise StlsynthError(f"nested too deeply: more than {MAX_DEPTH} levels with the families "

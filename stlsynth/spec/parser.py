@@ -19,7 +19,7 @@ import re
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Mapping
+from typing import Callable, Mapping
 
 import lark
 from lark import Token, Tree
@@ -214,9 +214,10 @@ def _unparen(t: Tree | Token) -> Tree | Token:
 _FORMULA_TREES = {"compare", "within", "not_", "always", "eventually", "until", "release", "conj",
                   "disj", "implies", "true", "false", "once", "historically", "since", "trigger",
                   "next_"}
-_PREFIX = {"always": A.Always, "eventually": A.Eventually, "once": A.Once,
-           "historically": A.Historically}
-_INFIX = {"until": A.Until, "release": A.Release, "since": A.Since, "trigger": A.Trigger}
+_PREFIX: dict[str, Callable[..., A.Formula]] = {
+    "always": A.Always, "eventually": A.Eventually, "once": A.Once, "historically": A.Historically}
+_INFIX: dict[str, Callable[..., A.Formula]] = {
+    "until": A.Until, "release": A.Release, "since": A.Since, "trigger": A.Trigger}
 _BINOPS = {"add": "+", "sub": "-", "mul": "*", "div": "/", "pow": "^"}
 
 
@@ -389,18 +390,9 @@ class _Resolver:
         if d == "false":
             return A.Const(False, sp)
         if d == "compare":
-            lhs, op_tree, rhs = c
-            op = str(op_tree.children[0])
-            if op in ("==", "!="):
-                raise StlsynthError(f"`{op}` is not supported: robustness of (in)equality is degenerate",
-                                    span=_span(op_tree.children[0]),
-                                    hint="use an interval, e.g. `abs(x - 3) <= 0.01` or `x in [2.99, 3.01]`")
-            return A.Pred(fold(self.expr(lhs)), op, fold(self.expr(rhs)), sp)
+            return self._compare(c, sp)
         if d == "within":
-            x, lo, hi = (fold(self.expr(e)) for e in c)
-            if isinstance(lo, A.Num) and isinstance(hi, A.Num) and lo.value > hi.value:
-                raise StlsynthError(f"empty interval [{lo.value:g}, {hi.value:g}]", span=sp)
-            return A.And((A.Pred(x, ">=", lo, sp), A.Pred(x, "<=", hi, sp)), sp)
+            return self._within(c, sp)
         if d == "not_":
             return A.Not(self.formula(c[0]), sp)
         if d in _PREFIX:
@@ -423,6 +415,22 @@ class _Resolver:
             return A.Implies(self.formula(c[0]), self.formula(c[1]), sp)
         raise StlsynthError("expected a formula, found an arithmetic expression", span=sp,
                             hint="compare it with something, e.g. `... > 0`")
+
+    def _compare(self, c, sp) -> A.Pred:
+        lhs, op_tree, rhs = c
+        op = str(op_tree.children[0])
+        if op in ("==", "!="):
+            raise StlsynthError(f"`{op}` is not supported: robustness of (in)equality is degenerate",
+                                span=_span(op_tree.children[0]),
+                                hint="use an interval, e.g. `abs(x - 3) <= 0.01` or `x in [2.99, 3.01]`")
+        return A.Pred(fold(self.expr(lhs)), op, fold(self.expr(rhs)), sp)
+
+    def _within(self, c, sp) -> A.And:
+        """`x in [lo, hi]` is `x >= lo and x <= hi`."""
+        x, lo, hi = (fold(self.expr(e)) for e in c)
+        if isinstance(lo, A.Num) and isinstance(hi, A.Num) and lo.value > hi.value:
+            raise StlsynthError(f"empty interval [{lo.value:g}, {hi.value:g}]", span=sp)
+        return A.And((A.Pred(x, ">=", lo, sp), A.Pred(x, "<=", hi, sp)), sp)
 
     def expr(self, t: Tree) -> A.Expr:
         t = _unparen(t)
@@ -535,7 +543,7 @@ class _Resolver:
         params, body = self.fns[name]
         if len(args) != len(params):
             raise StlsynthError(f"`{name}` takes {len(params)} argument(s), got {len(args)}", span=sp)
-        values = tuple(self._integer(a, f"argument `{p}` of `{name}`") for a, p in zip(args, params))
+        values = tuple(self._integer(a, f"argument `{p}` of `{name}`") for a, p in zip(args, params, strict=True))
         node = self.families.instance(name, values, sp, lambda: self._resolve_body(name, params, values, body))
         is_expr = isinstance(node, (A.Num, A.Var, A.Neg, A.BinOp, A.Call))
         if want == "formula" and is_expr:
@@ -545,7 +553,7 @@ class _Resolver:
         return node
 
     def _resolve_body(self, name: str, params, values, body: Tree):
-        outer, self.locals = self.locals, dict(zip(params, map(float, values)))
+        outer, self.locals = self.locals, dict(zip(params, map(float, values), strict=True))
         try:
             return self.any(body)
         finally:
