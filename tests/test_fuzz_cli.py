@@ -386,16 +386,34 @@ def test_checkpoint_tampering(checkpoint, key, value):
 
 # ------------------------------------------------------------------- the long run
 
+#: the long run's mix: mostly the cheap kinds (a spec or a trace costs milliseconds), with every
+#: kind present (a task case simulates twice, a checkpoint case simulates, verifies and exports)
+LONG_MIX = ["spec"] * 6 + ["csv"] * 2 + ["task", "checkpoint"]
+
+
 @pytest.mark.slow
 @settings(max_examples=SLOW_EXAMPLES, deadline=None, database=None,
           suppress_health_check=list(HealthCheck))
-@given(st.one_of(spec_text().map(lambda d: ("spec", d)), csv_text().map(lambda d: ("csv", d))))
-def test_fuzz_long(case):
-    kind, data = case
+@given(st.data())
+def test_fuzz_long(checkpoint, data):
+    kind = data.draw(st.sampled_from(LONG_MIX))
     if kind == "spec":
-        _spec_case(data)
-    else:
+        _spec_case(data.draw(spec_text()))
+    elif kind == "csv":
         with tempfile.TemporaryDirectory() as d:
             (Path(d) / "s.stl").write_text("eventually[0, 5] x > 0.3 and always[0, 10] y < 3")
-            (Path(d) / "t.csv").write_bytes(data)
+            (Path(d) / "t.csv").write_bytes(data.draw(csv_text()))
             run_cli(Path(d), "monitor", "s.stl", "t.csv", "--json")
+    elif kind == "task":
+        which = data.draw(st.sampled_from(["task", "model", "both"]))
+        task = data.draw(toml_text(TASK)) if which != "model" else TASK
+        model = data.draw(toml_text(MODEL)) if which != "task" else MODEL
+        _task_case(task, model, SPEC, train=False)
+    else:
+        blob = bytearray(checkpoint)
+        i = data.draw(st.integers(0, len(blob) - 1))
+        if data.draw(st.booleans()):
+            blob = blob[:i]
+        else:
+            blob[i] ^= data.draw(st.integers(1, 255))
+        _checkpoint_case(bytes(blob))
