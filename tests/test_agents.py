@@ -252,7 +252,7 @@ def test_task_initial_set_per_agent(tmp_path):
                        '{ "x[i]" = [1, 2, 4], "y[i]" = 0.5, t = 0 }',
                        '[noise]\ninitial = { "x[i]" = 0.01 }')
     task = load_task(path)
-    low, high = task._box()
+    low, high = task.initial_box()
     assert task.states == ["x1", "y1", "x2", "y2", "x3", "y3", "t"]
     assert low.tolist() == [1, 0, 2, 0, 3, 0, 0] and high.tolist() == [1, 0.5, 2, 0.5, 4, 0.5, 0]
     assert task.initial_std().tolist() == [0.01, 0, 0.01, 0, 0.01, 0, 0]
