@@ -160,6 +160,16 @@ class Stall(_Frozen):
     action: Literal["escape", "restart"] = "escape"  # one unguarded smooth phase | back to the best iterate
 
 
+class Soft(_Frozen):
+    """The soft smooth objective, used where the critical direction cannot improve: LB4TL with
+    sharpness b_soft = min(b, sharpness / spread), spread = the standard deviation of every
+    predicate's value over the trajectory (the user's units), so that the smooth max/min weighs
+    every step instead of the current extremum alone."""
+
+    enabled: bool = True                  # false: the paper (re-smoothing with b only)
+    sharpness: float = Field(2.0, gt=0)   # b_soft * spread
+
+
 class StopRule(_Frozen):
     """When training stops: `samples` = exact robustness > target from every training initial
     state; `success_rate` = every `every` iterations, the fraction of `samples` random (noisy)
@@ -201,6 +211,10 @@ class TrainConfig(_Frozen):
     ties: Ties = Ties()
     guard: Guard = Guard()
     stall: Stall = Stall()
+    # a critical candidate that leaves the robustness unchanged is not progress (the paper
+    # accepts rho_c >= rho_cur, a fixed point where the critical gradient is zero)
+    strict_progress: bool = True
+    soft: Soft = Soft()
     # when the back-off along the critical candidate fails, back off along the critical gradient
     # at theta_j itself (an ascent direction there; the candidate's carries old Adam momentum)
     gradient_backoff: bool = False
@@ -224,9 +238,9 @@ class TrainConfig(_Frozen):
         out = []
         for key, value in paper.items():
             mine = getattr(self, key)
-            if isinstance(value, BaseModel):
-                out += [f"{key}.{k} = {_toml(v)}" for k, v in mine.model_dump().items()
-                        if v != getattr(value, k)]
+            if isinstance(value, BaseModel):  # the table's keys the task set (defaults may differ from the paper)
+                out += [f"{key}.{k} = {_toml(getattr(mine, k))}" for k in type(mine).model_fields if k in mine.model_fields_set
+                        if key in self.model_fields_set and getattr(mine, k) != getattr(value, k)]
             elif key in self.model_fields_set and mine != value:
                 out.append(f"{key} = {_toml(mine)}")
         return out
@@ -251,7 +265,8 @@ class TrainConfig(_Frozen):
 
 def _paper_values() -> dict:
     """The beyond-the-paper keys at the paper's values."""
-    return {"lr": PAPER_LR, "ties": Ties(), "guard": Guard(), "stall": Stall(),
+    return {"lr": PAPER_LR, "ties": Ties(), "guard": Guard(), "stall": Stall(iterations=0),
+            "strict_progress": False, "soft": Soft(enabled=False),
             "gradient_backoff": False, "perturbation": 0.0}
 
 

@@ -4,7 +4,9 @@ so each test sets up exactly the situation a decision is about.
 
 The fake's trajectory carries theta itself (states[b, t] = [s0[b], theta]); its objectives read
 theta back from it.  Gradients are tagged by their cotangent's sum: 1 critical, 2 waypoint,
-3 LB4TL (the M subsets' masks partition the steps, so their sum is still 3).
+3 LB4TL (the M subsets' masks partition the steps, so their sum is still 3), 4 the best critical
+predicate among the reachable states (the fake's state column 0, s0, is the one no parameter
+reaches; the theta columns are reachable).
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from stlsynth.train.engine import Engine, TorchEngine
 from stlsynth.train.objectives import Critical
 
 K, F64 = 4, torch.float64
-CRITICAL, WAYPOINT, SMOOTH = 1.0, 2.0, 3.0
+CRITICAL, WAYPOINT, SMOOTH, REACHABLE = 1.0, 2.0, 3.0, 4.0
 
 
 class FakeEngine:
@@ -63,8 +65,8 @@ class FakeEngine:
 class FakeObjectives:
     """rho(s0, theta) and J(theta) given as functions; cotangents carry the tags."""
 
-    def __init__(self, rho, J=None):
-        self.rho, self.J = rho, J
+    def __init__(self, rho, J=None, reach=None):
+        self.rho, self.J, self.reach = rho, J, reach
         self.has_waypoints = J is not None
 
     @staticmethod
@@ -78,29 +80,38 @@ class FakeObjectives:
     def critical(self, states):
         return Critical(float(self.exact(states)[0]), 0, K)
 
-    def _tagged(self, states, tag):
+    def reachable_critical(self, states, reachable):
+        assert not reachable[:, 0].any() and reachable[:, 1:].all()
+        value = self.reach(self._theta(states)[0]) if self.reach else float(self.exact(states)[0]) - 1
+        return Critical(value, 1, K)
+
+    def spread(self, states):
+        return 10.0
+
+    def _tagged(self, states, tag, column=0):
         G = torch.zeros(states.shape[-2:], dtype=F64)
-        G[K, 0] = tag
+        G[K, column] = tag
         return G
 
-    def critical_cotangent(self, states, crit):
-        return self._tagged(states, CRITICAL)
+    def critical_cotangent(self, states, crit):  # the exact critical predicate reads s0, the reachable one theta
+        return self._tagged(states, CRITICAL) if crit.pred == 0 else self._tagged(states, REACHABLE, 1)
 
     def waypoint_cotangent(self, states, times):
         return self._tagged(states, WAYPOINT)
 
-    def lb4tl_gradient(self, states):
+    def lb4tl_gradient(self, states, b=None):
+        self.b_used = b
         return 0.0, self._tagged(states, SMOOTH)
 
     def waypoint_value(self, states):
         return torch.tensor([self.J(th) for th in self._theta(states)], dtype=F64)
 
 
-def trainer(rho, J=None, gradients=None, S0=(0.0,), **train) -> Trainer:
+def trainer(rho, J=None, gradients=None, S0=(0.0,), reach=None, **train) -> Trainer:
     gradients = gradients or {1: [1.0, 0.0], 2: [0.0, 1.0], 3: [1.0, 1.0]}
     cfg = TrainConfig(N1=5, N2=2, M=2, N=3, epsilon=1e-6, **train)
     S0 = torch.tensor([[s] for s in S0], dtype=F64)
-    return Trainer(SimpleNamespace(steps=K), FakeEngine(gradients), FakeObjectives(rho, J), cfg, S0)
+    return Trainer(SimpleNamespace(steps=K), FakeEngine(gradients), FakeObjectives(rho, J, reach), cfg, S0)
 
 
 def fresh(theta=(0.0, 0.0)) -> State:
@@ -209,7 +220,8 @@ def test_faithful_ignores_every_extension():
     paper = trainer(rho, J=lambda th: 0.0, S0=(0.0, 0.01), faithful=True)
     ext = trainer(rho, J=lambda th: 0.0, S0=(0.0, 0.01), faithful=True, **EXTENSIONS)
     assert ext.cfg.lr == 1e-3 and {k.split(" ")[0].split(".")[0] for k in ext.cfg.ignored_by_faithful} == set(EXTENSIONS)
-    assert (ext.ties, ext.guard, ext.stall, ext.perturbation, ext.gradient_backoff) == (None,) * 5
+    assert (ext.ties, ext.guard, ext.stall, ext.perturbation, ext.gradient_backoff, ext.soft) == (None,) * 6
+    assert not ext.cfg.strict_progress
     h_paper, th_paper = history(paper)
     h_ext, th_ext = history(ext)
     assert h_ext == h_paper and torch.equal(th_ext, th_paper)
@@ -229,7 +241,47 @@ def test_stall_acts_after_the_given_iterations_without_progress(action):
     flags = [getattr(r, action) for r in records]
     assert flags == [None, None, True, None]  # since_best: 0, 1, 2 -> act, then counting again
     assert st.restarts == 1
-    if action == "escape":  # the guard let that smooth phase through unchecked
+    if action == "escape":  # the soft smooth phase instead of the candidates, unchecked by the guard
         assert records[2].method == "smooth" and records[2].rho_smooth is None
+        assert records[2].rho_critical is None and records[2].soft_b == pytest.approx(0.2)  # sharpness 2 / spread 10
     else:
         assert records[2].method == "rejected"  # guarded as usual, from the best iterate
+
+
+# ----------------------------------------------------------------------- no silent fixed points
+
+def test_an_unchanged_robustness_is_progress_for_the_paper_only():
+    flat = trainer(lambda s0, th: -6.0)  # the critical candidate moves theta but not rho
+    r = flat.step(st := fresh())
+    assert r.method == "smooth" and r.rho_critical == r.robustness == -6.0
+    paper = trainer(lambda s0, th: -6.0, faithful=True)
+    assert paper.step(fresh()).method == "critical"  # rho_c >= rho_cur: the paper's fixed point
+
+
+def test_a_vanished_critical_gradient_climbs_the_best_reachable_predicate():
+    t = trainer(lambda s0, th: float(th[0]) - 1, gradients={1: [0.0, 0.0], 3: [1.0, 1.0], 4: [1.0, 0.0]})
+    r = t.step(st := fresh())
+    assert r.zero_gradient and r.reachable and r.method == "critical"
+    assert r.rho_critical > r.robustness and st.theta[0] > 0 and st.theta[1] == 0  # along tag 4's gradient
+
+
+def test_the_reachable_predicate_counts_as_progress_while_the_robustness_cannot_move():
+    # rho is pinned at -6 (an unreachable step); the reachable piece th[0] - 10 rises
+    t = trainer(lambda s0, th: -6.0, reach=lambda th: float(th[0]) - 10,
+                gradients={1: [0.0, 0.0], 3: [1.0, 1.0], 4: [1.0, 0.0]})
+    r = t.step(st := fresh())
+    assert r.method == "critical" and r.reachable and r.rho_critical == r.robustness and st.theta[0] > 0
+    t = trainer(lambda s0, th: -6.0, reach=lambda th: -float(th[0]) - 10,  # it falls: not progress
+                gradients={1: [0.0, 0.0], 3: [1.0, 1.0], 4: [1.0, 0.0]})
+    assert t.step(fresh()).method == "smooth"
+
+
+def test_no_gradient_anywhere_runs_the_soft_smooth_phase():
+    t = trainer(lambda s0, th: float(th[0] + th[1]) - 1, gradients={1: [0.0, 0.0], 3: [1.0, 1.0], 4: [0.0, 0.0]})
+    r = t.step(st := fresh())
+    assert r.zero_gradient and r.reachable is None and r.rho_critical is None
+    assert r.method == "smooth" and r.soft_b == pytest.approx(0.2)  # sharpness 2 / spread 10 (< b = 15)
+    assert t.obj.b_used == pytest.approx(0.2) and st.theta[0] > 0 and st.theta[1] > 0
+    paper = trainer(lambda s0, th: float(th[0] + th[1]) - 1, gradients={1: [0.0, 0.0], 3: [1.0, 1.0]}, faithful=True)
+    r = paper.step(st := fresh())
+    assert r.method == "critical" and r.zero_gradient is None and torch.equal(st.theta, torch.zeros(2, dtype=F64))

@@ -270,8 +270,9 @@ class CriticalResult:
 
 
 def critical(cs: CompiledSpec, traces: torch.Tensor,
-             names: Sequence[str] | None = None) -> CriticalResult:
-    """Exact robustness at time 0 with its critical predicate and critical time."""
-    alg = make_algebra("critical")
+             names: Sequence[str] | None = None, alg=None) -> CriticalResult:
+    """Exact robustness at time 0 with its critical predicate and critical time (`alg`: a
+    variant of the critical algebra, e.g. one that skips some predicate values)."""
+    alg = make_algebra("critical") if alg is None else alg
     sig = _evaluate(cs.formula, _env(cs, traces, names), alg, [0], 0, 1)
     return CriticalResult(sig.value[:, 0], sig.pred[:, 0], sig.time[:, 0])

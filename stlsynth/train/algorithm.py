@@ -44,7 +44,8 @@ from ..errors import StlsynthError
 from .adam import Moments, adam_ascent
 from .checkpoint import rng_from_state
 from .engine import Engine, Vjp
-from .extensions import GradientBackoff, Guard, Perturbation, StallPolicy, TieMode, combine
+from .extensions import (GradientBackoff, Guard, Perturbation, SoftObjective, StallPolicy, TieMode, combine,
+                         vanished)
 from .history import Record
 from .objectives import Objectives
 from .sampling import critical_times, live_steps, random_times, smooth_subsets
@@ -167,6 +168,7 @@ class Iteration:
     adam: AdamSteps
     tied: torch.Tensor | None = None  # tie mode: gradient starts of the tied states, s0* first
     escape: bool = False         # stall escape: the guard lets this smooth phase through
+    b: float | None = None       # the smooth phase's LB4TL sharpness (None: the task's b)
 
     @property
     def batch_noise(self) -> torch.Tensor | None:
@@ -186,6 +188,9 @@ class Update:
     gradient_backoff_scale: float | None = None
     rho_smooth: float | None = None
     smooth_backoff_scale: float | None = None
+    zero_gradient: bool | None = None  # the critical gradient at theta_j vanished
+    reachable: bool | None = None      # ... and theta_c climbed the best reachable critical predicate
+    soft_b: float | None = None        # the soft smooth phase's sharpness
 
 
 @dataclass(frozen=True)
@@ -195,6 +200,8 @@ class Candidates:
     critical: tuple[torch.Tensor, Moments]
     waypoint: tuple[torch.Tensor, Moments]
     gradient: torch.Tensor | None  # the (combined) critical gradient at theta_j
+    vanished: bool = False         # it vanished (soft objective on), the reachable one too: no critical candidate
+    reach: torch.Tensor | None = None  # where it vanished: the reachable states [K+1, n] theta_c climbed on
 
 
 def paper_halvings(size: float, epsilon: float) -> int:
@@ -222,6 +229,7 @@ class Trainer:
         self.stall = StallPolicy.of(settings.stall)
         self.perturbation = Perturbation.of(settings.perturbation)
         self.gradient_backoff = GradientBackoff() if settings.gradient_backoff else None
+        self.soft = SoftObjective.of(settings.soft)
 
     # ------------------------------------------------------------------ evaluation
     def evaluate(self, theta) -> torch.Tensor:
@@ -291,7 +299,8 @@ class Trainer:
         else:
             state.updates[update.method] += 1
         notes = {k: getattr(update, k) for k in ("rho_critical", "rho_waypoint", "backoff_scale",
-                                                 "gradient_backoff_scale", "rho_smooth", "smooth_backoff_scale")}
+                                                 "gradient_backoff_scale", "rho_smooth", "smooth_backoff_scale",
+                                                 "zero_gradient", "reachable", "soft_b")}
         return self._record(state, t0, Record(**head, escape=True if stalled == "escape" else None,
                                               restart=True if stalled == "restart" else None, tied=tied,
                                               method=update.method, **notes))
@@ -330,54 +339,110 @@ class Trainer:
 
     # ------------------------------------------------------------------ Algorithm 1
     def _algorithm1(self, it: Iteration) -> Update:
+        if it.escape and self.soft is not None:  # a stall: this iteration is the soft smooth phase
+            return self._soft_smooth(it)
         cand = self._candidates(it)
+        critical = self.cfg.critical and not cand.vanished
         rho_c = rho_w = -math.inf
         st_c = st_w = None
-        if self.cfg.critical:
+        if critical:
             rho_c, st_c = it.judge(cand.critical[0])
         if self.waypoints:
             rho_w, st_w = it.judge(cand.waypoint[0])
-        update = self._choose(it, cand, rho_c, st_c, rho_w)
-        if update is None and self.cfg.critical:
+        if critical and cand.reach is not None and rho_c == it.rho and self._reached(it, cand, st_c):
+            update = Update("critical", *cand.critical)  # progress on the reachable pieces
+        else:
+            update = self._choose(it, cand, rho_c, st_c, rho_w, critical)
+        if update is None and critical and cand.reach is None:
             update = self._back_off(it, cand)
         if update is None:
-            update = self._resmooth(it)
-        return replace(update, rho_critical=rho_c if self.cfg.critical else None,
-                       rho_waypoint=rho_w if self.waypoints else None)
+            update = self._soft_smooth(it) if cand.vanished else self._resmooth(it)
+        return replace(update, rho_critical=rho_c if critical else None,
+                       rho_waypoint=rho_w if self.waypoints else None,
+                       zero_gradient=True if cand.reach is not None else None,
+                       reachable=True if cand.reach is not None and not cand.vanished else None)
 
     def _candidates(self, it: Iteration) -> Candidates:
-        """Step 2: theta_c and theta_w, N1 Adam steps each on their sampled gradients."""
+        """Step 2: theta_c and theta_w, N1 Adam steps each on their sampled gradients.
+
+        With the soft objective on, a critical gradient that vanishes at theta_j (its predicate
+        reads a state the actions cannot change) switches theta_c to the best critical predicate
+        among the reachable states (`Objectives.reachable_critical`); where none has a gradient
+        either, there is no critical candidate (`vanished`) and the soft smooth phase follows."""
         (th_c, m_c), (th_w, m_w) = (it.theta, it.moments), (it.theta, it.moments)
         first = None
-        for _ in range(self.cfg.N1 if self.cfg.critical or self.waypoints else 0):
-            g_crit, g_wp = self._candidate_gradients(it, th_c, th_w)
+        critical, reach, stuck = self.cfg.critical, None, False
+        for i in range(self.cfg.N1 if self.cfg.critical or self.waypoints else 0):
+            if not (critical or self.waypoints):
+                break
+            g_crit, g_wp = self._candidate_gradients(it, th_c, th_w, critical, reach)
+            if i == 0 and critical and self.soft is not None and vanished(combine(g_crit) if g_crit else None):
+                reach = self._reachable(it)
+                g_crit = self._reachable_gradients(it, th_c, reach)
+                if not g_crit or vanished(combine(g_crit)):
+                    critical, stuck, g_crit = False, True, []
             if g_crit:
                 g = combine(g_crit)
                 first = g if first is None else first
                 th_c, m_c = it.adam(th_c, g, m_c, self.cfg.N1)
             if g_wp is not None:
                 th_w, m_w = it.adam(th_w, g_wp, m_w, self.cfg.N1)
-        return Candidates((th_c, m_c), (th_w, m_w), first)
+        return Candidates((th_c, m_c), (th_w, m_w), first, stuck, reach)
 
-    def _candidate_gradients(self, it: Iteration, th_c, th_w) -> tuple[list[torch.Tensor], torch.Tensor | None]:
+    def _reachable(self, it: Iteration) -> torch.Tensor:
+        """bool [K+1, n]: the states of the trajectory from it.start that the parameters
+        influence, found by rolling out a small fixed perturbation of theta_j (an entry that
+        does not move at all is one no parameter can change)."""
+        gen = torch.Generator().manual_seed(0)
+        theta = it.theta
+        noise = torch.randn(theta.shape, generator=gen, dtype=theta.dtype).to(theta.device)
+        delta = 1e-6 * (1 + theta.abs()) * noise
+        start = it.start.reshape(1, -1)
+        (s1, _), (s2, _) = self.engine.simulate_many([theta, theta + delta], start, it.batch_noise)
+        return (s1[0] != s2[0]) & torch.isfinite(s2[0])
+
+    def _reachable_gradients(self, it: Iteration, th_c, reach) -> list[torch.Tensor]:
+        """The critical candidate's gradients at th_c with `reach` (see `_candidates`)."""
+        rollout = (self.engine.simulate(th_c, it.tied) if it.tied is not None
+                   else self.engine.simulate(th_c, it.start.reshape(1, -1), it.batch_noise))
+        requests, _, _ = self._critical_requests(it, th_c, rollout, reach)
+        return self.engine.vjp_many(requests) if requests else []
+
+    def _critical_requests(self, it: Iteration, th_c, rollout, reach=None):
+        """The critical gradient requests (one per tied state), with the critical sample set and
+        the extra later draws of s0*'s; with `reach`, a critical predicate that reads no
+        reachable state is replaced by the best reachable one."""
+        cfg, K, rng = self.cfg, self.K, it.rng
+        states, actions = rollout
+        starts = [it.start] if it.tied is None else list(it.tied)
+        requests: list[Vjp] = []
+        T1 = extra = None
+        for r, s in enumerate(starts):
+            st = states[r:r + 1]
+            crit = self.obj.critical(st)
+            G = self.obj.critical_cotangent(st, crit)
+            if reach is not None and not bool(((G != 0) & reach).any()):
+                crit = self.obj.reachable_critical(st, reach)
+                G = self.obj.critical_cotangent(st, crit)
+            times, later = critical_times(crit.time if reach is None or crit.pred >= 0 else 0, cfg.N, K, rng)
+            if r == 0:
+                T1, extra = times, later
+            if len(times):
+                requests.append(self._request(th_c, s, actions[r], times, G, it))
+        return requests, T1, extra
+
+    def _candidate_gradients(self, it: Iteration, th_c, th_w, critical: bool = True,
+                             reach=None) -> tuple[list[torch.Tensor], torch.Tensor | None]:
         """One inner step's sampled gradients: the critical predicate's at theta_c (one per tied
         state in tie mode) and the waypoint reward's at theta_w, on the critical sample set plus
         the extra later draws (a random set without the critical candidate)."""
         cfg, K, rng = self.cfg, self.K, it.rng
-        rollout_c, rollout_w = self._candidate_rollouts(it, th_c, th_w)
+        critical = critical and cfg.critical
+        rollout_c, rollout_w = self._candidate_rollouts(it, th_c, th_w, critical)
         requests: list[Vjp] = []
         T1 = extra = None
-        if cfg.critical:
-            states, actions = rollout_c
-            starts = [it.start] if it.tied is None else list(it.tied)
-            for r, s in enumerate(starts):
-                st = states[r:r + 1]
-                crit = self.obj.critical(st)
-                times, later = critical_times(crit.time, cfg.N, K, rng)
-                if r == 0:
-                    T1, extra = times, later
-                if len(times):
-                    requests.append(self._request(th_c, s, actions[r], times, self.obj.critical_cotangent(st, crit), it))
+        if critical:
+            requests, T1, extra = self._critical_requests(it, th_c, rollout_c, reach)
         n_crit = len(requests)
         if self.waypoints:
             T2 = np.sort(np.concatenate([T1, extra])) if T1 is not None else random_times(cfg.N, K, rng)
@@ -387,15 +452,15 @@ class Trainer:
         grads = self.engine.vjp_many(requests)
         return grads[:n_crit], (grads[n_crit] if self.waypoints else None)
 
-    def _candidate_rollouts(self, it: Iteration, th_c, th_w):
+    def _candidate_rollouts(self, it: Iteration, th_c, th_w, critical: bool = True):
         """The inner step's forward passes (the two candidates together where the engine can
         pair them; tie mode rolls theta_c out from every tied state)."""
-        both = self.cfg.critical and self.waypoints
+        both = critical and self.waypoints
         start = it.start.reshape(1, -1)
         if both and it.tied is None:
             return self.engine.simulate_many([th_c, th_w], start, it.batch_noise)
         rollout_c = rollout_w = None
-        if self.cfg.critical:
+        if critical:
             rollout_c = (self.engine.simulate(th_c, it.tied) if it.tied is not None
                          else self.engine.simulate(th_c, start, it.batch_noise))
         if self.waypoints:
@@ -406,20 +471,30 @@ class Trainer:
         live = torch.as_tensor(live_steps(times, self.K)[None], device=s0.device)
         return Vjp(theta, s0, actions, live, cotangent[None], it.noise)
 
-    def _choose(self, it: Iteration, cand: Candidates, rho_c: float, st_c, rho_w: float) -> Update | None:
+    def _choose(self, it: Iteration, cand: Candidates, rho_c: float, st_c, rho_w: float,
+                use_critical: bool = True) -> Update | None:
         """Step 3: the waypoint candidate if it improves (the critical one instead if it is better
-        and keeps the waypoint reward), else the critical candidate if it does not lose."""
+        and keeps the waypoint reward), else the critical candidate if it does not lose (with
+        strict progress: if it improves)."""
         critical = Update("critical", *cand.critical)
+        use_critical = use_critical and self.cfg.critical
         if self.waypoints and rho_w > it.rho:
-            if self.cfg.critical:
+            if use_critical:
                 J_cur = float(self.obj.waypoint_value(it.states)[0])
                 J_c = float(self.obj.waypoint_value(st_c)[0])
                 if J_c >= J_cur and rho_c > rho_w:
                     return critical
             return Update("waypoint", *cand.waypoint)
-        if self.cfg.critical and rho_c >= it.rho:
+        if use_critical and (rho_c > it.rho or (rho_c == it.rho and not self.cfg.strict_progress)):
             return critical
         return None
+
+    def _reached(self, it: Iteration, cand: Candidates, st_c) -> bool:
+        """Whether theta_c, at an unchanged robustness, raised the best reachable critical value
+        (the exact robustness cannot move before it passes the unreachable one)."""
+        before = self.obj.reachable_critical(it.states, cand.reach).value
+        after = self.obj.reachable_critical(st_c, cand.reach).value
+        return after > before or (after == after and before != before)
 
     def _back_off(self, it: Iteration, cand: Candidates) -> Update | None:
         """Step 4: theta_j + (theta_c - theta_j) / 2^k for k = 1, 2, ... while the step exceeds
@@ -457,6 +532,15 @@ class Trainer:
             return self.guard.review(it, update, self._backoff_along)
         return update
 
+    def _soft_smooth(self, it: Iteration) -> Update:
+        """The smooth phase on the soft objective (SoftObjective), accepted as is: the way out
+        of a vanished critical gradient or a stall; the best iterate is kept regardless."""
+        if self.soft is None:
+            return self._resmooth(it)
+        b = self.soft.b(self.obj.spread(it.states), self.cfg.b)
+        theta, mom = self._smooth_phase(replace(it, b=b), it.theta, it.moments, it.start, it.tied)
+        return Update("smooth", theta, mom, soft_b=b)
+
     # ------------------------------------------------------------------ smooth steps (both algorithms)
     def _smooth_phase(self, it: Iteration, theta, mom, start, tied=None):
         """N2 Adam steps on LB4TL from `start` (tie mode: the min-norm step over the tied starts)."""
@@ -471,7 +555,7 @@ class Trainer:
     def _smooth_gradient(self, theta, s0, it: Iteration) -> torch.Tensor:
         """LB4TL gradient of the sampled trajectories: M disjoint subsets (time sampling) or all steps."""
         states, actions = self.engine.simulate(theta, s0.reshape(1, -1), it.batch_noise)
-        _, G = self.obj.lb4tl_gradient(states)
+        _, G = self.obj.lb4tl_gradient(states) if it.b is None else self.obj.lb4tl_gradient(states, it.b)
         if not self.cfg.time_sampling:
             live = torch.as_tensor(np.ones((1, self.K), dtype=bool), device=s0.device)
             return self.engine.vjp(theta, s0, actions[0], live, G[None], it.noise)

@@ -7,6 +7,8 @@
 | `Guard`          | [train.guard]       | the acceptance of the smooth phase                   |
 | `StallPolicy`    | [train.stall]       | the start of an iteration                            |
 | `Perturbation`   | perturbation        | the start where gradients are taken                  |
+| `SoftObjective`  | [train.soft]        | a vanished critical gradient, a stall escape         |
+| strict progress  | strict_progress     | the choice (an unchanged robustness is not progress) |
 
 `faithful = true` sets all of them off (config.TrainConfig), so the trainer builds none.
 """
@@ -20,7 +22,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
-from ..config import Guard as GuardConfig, Stall as StallConfig, Ties as TiesConfig
+from ..config import Guard as GuardConfig, Soft as SoftConfig, Stall as StallConfig, Ties as TiesConfig
 from .adam import Moments
 from .minnorm import min_norm_weights
 
@@ -113,9 +115,10 @@ class Guard:
 
 @dataclass(frozen=True)
 class StallPolicy:
-    """After `iterations` iterations without significant progress: `escape` lets this
-    iteration's smooth phase through the guard unchecked; `restart` goes back to the best
-    iterate with fresh Adam moments.  The best iterate is kept for the final controller."""
+    """After `iterations` iterations without significant progress: `escape` replaces this
+    iteration by the soft smooth phase (SoftObjective, or the plain one where it is off),
+    unchecked by the guard; `restart` goes back to the best iterate with fresh Adam moments.
+    The best iterate is kept for the final controller."""
 
     iterations: int
     action: str
@@ -149,3 +152,35 @@ class Perturbation:
     def jitter(self, s0: torch.Tensor, rng: np.random.Generator) -> torch.Tensor:
         u = torch.as_tensor(rng.random(s0.shape[-1]), dtype=s0.dtype, device=s0.device)
         return s0 + self.p * (2 * u - 1)
+
+
+VANISHED = 1e-10  # a gradient this small moves Adam (eps = 1e-8) by ~nothing: the step is unreachable
+
+
+def vanished(gradient: torch.Tensor | None) -> bool:
+    """Whether a critical gradient is zero or too small to move the parameters (its predicate
+    sits at a step the actions cannot reach: step 0, a state they do not influence within the
+    remaining steps, a saturated actuator)."""
+    if gradient is None:
+        return True
+    size = float(gradient.abs().max()) if gradient.numel() else 0.0
+    return math.isfinite(size) and size <= VANISHED
+
+
+@dataclass(frozen=True)
+class SoftObjective:
+    """Where the critical direction cannot improve, ascend LB4TL with a sharpness relative to
+    the predicates' spread: with the task's b, a smooth max over values tens of units apart
+    weighs only its maximum (exp(-b d)), which may be the very step the actions cannot reach."""
+
+    sharpness: float
+
+    @staticmethod
+    def of(cfg: SoftConfig) -> SoftObjective | None:
+        return SoftObjective(cfg.sharpness) if cfg.enabled else None
+
+    def b(self, spread: float, b: float) -> float:
+        """b_soft = min(b, sharpness / spread) (b itself for a spread of zero)."""
+        if not (math.isfinite(spread) and spread > 0):
+            return b
+        return min(b, self.sharpness / spread)

@@ -24,6 +24,9 @@ class Record:
     gradient_backoff_scale: float | None = None  # accepted back-off along the critical gradient
     rho_smooth: float | None = None     # guard: rho after the smooth phase
     smooth_backoff_scale: float | None = None    # guard: accepted back-off along the smooth step
+    zero_gradient: bool | None = None   # the critical gradient at theta_j vanished (its predicate reads an unreachable state)
+    reachable: bool | None = None       # ... so theta_c climbed the best critical predicate among the reachable states
+    soft_b: float | None = None         # the soft smooth phase ran, with this LB4TL sharpness
     method: str = ""               # the update: waypoint | critical | smooth | rejected | done
     elapsed_s: float = 0.0         # training time so far
     updates: dict | None = None    # update counts so far: waypoint, critical, smooth

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from ..semantics import compile_spec, critical, robustness
+from ..semantics.algebra import Critical as CriticalAlgebra
 
 
 @dataclass(frozen=True)
@@ -26,6 +27,21 @@ class Critical:
     value: float
     pred: int
     time: int
+
+
+class SkipNaN(CriticalAlgebra):
+    """The critical algebra over the predicate values that are not NaN: min and max skip a NaN
+    operand (NaN only where both are), so a NaN value is absent rather than the extremum."""
+
+    def _pick(self, better, a, c):
+        an, cn = a.value.isnan(), c.value.isnan()
+        return self._select(cn | (~an & (better | self._tie(a, c))), a, c)
+
+    def meet(self, a, c):
+        return self._pick(a.value < c.value, a, c)
+
+    def join(self, a, c):
+        return self._pick(a.value > c.value, a, c)
 
 
 class Objectives:
@@ -64,6 +80,16 @@ class Objectives:
             return Critical(float(fast[0][0]), int(fast[1][0]), int(fast[2][0]))
         r = critical(self.cs, states, self.names)
         return Critical(float(r.value[0]), int(r.pred[0]), int(r.time[0]))
+
+    def reachable_critical(self, states: torch.Tensor, reachable: torch.Tensor) -> Critical:
+        """The critical predicate of one trajectory [1, K+1, n] among the predicate values that
+        read only reachable states (`reachable` bool [K+1, n]): the best piece with a gradient
+        where the exact critical predicate sits at a step the actions cannot change.  Its value
+        is NaN (and pred -1) where no predicate value is reachable."""
+        masked = torch.where(reachable, states[0], torch.nan)[None]
+        r = critical(self.cs, masked, self.names, alg=SkipNaN())
+        value = float(r.value[0])
+        return Critical(value, int(r.pred[0]) if value == value else -1, int(r.time[0]))
 
     def critical_cotangent(self, states: torch.Tensor, crit: Critical) -> torch.Tensor:
         """G [K+1, n]: the gradient of the critical predicate at s_k* (zero elsewhere)."""
@@ -105,11 +131,25 @@ class Objectives:
         return G
 
     # -- LB4TL
-    def lb4tl_gradient(self, states: torch.Tensor) -> tuple[float, torch.Tensor]:
-        """(LB4TL value, dLB4TL/ds [K+1, n]) of one trajectory [1, K+1, n]."""
+    def lb4tl_gradient(self, states: torch.Tensor, b: float | None = None) -> tuple[float, torch.Tensor]:
+        """(LB4TL value, dLB4TL/ds [K+1, n]) of one trajectory [1, K+1, n], sharpness b (default: the task's)."""
         x = states.detach().clone().requires_grad_(True)
-        value = robustness(self.cs, x, self.names, semantics="lb4tl", b=self.b).sum()
+        value = robustness(self.cs, x, self.names, semantics="lb4tl", b=self.b if b is None else b).sum()
         if not value.requires_grad:
             return float(value), torch.zeros_like(x[0])
         (g,) = torch.autograd.grad(value, x)
         return float(value.detach()), g[0]
+
+    # -- scale
+    def spread(self, states: torch.Tensor) -> float:
+        """The standard deviation of every predicate's value over every step of one trajectory
+        [1, K+1, n]: the scale, in the user's units, on which the smooth max/min must see more
+        than its extremum (0 for a spec without predicates)."""
+        traj = states.reshape(-1, states.shape[-1]).detach()
+        env = {n: traj[:, i] for i, n in enumerate(self.names)}
+        values = [self.cs.predicate_value(p, env).reshape(-1) for p in range(len(self.cs.predicates))]
+        if not values:
+            return 0.0
+        v = torch.cat(values)
+        v = v[torch.isfinite(v)]
+        return float(v.std()) if v.numel() > 1 else 0.0
