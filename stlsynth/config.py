@@ -112,6 +112,9 @@ class ControllerConfig(_Frozen):
     activation: Literal["tanh"] = "tanh"
     time_input: Literal["raw", "normalized", "none"] = "normalized"
     init_std: float = Field(0.5, gt=0)  # std of N(0, std^2) initial weights (seeded)
+    # the output layer's initial weights are init_std * output_gain: small initial actions, so the
+    # first rollout stays near where the plant starts (`faithful` uses 1, the plain N(0, std^2))
+    output_gain: float = Field(0.1, gt=0)
     weights: str | None = None  # optional initial weights (export JSON or reference JSON), relative path
 
     @field_validator("hidden")
@@ -156,7 +159,7 @@ class Guard(_Frozen):
 class Stall(_Frozen):
     """Stall handling: after `iterations` iterations without progress, act."""
 
-    iterations: int = Field(0, ge=0)     # 0: off
+    iterations: int = Field(50, ge=0)    # 0: off (the paper)
     action: Literal["escape", "restart"] = "escape"  # one unguarded smooth phase | back to the best iterate
 
 
@@ -190,6 +193,8 @@ class TrainConfig(_Frozen):
     depends on the horizon and is resolved with the task (`with_steps`).
     """
 
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, populate_by_name=True)
+
     algorithm: Literal["dropout", "standard"] = "dropout"
     M: int | None = Field(None, ge=1)      # number of disjoint subsets for the smooth gradient (default K // 5)
     N: int = Field(5, ge=1)                 # critical-predicate samples
@@ -206,6 +211,9 @@ class TrainConfig(_Frozen):
     stop: StopRule = StopRule()
     waypoints: Waypoints = Waypoints(enabled=False)
     faithful: bool = False                  # exactly the paper's Algorithm 1: the keys below are reset
+    # stop only when N more initial states drawn from the initial box (a fixed, seeded set, not
+    # the training states) satisfy too; until then iterations work from the worst of them
+    validate_n: int = Field(0, ge=0, alias="validate")  # the key is `validate` (a pydantic method name)
     # beyond the paper
     lr: float = Field(DEFAULT_LR, gt=0)
     ties: Ties = Ties()
@@ -242,7 +250,7 @@ class TrainConfig(_Frozen):
                 out += [f"{key}.{k} = {_toml(getattr(mine, k))}" for k in type(mine).model_fields if k in mine.model_fields_set
                         if key in self.model_fields_set and getattr(mine, k) != getattr(value, k)]
             elif key in self.model_fields_set and mine != value:
-                out.append(f"{key} = {_toml(mine)}")
+                out.append(f"{type(self).model_fields[key].alias or key} = {_toml(mine)}")
         return out
 
     @property
@@ -260,13 +268,13 @@ class TrainConfig(_Frozen):
 
     def summary(self) -> dict:
         """The resolved settings for reports (the waypoint list as whether it is used)."""
-        return {**self.model_dump(exclude={"waypoints"}), "waypoints": self.uses_waypoints}
+        return {**self.model_dump(exclude={"waypoints"}, by_alias=True), "waypoints": self.uses_waypoints}
 
 
 def _paper_values() -> dict:
     """The beyond-the-paper keys at the paper's values."""
     return {"lr": PAPER_LR, "ties": Ties(), "guard": Guard(), "stall": Stall(iterations=0),
-            "strict_progress": False, "soft": Soft(enabled=False),
+            "strict_progress": False, "soft": Soft(enabled=False), "validate_n": 0,
             "gradient_backoff": False, "perturbation": 0.0}
 
 
@@ -300,6 +308,13 @@ class TaskConfig(_Frozen):
     plot: PlotConfig | None = None
 
     _notices: tuple[str, ...] = PrivateAttr(default=())
+
+    @model_validator(mode="after")
+    def _faithful_controller(self) -> "TaskConfig":
+        # the paper-era initialisation, so that a faithful run from random weights is unchanged
+        if self.train.faithful and self.controller.output_gain != 1.0:
+            object.__setattr__(self, "controller", self.controller.model_copy(update={"output_gain": 1.0}))
+        return self
 
     @property
     def notices(self) -> tuple[str, ...]:

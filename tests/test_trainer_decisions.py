@@ -285,3 +285,32 @@ def test_no_gradient_anywhere_runs_the_soft_smooth_phase():
     paper = trainer(lambda s0, th: float(th[0] + th[1]) - 1, gradients={1: [0.0, 0.0], 3: [1.0, 1.0]}, faithful=True)
     r = paper.step(st := fresh())
     assert r.method == "critical" and r.zero_gradient is None and torch.equal(st.theta, torch.zeros(2, dtype=F64))
+
+
+# ----------------------------------------------------------------------- validation states
+
+def test_training_stops_only_when_the_validation_states_satisfy_too():
+    cfg = TrainConfig(N1=5, N2=2, M=2, N=3, epsilon=1e-6, validate=2, lr=0.05)
+    V = torch.tensor([[0.0], [0.5]], dtype=F64)
+    t = Trainer(SimpleNamespace(steps=K), FakeEngine({1: [1.0, 0.0], 2: [0.0, 1.0], 3: [1.0, 1.0]}),
+                FakeObjectives(lambda s0, th: float(th[0]) - s0), cfg, torch.zeros(1, 1, dtype=F64),
+                validation_states=V)
+    st = fresh((0.1, 0.0))
+    first = t.step(st)
+    assert first.robustness > 0 and first.validation_rate == 0.5 and first.method == "critical"
+    records = [first]
+    while not st.done and len(records) < 50:
+        records.append(t.step(st))
+    assert st.done and records[-1].validation_rate == 1.0 and st.theta[0] > 0.5
+    assert TrainConfig(validate=2, faithful=True).validate_n == 0
+    assert trainer(lambda s0, th: 1.0).step(fresh()).validation_rate is None  # off by default
+
+
+def test_a_stall_is_detected_and_escaped_by_default():
+    t = trainer(lambda s0, th: -1.0)  # nothing ever changes the robustness
+    st = fresh()
+    records = [t.step(st) for _ in range(t.cfg.stall.iterations + 2)]
+    escapes = [r.iteration for r in records if r.escape]
+    assert escapes == [t.cfg.stall.iterations + 1] and st.restarts == 1
+    assert records[escapes[0] - 1].soft_b is not None and records[escapes[0] - 1].method == "smooth"
+    assert trainer(lambda s0, th: -1.0, faithful=True).stall is None

@@ -68,9 +68,13 @@ def build_controller(cfg, n_state: int, n_action: int, horizon: int, seed: int =
             ctrl.actions.normal_(0.0, cfg.init_std, generator=gen)
         return ctrl.to(dtype)
     ctrl = MLPController(n_state, n_action, list(cfg.hidden), cfg.time_input, horizon)
+    gain = getattr(cfg, "output_gain", 1.0)
     with torch.no_grad():
         for p in ctrl.parameters():
             p.normal_(0.0, cfg.init_std, generator=gen)
+        if gain != 1.0:  # the same draws, the output layer scaled: small initial actions
+            ctrl.layers[-1].weight.mul_(gain)
+            ctrl.layers[-1].bias.mul_(gain)
     return ctrl.to(dtype)
 
 

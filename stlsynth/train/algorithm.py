@@ -50,6 +50,7 @@ from .history import Record
 from .objectives import Objectives
 from .sampling import critical_times, live_steps, random_times, smooth_subsets
 
+VALIDATION_SEED = 1_000_003  # validation states are drawn with seed + this (not the training draws)
 PROGRESS_DELTA = 1e-6  # an improvement smaller than this does not count as progress (stall detection)
 METHODS = ("waypoint", "critical", "smooth")
 
@@ -216,7 +217,7 @@ def paper_halvings(size: float, epsilon: float) -> int:
 
 class Trainer:
     def __init__(self, task, engine: Engine, objectives: Objectives, settings: TrainConfig,
-                 train_states: torch.Tensor, initial_sampler=None, noise_sampler=None):
+                 train_states: torch.Tensor, initial_sampler=None, noise_sampler=None, validation_states=None):
         self.task, self.engine, self.obj, self.cfg = task, engine, objectives, settings
         self.S0 = train_states
         self.K = task.steps
@@ -230,11 +231,23 @@ class Trainer:
         self.perturbation = Perturbation.of(settings.perturbation)
         self.gradient_backoff = GradientBackoff() if settings.gradient_backoff else None
         self.soft = SoftObjective.of(settings.soft)
+        if validation_states is None and settings.validate_n and hasattr(task, "sample_initial"):
+            validation_states = task.sample_initial(settings.validate_n, settings.seed + VALIDATION_SEED,
+                                                    train_states.dtype).to(train_states.device)
+        self.V = validation_states if settings.validate_n else None
 
     # ------------------------------------------------------------------ evaluation
     def evaluate(self, theta) -> torch.Tensor:
         states, _ = self.engine.simulate(theta, self.S0)
         return self.obj.exact(states)
+
+    def validation(self, theta) -> tuple[float, int] | None:
+        """(fraction of the validation states with robustness > target, the worst one), or None."""
+        if self.V is None:
+            return None
+        states, _ = self.engine.simulate(theta, self.V)
+        rho = self.obj.exact(states)
+        return float((rho > self.cfg.target).double().mean()), int(torch.argmin(rho))
 
     def success_rate(self, theta, rng) -> float:
         """Fraction of stop.samples fresh random (noisy) rollouts with exact robustness > target."""
@@ -281,7 +294,12 @@ class Trainer:
             done = rate is not None and rate > cfg.stop.rate
         else:
             done = rho > cfg.target
-        head = dict(iteration=j, robustness=rho, worst_sample=worst, success_rate=rate)
+        checked = self.validation(state.theta) if done else None
+        start = None
+        if checked is not None and checked[0] < 1.0:  # the training states satisfy, not all validation states
+            done, start = False, self.V[checked[1]]
+        head = dict(iteration=j, robustness=rho, worst_sample=worst, success_rate=rate,
+                    validation_rate=None if checked is None else checked[0])
         if done:
             state.done = True
             return self._record(state, t0, Record(**head, method="done"))
@@ -290,7 +308,7 @@ class Trainer:
         if stalled == "restart":
             states_all, _ = self.engine.simulate(state.theta, self.S0)
             worst = int(torch.argmin(self.obj.exact(states_all)))
-        it, tied = self._iteration(state, j, states_all, worst, escape=stalled == "escape")
+        it, tied = self._iteration(state, j, states_all, worst, escape=stalled == "escape", s0=start)
         update = self._standard(it) if cfg.algorithm == "standard" else self._algorithm1(it)
         state.theta, state.moments = update.theta, update.moments
         state.rejected_steps += it.adam.rejected
@@ -309,22 +327,26 @@ class Trainer:
         state.elapsed_s += time.perf_counter() - t0
         return replace(record, elapsed_s=state.elapsed_s, updates=dict(state.updates))
 
-    def _iteration(self, state: State, j: int, states_all, worst: int, escape: bool) -> tuple[Iteration, int | None]:
-        """Step 1: s0* (the worst training state, or a random one) and rho_cur; with the tie mode
-        also the tied states (and their number, for the record)."""
+    def _iteration(self, state: State, j: int, states_all, worst: int, escape: bool,
+                   s0=None) -> tuple[Iteration, int | None]:
+        """Step 1: s0* (the worst training state, or a random one, or the given `s0`: the worst
+        validation state) and rho_cur; with the tie mode also the tied states (and their number,
+        for the record)."""
         from_S0 = self.cfg.initial_state == "worst" or self.initial_sampler is None
         rng = state.rng
         tied_idx = None
-        if self.ties is not None and from_S0 and self.noise_sampler is None and len(self.S0) > 1:
+        if self.ties is not None and from_S0 and s0 is None and self.noise_sampler is None and len(self.S0) > 1:
             tied_idx = self.ties.tied(self.obj.exact(states_all))
-        s0 = self.S0[worst] if from_S0 else self.initial_sampler(rng)
+        given = s0 is not None
+        if s0 is None:
+            s0 = self.S0[worst] if from_S0 else self.initial_sampler(rng)
         noise = None
         if self.noise_sampler is not None:
             drawn = self.noise_sampler(rng)
             if drawn is not None:
                 ds0, noise = drawn
                 s0 = s0 + ds0
-        judge = (self._judge_all(worst) if self.ties is not None and from_S0 and noise is None
+        judge = (self._judge_all(worst) if self.ties is not None and from_S0 and noise is None and not given
                  else self._judge_from(s0, noise))
         rho, states = judge(state.theta)  # rho_cur exactly as the candidates' (batch 1, same noise)
         start = s0

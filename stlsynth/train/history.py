@@ -15,6 +15,7 @@ class Record:
     robustness: float              # min exact robustness of theta_j over the training states
     worst_sample: int              # index of s0* among the training states
     success_rate: float | None = None  # stop rule "success_rate", on the iterations it checks
+    validation_rate: float | None = None  # [train] validate: the validation states' satisfied fraction, when checked
     escape: bool | None = None     # stall: this iteration's smooth phase bypassed the guard
     restart: bool | None = None    # stall: back to the best iterate, fresh moments
     tied: int | None = None        # tie mode: training states tied with the worst

@@ -397,6 +397,8 @@ def write_reports(out: Path, task: Task, trainer: Trainer, state: State, setting
         "rejected_steps": state.rejected_steps,
         "rejected_smooth": state.rejected_smooth,
         "restarts": state.restarts,
+        # [train] validate: the fraction of the validation initial states the controller satisfies
+        "validation_rate": None if trainer.validation(theta) is None else trainer.validation(theta)[0],
         "best_robustness": state.best_robustness,
         "initial_robustness": state.initial_robustness,
         "interrupted": interrupted,
