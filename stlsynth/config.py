@@ -112,9 +112,10 @@ class ControllerConfig(_Frozen):
     activation: Literal["tanh"] = "tanh"
     time_input: Literal["raw", "normalized", "none"] = "normalized"
     init_std: float = Field(0.5, gt=0)  # std of N(0, std^2) initial weights (seeded)
-    # the output layer's initial weights are init_std * output_gain: small initial actions, so the
-    # first rollout stays near where the plant starts (`faithful` uses 1, the plain N(0, std^2))
-    output_gain: float = Field(0.1, gt=0)
+    # the output layer's initial weights are init_std * output_gain (small initial actions keep the
+    # first rollout near where the plant starts).  Measured: 0.1 slowed the Dubins tasks (seed 0:
+    # dubins_100 7 -> over 40 iterations, dubins_50 5 -> 11), so the default is the plain N(0, std^2)
+    output_gain: float = Field(1.0, gt=0)
     weights: str | None = None  # optional initial weights (export JSON or reference JSON), relative path
 
     @field_validator("hidden")
