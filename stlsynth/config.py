@@ -160,7 +160,9 @@ class Guard(_Frozen):
 class Stall(_Frozen):
     """Stall handling: after `iterations` iterations without progress, act."""
 
-    iterations: int = Field(50, ge=0)    # 0: off (the paper)
+    # 0: off (the paper).  200: never triggered on quad_landing seeds 0-3 (docs/results.md), so it
+    # costs the tasks that progress nothing; shorter windows are unmeasured on the long tasks
+    iterations: int = Field(200, ge=0)
     action: Literal["escape", "restart"] = "escape"  # one unguarded smooth phase | back to the best iterate
 
 

@@ -314,3 +314,11 @@ def test_a_stall_is_detected_and_escaped_by_default():
     assert escapes == [t.cfg.stall.iterations + 1] and st.restarts == 1
     assert records[escapes[0] - 1].soft_b is not None and records[escapes[0] - 1].method == "smooth"
     assert trainer(lambda s0, th: -1.0, faithful=True).stall is None
+
+
+def test_the_stall_escape_of_the_standard_algorithm_is_a_soft_step():
+    t = trainer(lambda s0, th: -1.0, algorithm="standard", stall={"iterations": 2})
+    st = fresh()
+    records = [t.step(st) for _ in range(4)]
+    assert [r.escape for r in records] == [None, None, True, None]
+    assert records[2].soft_b == pytest.approx(0.2) and records[1].soft_b is None

@@ -592,10 +592,15 @@ class Trainer:
 
     # ------------------------------------------------------------------ Algorithm 2
     def _standard(self, it: Iteration) -> Update:
-        """One Adam step on the full-trajectory LB4TL gradient, or with time sampling N2 steps."""
+        """One Adam step on the full-trajectory LB4TL gradient, or with time sampling N2 steps
+        (a stall escape: on the soft objective)."""
+        soft_b = None
+        if it.escape and self.soft is not None:
+            soft_b = self.soft.b(self.obj.spread(it.states), self.cfg.b)
+            it = replace(it, b=soft_b)
         if not self.cfg.time_sampling:
             g = self._smooth_gradient(it.theta, it.s0, it)
             theta, mom = it.adam(it.theta, g, it.moments, 1)
         else:
             theta, mom = self._smooth_phase(it, it.theta, it.moments, it.s0)
-        return Update("smooth", theta, mom)
+        return Update("smooth", theta, mom, soft_b=soft_b)
