@@ -140,6 +140,10 @@ class ControllerConfig(_Frozen):
     activation: Literal["tanh"] = "tanh"
     time_input: Literal["raw", "normalized", "none"] = "normalized"
     init_std: float = Field(0.5, gt=0)  # std of N(0, std^2) initial weights (seeded)
+    # the output layer's initial weights are init_std * output_gain (small initial actions keep the
+    # first rollout near where the plant starts).  Measured: 0.1 slowed the Dubins tasks (seed 0:
+    # dubins_100 7 -> over 40 iterations, dubins_50 5 -> 11), so the default is the plain N(0, std^2)
+    output_gain: float = Field(1.0, gt=0)
     weights: str | None = None  # optional initial weights (export JSON or reference JSON), relative path
 
     @field_validator("hidden")
@@ -184,8 +188,20 @@ class Guard(_Frozen):
 class Stall(_Frozen):
     """Stall handling: after `iterations` iterations without progress, act."""
 
-    iterations: int = Field(0, ge=0)     # 0: off
+    # 0: off (the paper).  200: never triggered on quad_landing seeds 0-3 (docs/results.md), so it
+    # costs the tasks that progress nothing; shorter windows are unmeasured on the long tasks
+    iterations: int = Field(200, ge=0)
     action: Literal["escape", "restart"] = "escape"  # one unguarded smooth phase | back to the best iterate
+
+
+class Soft(_Frozen):
+    """The soft smooth objective, used where the critical direction cannot improve: LB4TL with
+    sharpness b_soft = min(b, sharpness / spread), spread = the standard deviation of every
+    predicate's value over the trajectory (the user's units), so that the smooth max/min weighs
+    every step instead of the current extremum alone."""
+
+    enabled: bool = True                  # false: the paper (re-smoothing with b only)
+    sharpness: float = Field(2.0, gt=0)   # b_soft * spread
 
 
 class StopRule(_Frozen):
@@ -208,6 +224,8 @@ class TrainConfig(_Frozen):
     depends on the horizon and is resolved with the task (`with_steps`).
     """
 
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, populate_by_name=True)
+
     algorithm: Literal["dropout", "standard"] = "dropout"
     M: int | None = Field(None, ge=1)      # number of disjoint subsets for the smooth gradient (default K // 5)
     N: int = Field(5, ge=1)                 # critical-predicate samples
@@ -224,11 +242,18 @@ class TrainConfig(_Frozen):
     stop: StopRule = StopRule()
     waypoints: Waypoints = Waypoints(enabled=False)
     faithful: bool = False                  # exactly the paper's Algorithm 1: the keys below are reset
+    # stop only when N more initial states drawn from the initial box (a fixed, seeded set, not
+    # the training states) satisfy too; until then iterations work from the worst of them
+    validate_n: int = Field(0, ge=0, alias="validate")  # the key is `validate` (a pydantic method name)
     # beyond the paper
     lr: float = Field(DEFAULT_LR, gt=0)
     ties: Ties = Ties()
     guard: Guard = Guard()
     stall: Stall = Stall()
+    # a critical candidate that leaves the robustness unchanged is not progress (the paper
+    # accepts rho_c >= rho_cur, a fixed point where the critical gradient is zero)
+    strict_progress: bool = True
+    soft: Soft = Soft()
     # when the back-off along the critical candidate fails, back off along the critical gradient
     # at theta_j itself (an ascent direction there; the candidate's carries old Adam momentum)
     gradient_backoff: bool = False
@@ -252,11 +277,11 @@ class TrainConfig(_Frozen):
         out = []
         for key, value in paper.items():
             mine = getattr(self, key)
-            if isinstance(value, BaseModel):
-                out += [f"{key}.{k} = {_toml(v)}" for k, v in mine.model_dump().items()
-                        if v != getattr(value, k)]
+            if isinstance(value, BaseModel):  # the table's keys the task set (defaults may differ from the paper)
+                out += [f"{key}.{k} = {_toml(getattr(mine, k))}" for k in type(mine).model_fields if k in mine.model_fields_set
+                        if key in self.model_fields_set and getattr(mine, k) != getattr(value, k)]
             elif key in self.model_fields_set and mine != value:
-                out.append(f"{key} = {_toml(mine)}")
+                out.append(f"{type(self).model_fields[key].alias or key} = {_toml(mine)}")
         return out
 
     @property
@@ -274,12 +299,13 @@ class TrainConfig(_Frozen):
 
     def summary(self) -> dict:
         """The resolved settings for reports (the waypoint list as whether it is used)."""
-        return {**self.model_dump(exclude={"waypoints"}), "waypoints": self.uses_waypoints}
+        return {**self.model_dump(exclude={"waypoints"}, by_alias=True), "waypoints": self.uses_waypoints}
 
 
 def _paper_values() -> dict:
     """The beyond-the-paper keys at the paper's values."""
-    return {"lr": PAPER_LR, "ties": Ties(), "guard": Guard(), "stall": Stall(),
+    return {"lr": PAPER_LR, "ties": Ties(), "guard": Guard(), "stall": Stall(iterations=0),
+            "strict_progress": False, "soft": Soft(enabled=False), "validate_n": 0,
             "gradient_backoff": False, "perturbation": 0.0}
 
 
@@ -313,6 +339,13 @@ class TaskConfig(_Frozen):
     plot: PlotConfig | None = None
 
     _notices: tuple[str, ...] = PrivateAttr(default=())
+
+    @model_validator(mode="after")
+    def _faithful_controller(self) -> "TaskConfig":
+        # the paper-era initialisation, so that a faithful run from random weights is unchanged
+        if self.train.faithful and self.controller.output_gain != 1.0:
+            object.__setattr__(self, "controller", self.controller.model_copy(update={"output_gain": 1.0}))
+        return self
 
     @property
     def notices(self) -> tuple[str, ...]:

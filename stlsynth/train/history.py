@@ -15,6 +15,7 @@ class Record:
     robustness: float              # min exact robustness of theta_j over the training states
     worst_sample: int              # index of s0* among the training states
     success_rate: float | None = None  # stop rule "success_rate", on the iterations it checks
+    validation_rate: float | None = None  # [train] validate: the validation states' satisfied fraction, when checked
     escape: bool | None = None     # stall: this iteration's smooth phase bypassed the guard
     restart: bool | None = None    # stall: back to the best iterate, fresh moments
     tied: int | None = None        # tie mode: training states tied with the worst
@@ -24,6 +25,9 @@ class Record:
     gradient_backoff_scale: float | None = None  # accepted back-off along the critical gradient
     rho_smooth: float | None = None     # guard: rho after the smooth phase
     smooth_backoff_scale: float | None = None    # guard: accepted back-off along the smooth step
+    zero_gradient: bool | None = None   # the critical gradient at theta_j vanished (its predicate reads an unreachable state)
+    reachable: bool | None = None       # ... so theta_c climbed the best critical predicate among the reachable states
+    soft_b: float | None = None         # the soft smooth phase ran, with this LB4TL sharpness
     method: str = ""               # the update: waypoint | critical | smooth | rejected | done
     elapsed_s: float = 0.0         # training time so far
     updates: dict | None = None    # update counts so far: waypoint, critical, smooth

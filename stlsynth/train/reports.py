@@ -21,6 +21,9 @@ def write_reports(out: Path, task: Task, trainer: Trainer, state: State, setting
     states, _ = trainer.engine.simulate(theta, trainer.S0)
     rho = trainer.obj.exact(states).cpu()
     summary = _summary(out, task, trainer, state, settings, device, interrupted, rho)
+    # [train] validate: the fraction of the validation initial states the controller satisfies
+    checked = trainer.validation(theta)
+    summary["validation_rate"] = None if checked is None else checked[0]
     atomic_text(out / "report.json", jsonout.dumps(summary, indent=2) + "\n")
     atomic_text(out / "report.md", markdown(summary, task))
     _plots(out, task, settings, states, rho, summary["robustness"])
