@@ -106,9 +106,12 @@ class Task:
     def check_training(self, n_states: int) -> None:
         """The rollouts a training iteration holds at once fit MAX_ELEMENTS."""
         self.check_batch(n_states, "the training rollouts")
-        if self.config.train.stop == "success_rate":
-            self.check_batch(self.config.train.check_samples, "the success-rate check's rollouts",
-                             hint="lower train.check_samples")
+        train = self.config.train
+        if train.stop.rule == "success_rate":
+            self.check_batch(train.stop.samples, "the success-rate check's rollouts",
+                             hint="lower train.stop.samples")
+        if train.validate_n:
+            self.check_batch(train.validate_n, "the validation rollouts", hint="lower train.validate")
 
     def process_std(self, dtype=torch.float64) -> torch.Tensor | None:
         noise = self.config.noise

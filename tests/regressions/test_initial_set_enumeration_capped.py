@@ -79,3 +79,16 @@ def test_chunked_draws_equal_one_draw():
         draw = task.initial_draws(seed=7)
         parts = torch.cat([draw(min(chunk, 1000 - a)) for a in range(0, 1000, chunk)])
         assert torch.equal(parts, whole), chunk
+
+
+def test_the_success_rate_and_validation_rollouts_are_size_checked(tmp_path, monkeypatch):
+    """`check_training` reads the grouped [train.stop] table (it once compared the table itself
+    with a string, so the success-rate rollouts were never checked)."""
+    root = Path(__file__).resolve().parents[2]
+    task = load_task(root / "specs" / "linear2d_noisy" / "task.toml",
+                     overrides={"train": {"stop": {"rule": "success_rate", "samples": 10 ** 7}}})
+    with pytest.raises(StlsynthError, match="success-rate check"):
+        task.check_training(1)
+    task = load_task(root / "specs" / "dubins_10" / "task.toml", overrides={"train": {"validate": 10 ** 8}})
+    with pytest.raises(StlsynthError, match="validation rollouts"):
+        task.check_training(1)
