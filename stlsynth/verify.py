@@ -35,8 +35,8 @@ from .draws import NOISE_BLOCK, Runs, has_noise
 from .limits import MAX_ELEMENTS
 from .train.rundir import VERIFY_OUTPUTS as OUTPUTS  # the files a verification adds to a run folder
 
-__all__ = ["NOISE_BLOCK", "OUTPUTS", "VerifyResult", "confidence", "markdown", "order_level", "plot_histogram",
-           "prepare_folder", "save", "verify"]
+__all__ = ["NOISE_BLOCK", "OUTPUTS", "VerifyResult", "confidence", "headline", "markdown", "order_level",
+           "plot_histogram", "prepare_folder", "save", "verify"]
 HIST_SAMPLE = 100_000  # robustness values kept for the histogram (every value when M <= this)
 
 
@@ -71,8 +71,18 @@ class VerifyResult:
     simulate_s: float = 0.0    # of runtime_s: closed-loop rollouts
     robustness_s: float = 0.0  # of runtime_s: exact robustness
 
+    @property
+    def margin(self) -> float:
+        """-R_(l): the robustness that at least a delta1 share of initial states reach (> 0: holds)."""
+        return -self.R_ell
+
+    @property
+    def violations(self) -> int:
+        """Runs with robustness <= 0."""
+        return self.samples - round(self.empirical_satisfaction * self.samples)
+
     def to_json(self) -> dict:
-        return {"samples": self.samples, "ell": self.ell, "R_ell": self.R_ell,
+        return {"samples": self.samples, "ell": self.ell, "R_ell": self.R_ell, "margin": self.margin,
                 "guarantee_holds": self.guarantee_holds, "coverage": self.coverage,
                 "confidence": self.confidence, "empirical_satisfaction": self.empirical_satisfaction,
                 "min_robustness": self.min_robustness, "worst_initial_state": self.worst_initial_state,
@@ -195,17 +205,45 @@ def verify(task, engine, theta: torch.Tensor, samples: int = 100_000, coverage: 
         runtime_s=time.perf_counter() - t0, robustness=hist.values, simulate_s=t_sim, robustness_s=t_rob)
 
 
+def headline(res: VerifyResult) -> tuple[str, str]:
+    """The verdict and its plain statement, R_(l) left out: R is minus the robustness, negative
+    when all is well, which reads as a failure.  Plain text (the console escapes it)."""
+    runs = f"{res.samples} runs{' (with noise)' if res.noise else ''}"
+    worst = f"robustness {res.min_robustness:+.4g} ({worst_where(res)})"
+    if res.guarantee_holds:
+        bad = f"; {res.violations} of them violate the spec" if res.violations else ""
+        return "guarantee holds", (f"with confidence {res.confidence:.4g} at least {100 * res.coverage:g} % of "
+                                   f"initial states satisfy the spec; the worst of {runs} has {worst}{bad}")
+    return "guarantee does NOT hold", (f"{res.violations} of {runs} violate the spec "
+                                       f"({100 * res.empirical_satisfaction:.3f} % satisfy); the worst has {worst}")
+
+
+def worst_where(res: VerifyResult) -> str:
+    """Where the worst run is decided: run, step, predicate, line."""
+    cr = res.worst_critical
+    line = "" if cr["line"] is None else f", line {cr['line']}"
+    return f"run #{res.worst_index}, step {cr['time']}, `{cr['predicate']}`{line}"
+
+
+def details(res: VerifyResult) -> str:
+    """The order statistic behind the verdict, for those who want it."""
+    return (f"order statistic l = {res.ell} of M = {res.samples}: R_(l) = {res.R_ell:.6g} (R = -robustness; "
+            f"margin -R_(l) = {res.margin:+.6g}, the guarantee holds when it is > 0)")
+
+
 def markdown(res: VerifyResult, controller: str) -> str:
-    verdict = "holds" if res.guarantee_holds else "does NOT hold"
+    verdict, text = headline(res)
+    init = ", ".join(f"{k} = {v:.6g}" for k, v in res.worst_initial_state.items())
     lines = [
         f"# Verification of `{controller}`", "",
-        f"- samples M = {res.samples} i.i.d. initial states{' with noise' if res.noise else ''}; "
-        f"order statistic l = {res.ell}; R_(l) = {res.R_ell:.6g}",
-        f"- guarantee {verdict}: Pr[ Pr[satisfy] >= {res.coverage:g} ] >= {res.confidence:.4g}"
-        if res.guarantee_holds else f"- guarantee {verdict} (R_(l) >= 0)",
-        f"- empirical satisfaction: {100 * res.empirical_satisfaction:.3f} %; min robustness "
-        f"{res.min_robustness:.6g} from {res.worst_initial_state}",
-        f"- worst run decided by `{res.worst_critical['predicate']}` at step {res.worst_critical['time']}",
+        f"**{verdict}**: {text}.", "",
+        "## Details", "",
+        f"- {details(res)}",
+        f"- Pr[ Pr[satisfy] >= {res.coverage:g} ] >= {res.confidence:.4g}" if res.guarantee_holds
+        else "- R_(l) >= 0: this order statistic gives no guarantee",
+        f"- empirical satisfaction: {100 * res.empirical_satisfaction:.3f} % of {res.samples} i.i.d. initial states"
+        f"{' with noise' if res.noise else ''}",
+        f"- worst run: robustness {res.min_robustness:.6g} from ({init}), decided at {worst_where(res)}",
         f"- runtime {res.runtime_s:.1f} s", "",
         "| coverage delta1 | confidence delta2 |", "|---|---|",
         *[f"| {c:g} | {d:.4g} |" for c, d in res.table], "",

@@ -118,8 +118,12 @@ def test_verify_a_satisfying_controller_on_a_box(satisfying_box, tmp_path, level
     assert res["empirical_satisfaction"] == pytest.approx(float(np.mean(rho > 0)))
     assert res["min_robustness"] == pytest.approx(rho.min(), abs=1e-9)
     np.testing.assert_allclose(list(res["worst_initial_state"].values()), s0[np.argmin(rho)], atol=1e-12)
+    assert res["margin"] == -res["R_ell"]
     for f in ("verify.json", "verify.md", "robustness_hist.png"):
         assert (tmp_path / f).stat().st_size > 0
+    assert json.loads((tmp_path / "verify.json").read_text())["margin"] == res["margin"]
+    lead = (tmp_path / "verify.md").read_text().split("\n")[2]
+    assert lead.startswith("**guarantee holds**: with confidence ") and f"worst of {M} runs has robustness +" in lead
     again = invoke("verify", satisfying_box, "--samples", "300", "--out", tmp_path)
     assert again.exit_code == 1 and "--force" in again.stderr
 
@@ -130,6 +134,27 @@ def test_verify_a_failing_controller(noisy_untrained, tmp_path):
     res = json.loads(r.stdout)
     assert not res["guarantee_holds"] and res["R_ell"] >= 0 and res["empirical_satisfaction"] < 1
     assert res["min_robustness"] < 0
+
+
+def test_verify_leads_with_the_plain_verdict(satisfying_box, noisy_untrained, tmp_path, monkeypatch):
+    """The first line says what holds, with the robustness as is (positive when all is well);
+    R_(l), minus the robustness, comes after it, among the details."""
+    monkeypatch.setenv("COLUMNS", "300")
+    r = invoke("verify", satisfying_box, "--samples", "50", "--out", tmp_path / "ok")
+    assert r.exit_code == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert lines[0].startswith("guarantee holds: with confidence 0.009951 at least 99.98 % of initial states "
+                               "satisfy the spec; the worst of 50 runs has robustness +0.00")
+    assert "`y > 7`" in lines[0] and "R_(l)" not in lines[0]
+    assert any(l.startswith("order statistic l = 50 of M = 50: R_(l) = -0.00") for l in lines[1:])
+    r = invoke("verify", noisy_untrained, "--samples", "200", "--out", tmp_path / "bad")
+    assert r.exit_code == 2
+    res = json.loads((tmp_path / "bad" / "verify.json").read_text())
+    bad = round(200 * (1 - res["empirical_satisfaction"]))
+    assert r.stdout.startswith(f"guarantee does NOT hold: {bad} of 200 runs (with noise) violate the spec")
+    assert f"the worst has robustness {res['min_robustness']:+.4g} (run #{res['worst_index']}, step " in r.stdout
+    md = (tmp_path / "bad" / "verify.md").read_text()
+    assert md.split("\n")[2].startswith(f"**guarantee does NOT hold**: {bad} of 200 runs")
 
 
 def test_chunked_equals_unchunked(noisy_untrained):

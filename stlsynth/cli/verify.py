@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import sys
+import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import typer
@@ -45,16 +48,9 @@ def verify(controller: Path = typer.Argument(..., metavar="CONTROLLER.pt", help=
     trained = load_trained(controller, torch.float64)
     dev = str(torch_device(device))
     eng = make_engine(trained.task, trained.controller, torch.float64, dev, engine.value)
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn, TimeRemainingColumn
-    con = Console(stderr=True, highlight=False)
-    bar = Progress("verify", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn(),
-                   console=con, disable=as_json)
-    with bar:
-        job = bar.add_task("runs", total=samples)
+    with _progress(samples, quiet=as_json) as progress:
         res = run_verify(trained.task, eng, trained.theta, samples=samples, coverage=coverage, ell=level,
-                         seed=seed, noise=noise, batch_size=batch_size,
-                         progress=lambda done, total: bar.update(job, completed=done))
+                         seed=seed, noise=noise, batch_size=batch_size, progress=progress)
     save(res, out, str(controller))
     if as_json:
         print(jsonout.dumps(res.to_json()))
@@ -64,26 +60,49 @@ def verify(controller: Path = typer.Argument(..., metavar="CONTROLLER.pt", help=
         raise typer.Exit(2)
 
 
+@contextmanager
+def _progress(samples: int, quiet: bool):
+    """A live bar on a terminal; elsewhere (a pipe, a log) plain lines on stderr, flushed as they
+    happen -- a start line and one per tenth of the runs -- so they come before the report."""
+    from rich.console import Console
+    con = Console(stderr=True, highlight=False)
+    if quiet:
+        yield None
+    elif con.is_terminal:
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn, TimeRemainingColumn
+        with Progress("verify", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn(),
+                      console=con) as bar:
+            job = bar.add_task("runs", total=samples)
+            yield lambda done, total: bar.update(job, completed=done)
+    else:
+        t0, shown = time.monotonic(), [0]
+        print(f"verify: simulating {samples} runs", file=sys.stderr, flush=True)
+
+        def line(done: int, total: int) -> None:
+            if 10 * done // total > shown[0] or done == total:
+                shown[0] = 10 * done // total
+                print(f"verify: {done}/{total} runs, {time.monotonic() - t0:.1f} s", file=sys.stderr, flush=True)
+        yield line
+
+
 def _print(res, out: Path, outputs: tuple[str, ...]) -> None:
-    """The guarantee table and the worst run; every user text is escaped (it is not rich markup)."""
+    """The plain verdict first, then the order statistic and the delta1 -> delta2 table; every
+    user text is escaped (it is not rich markup)."""
     from rich.console import Console
     from rich.markup import escape
     from rich.table import Table
+
+    from ..verify import details, headline
     pr = Console(highlight=False)
-    t = Table("coverage delta1", "confidence delta2", title=f"l = {res.ell} of M = {res.samples}, R_(l) = {res.R_ell:.6g}")
+    verdict, text = headline(res)
+    colour = "green" if res.guarantee_holds else "red"
+    pr.print(f"[{colour}]{verdict}[/{colour}]: {escape(text)}")
+    init = ", ".join(f"{k} = {v:.6g}" for k, v in res.worst_initial_state.items())
+    pr.print(f"worst run from ({escape(init)}); empirical satisfaction {100 * res.empirical_satisfaction:.3f} %")
+    pr.print(f"\n{escape(details(res))}")
+    t = Table("coverage delta1", "confidence delta2", title="Pr\\[ Pr\\[R < R_(l)] >= delta1 ] >= delta2")
     for c, d in res.table:
         t.add_row(f"{c:g}", f"{d:.4g}")
     pr.print(t)
-    if res.guarantee_holds:
-        pr.print(f"[green]guarantee holds[/green]: Pr\\[ Pr\\[satisfy] >= {res.coverage:g} ] >= {res.confidence:.4g}")
-    else:
-        pr.print(f"[red]guarantee does not hold[/red]: R_(l) = {res.R_ell:.6g} >= 0")
-    pr.print(f"empirical satisfaction {100 * res.empirical_satisfaction:.3f} % of {res.samples} runs"
-             f"{' (with noise)' if res.noise else ''}; min robustness {res.min_robustness:.6g}")
-    init = ", ".join(f"{k} = {v:.6g}" for k, v in res.worst_initial_state.items())
-    cr = res.worst_critical
-    where = "" if cr["line"] is None else f" (line {cr['line']})"
-    pr.print(f"worst run #{res.worst_index} from ({escape(init)}): `{escape(cr['predicate'])}` "
-             f"at step {cr['time']}{where}")
     o = escape(str(out))
     pr.print(f"reports: {o}/verify.md, {o}/verify.json, {o}/robustness_hist.png ({res.runtime_s:.1f} s)")

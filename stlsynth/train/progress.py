@@ -1,4 +1,9 @@
-"""Live training progress (rich) and the final summary; plain log lines with --quiet."""
+"""Live training progress (rich) and the final summary; plain log lines with --quiet.
+
+Without a terminal (a pipe, a log file, a test's CliRunner) there is no live bar either: rich would
+draw it only once, when it stops, so a log would show no progress while the run goes on.  The plain
+lines are printed (and flushed) as they happen, before the summary they lead to.
+"""
 
 from __future__ import annotations
 
@@ -14,8 +19,8 @@ LOG_EVERY = 50
 
 class Progress:
     def __init__(self, quiet: bool = False):
-        self.quiet = quiet
         self.console = Console(stderr=True, highlight=False)
+        self.quiet = quiet or not self.console.is_terminal
         self._bar: RichProgress | None = None
         self._task: TaskID | None = None
         self._t0 = time.monotonic()
@@ -38,7 +43,7 @@ class Progress:
         for line in task.config.notices:  # old key spellings, settings `faithful` ignored
             print(line, file=sys.stderr)
         if self.quiet:
-            print(head, file=sys.stderr)
+            print(head, file=sys.stderr, flush=True)
             return
         self.console.print(escape(head))
         self._bar = bar = RichProgress(
@@ -58,7 +63,7 @@ class Progress:
             j = record.iteration
             if j == 1 or j % LOG_EVERY == 0 or record.method == "done":
                 print(f"it {j}: min robustness {record.robustness:.6g}, objective {record.method}, "
-                      f"updates w/c/s {counts}, {time.monotonic() - self._t0:.1f} s", file=sys.stderr)
+                      f"updates w/c/s {counts}, {time.monotonic() - self._t0:.1f} s", file=sys.stderr, flush=True)
             return
         if self._bar is not None and self._task is not None:
             self._bar.update(self._task, completed=record.iteration, rho=f"{record.robustness:.5g}",
@@ -80,9 +85,9 @@ class PortfolioProgress:
     """One progress row per attempt of `train --restarts`."""
 
     def __init__(self, restarts: int, max_iterations: int, quiet: bool = False):
-        self.quiet, self.restarts = quiet, restarts
         self.console = Console(stderr=True, highlight=False)
-        self._bar = None if quiet else RichProgress(
+        self.quiet, self.restarts = quiet or not self.console.is_terminal, restarts
+        self._bar = None if self.quiet else RichProgress(
             TextColumn("attempt {task.fields[i]}"), TextColumn("it {task.completed:>5.0f}"),
             BarColumn(bar_width=20), TextColumn("rho {task.fields[rho]:>10}"),
             TextColumn("{task.fields[method]:<9}"), TimeElapsedColumn(),
@@ -107,7 +112,7 @@ class PortfolioProgress:
         if self._bar is None:
             if record.iteration % LOG_EVERY == 0 or record.method == "done":
                 print(f"attempt {i} it {record.iteration}: min robustness {record.robustness:.6g}, "
-                      f"objective {record.method}", file=sys.stderr)
+                      f"objective {record.method}", file=sys.stderr, flush=True)
             return
         self._bar.update(self._rows[i], completed=record.iteration, rho=f"{record.robustness:.5g}",
                          method=record.method)

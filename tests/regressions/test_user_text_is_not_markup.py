@@ -64,13 +64,17 @@ def _help_texts(cmd):
         yield getattr(p, "help", None) or ""
 
 
-@pytest.mark.parametrize("name", sorted(typer.main.get_command(app).commands))
+@pytest.mark.parametrize("name", ["", *sorted(typer.main.get_command(app).commands)])
 def test_help_shows_every_help_text_whole(name, wide):
-    cmd = typer.main.get_command(app).commands[name]
-    r = invoke(name, "--help")
+    """Each command's help and the top level's (its own text, options, and command summaries)."""
+    group = typer.main.get_command(app)
+    cmd = group.commands[name] if name else group
+    r = invoke(*([name] if name else []), "--help")
     assert r.exit_code == 0, r.stderr
     shown = " ".join(re.sub(r"[│╭╮╰╯─]", " ", r.stdout).split())
-    for text in _help_texts(cmd):
+    texts = [*_help_texts(cmd), *([] if name else [c.help or "" for c in group.commands.values()])]
+    assert all(texts[:1]), "the command has no help text"
+    for text in texts:
         plain = " ".join(text.replace("\\[", "[").split())
         assert plain in shown, plain
 
