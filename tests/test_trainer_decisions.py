@@ -252,7 +252,7 @@ def test_stall_acts_after_the_given_iterations_without_progress(action):
 
 def test_an_unchanged_robustness_is_progress_for_the_paper_only():
     flat = trainer(lambda s0, th: -6.0)  # the critical candidate moves theta but not rho
-    r = flat.step(st := fresh())
+    r = flat.step(fresh())
     assert r.method == "smooth" and r.rho_critical == r.robustness == -6.0
     paper = trainer(lambda s0, th: -6.0, faithful=True)
     assert paper.step(fresh()).method == "critical"  # rho_c >= rho_cur: the paper's fixed point

@@ -44,8 +44,7 @@ from ..errors import StlsynthError
 from .adam import Moments, adam_ascent
 from .checkpoint import rng_from_state
 from .engine import Engine, Vjp
-from .extensions import (GradientBackoff, Guard, Perturbation, SoftObjective, StallPolicy, TieMode, combine,
-                         vanished)
+from .extensions import GradientBackoff, Guard, Perturbation, SoftObjective, StallPolicy, TieMode, combine, vanished
 from .history import Record
 from .objectives import Objectives
 from .sampling import critical_times, live_steps, random_times, smooth_subsets
@@ -297,6 +296,7 @@ class Trainer:
         checked = self.validation(state.theta) if done else None
         start = None
         if checked is not None and checked[0] < 1.0:  # the training states satisfy, not all validation states
+            assert self.V is not None  # validation() answers only when there are validation states
             done, start = False, self.V[checked[1]]
         head = dict(iteration=j, robustness=rho, worst_sample=worst, success_rate=rate,
                     validation_rate=None if checked is None else checked[0])
@@ -371,6 +371,7 @@ class Trainer:
             rho_c, st_c = it.judge(cand.critical[0])
         if self.waypoints:
             rho_w, st_w = it.judge(cand.waypoint[0])
+        update: Update | None
         if critical and cand.reach is not None and rho_c == it.rho and self._reached(it, cand, st_c):
             update = Update("critical", *cand.critical)  # progress on the reachable pieces
         else:
