@@ -322,14 +322,11 @@ def simulate(target: Path = typer.Argument(..., help="A task .toml (random initi
         crit = critical(cs, states, task.states)
     rob = crit.value.cpu()
     states_np, actions_np = states.cpu().numpy(), actions.cpu().numpy()
-    if plot is not None and task.config.plot is None:
-        raise StlsynthError("the task has no [plot] section (x = ..., y = ...)", file=str(task.path))
     if csv is not None:
         _write_csvs(csv, task, states_np, actions_np, force)
     if plot is not None:
-        from .plot import plot_trajectories
-        plot_trajectories(plot, states_np, task.states, task.spec.formula, task.config.plot.x,
-                          task.config.plot.y, f"{task.path.parent.name}: {len(rob)} trajectories", rob)
+        from .plot import plot_simulation
+        plot_simulation(plot, task, states_np, rob.numpy(), crit)
     if as_json:
         print(jsonout.dumps({"robustness": [float(r) for r in rob], "min_robustness": float(rob.min()),
                           "initial_states": s0.cpu().tolist()}))
@@ -505,7 +502,7 @@ def verify(controller: Path = typer.Argument(..., metavar="CONTROLLER.pt", help=
     if level is not None and not 1 <= level <= samples:
         raise StlsynthError(f"--level must be in 1..{samples}")
     out = out if out is not None else controller.parent
-    files = [out / "verify.json", out / "verify.md", out / "robustness_hist.png"]
+    files = [out / "verify.json", out / "verify.md", out / "robustness_hist.png", out / "verify_signals.png"]
     if not force and any(f.exists() for f in files):
         raise StlsynthError(f"{next(f for f in files if f.exists())} exists; pass --force to overwrite it")
     from .atomic import write_error
@@ -516,7 +513,7 @@ def verify(controller: Path = typer.Argument(..., metavar="CONTROLLER.pt", help=
     import torch
     from .train.checkpoint import load_checkpoint
     from .train.run import controller_from_checkpoint, make_engine, task_from_checkpoint
-    from .verify import markdown, plot_histogram, verify as run_verify
+    from .verify import markdown, plot_histogram, plot_worst_run, verify as run_verify
     data = load_checkpoint(controller)
     task = task_from_checkpoint(data)
     dev = str(torch_device(device))
@@ -537,6 +534,7 @@ def verify(controller: Path = typer.Argument(..., metavar="CONTROLLER.pt", help=
     atomic_text(out / "verify.json", jsonout.dumps(res.to_json(), indent=2) + "\n")
     atomic_text(out / "verify.md", markdown(res, str(controller)))
     plot_histogram(out / "robustness_hist.png", res)
+    plot_worst_run(out / "verify_signals.png", task, res)
     if as_json:
         print(jsonout.dumps(res.to_json()))
     else:
@@ -559,7 +557,8 @@ def verify(controller: Path = typer.Argument(..., metavar="CONTROLLER.pt", help=
         pr.print(f"worst run #{res.worst_index} from ({escape(init)}): `{escape(cr['predicate'])}` "
                  f"at step {cr['time']}{where}")
         o = escape(str(out))
-        pr.print(f"reports: {o}/verify.md, {o}/verify.json, {o}/robustness_hist.png ({res.runtime_s:.1f} s)")
+        pr.print(f"reports: {o}/verify.md, {o}/verify.json, {o}/robustness_hist.png, {o}/verify_signals.png "
+                 f"({res.runtime_s:.1f} s)")
     if not res.guarantee_holds:
         raise typer.Exit(2)
 

@@ -274,6 +274,7 @@ class PlotConfig(_Frozen):
 
 
 class TaskConfig(_Frozen):
+    name: str | None = None  # shown in plot titles; default: the task file's folder
     model: str
     spec: str
     params: dict[Name, float] = {}

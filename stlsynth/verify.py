@@ -67,6 +67,7 @@ class VerifyResult:
     robustness: np.ndarray = field(repr=False)  # all M values in order, or a HIST_SAMPLE reservoir
     simulate_s: float = 0.0    # of runtime_s: closed-loop rollouts
     robustness_s: float = 0.0  # of runtime_s: exact robustness
+    worst_trajectory: np.ndarray | None = field(default=None, repr=False)  # [T, n], for its plot
 
     def to_json(self) -> dict:
         return {"samples": self.samples, "ell": self.ell, "R_ell": self.R_ell,
@@ -220,7 +221,8 @@ def verify(task, engine, theta: torch.Tensor, samples: int = 100_000, coverage: 
         empirical_satisfaction=satisfied / samples, min_robustness=float(worst_rho),
         worst_initial_state={n: float(v) for n, v in zip(task.states, s0[0].tolist())},
         worst_index=worst, worst_critical=crit, table=table, noise=use_noise,
-        runtime_s=time.perf_counter() - t0, robustness=hist.values, simulate_s=t_sim, robustness_s=t_rob)
+        runtime_s=time.perf_counter() - t0, robustness=hist.values, simulate_s=t_sim, robustness_s=t_rob,
+        worst_trajectory=worst_states[0].cpu().numpy())
 
 
 def markdown(res: VerifyResult, controller: str) -> str:
@@ -256,3 +258,11 @@ def plot_histogram(path, res: VerifyResult) -> None:
     ax.set_title(f"{res.samples} runs: {100 * res.empirical_satisfaction:.2f} % satisfy")
     ax.legend(loc="best")
     save_figure(fig, path)
+
+
+def plot_worst_run(path, task, res: VerifyResult) -> None:
+    """The worst run's signals over time, its critical predicate and step marked."""
+    from .plot import plot_signals, task_title
+    plot_signals(path, res.worst_trajectory[None], task.states, task.spec,
+                 task_title(task, f"worst of {res.samples} verification runs (#{res.worst_index}), "
+                                  f"robustness {res.min_robustness:.4g}"), [res.min_robustness])

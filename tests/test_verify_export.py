@@ -118,7 +118,7 @@ def test_verify_a_satisfying_controller_on_a_box(satisfying_box, tmp_path, level
     assert res["empirical_satisfaction"] == pytest.approx(float(np.mean(rho > 0)))
     assert res["min_robustness"] == pytest.approx(rho.min(), abs=1e-9)
     np.testing.assert_allclose(list(res["worst_initial_state"].values()), s0[np.argmin(rho)], atol=1e-12)
-    for f in ("verify.json", "verify.md", "robustness_hist.png"):
+    for f in ("verify.json", "verify.md", "robustness_hist.png", "verify_signals.png"):
         assert (tmp_path / f).stat().st_size > 0
     again = invoke("verify", satisfying_box, "--samples", "300", "--out", tmp_path)
     assert again.exit_code == 1 and "--force" in again.stderr

@@ -380,7 +380,7 @@ def read_history(path: Path) -> list[dict]:
 
 def write_reports(out: Path, task: Task, trainer: Trainer, state: State, settings: TrainConfig,
                   device: str, interrupted: bool) -> dict:
-    from ..plot import plot_learning_curve, plot_trajectories
+    from ..plot import plot_learning_curve, task_title, write_report_plots
     theta = state.theta if state.done or state.best_theta is None else state.best_theta
     states, _ = trainer.engine.simulate(theta, trainer.S0)
     rho = trainer.obj.exact(states).cpu()
@@ -414,12 +414,9 @@ def write_reports(out: Path, task: Task, trainer: Trainer, state: State, setting
     if hist:
         plot_learning_curve(out / "learning_curve.png", [h["robustness"] for h in hist],
                             [h.get("method", "") for h in hist],
-                            title=f"{task.path.parent.name}: {settings.algorithm} (colour: update chosen that iteration)",
+                            title=task_title(task, f"{settings.algorithm} (colour: update chosen that iteration)"),
                             iterations=[h["iteration"] for h in hist])
-    if task.config.plot is not None:
-        plot_trajectories(out / "trajectories.png", states.cpu().numpy(), task.states, task.spec.formula,
-                          task.config.plot.x, task.config.plot.y,
-                          f"{task.path.parent.name}: trained controller, min robustness {robustness:.4g}", rho)
+    write_report_plots(out, task, states, rho, f"trained controller, min robustness {robustness:.4g}")
     return summary
 
 
@@ -444,6 +441,7 @@ def _markdown(s: dict, task: Task) -> str:
         "", "## Settings", "", "| key | value |", "|---|---|",
         *[f"| {k} | {v} |" for k, v in st.items()],
         "", "## Files", "",
-        "- `controller.pt` (checkpoint), `history.jsonl`, `learning_curve.png`, `trajectories.png`", "",
+        "- `controller.pt` (checkpoint), `history.jsonl`, `learning_curve.png`, `signals.png`, "
+        "`trajectories.png` (tasks with a [plot] plane)", "",
     ]
     return "\n".join(lines)

@@ -120,9 +120,10 @@ def test_plots_are_written_through_a_temporary_file(tmp_path, monkeypatch):
     assert invoke("train", DUBINS10, "--out", run, "--max-iterations", "1").exit_code == 2
     assert invoke("verify", run / "controller.pt", "--samples", "20").exit_code in (0, 2)
     assert invoke("simulate", DUBINS10, "--plot", tmp_path / "sim.svg").exit_code == 0
-    assert len(seen) == 4 and all(p.name.endswith(".tmp") for p in seen), seen
+    assert len(seen) == 6 and all(p.name.endswith(".tmp") for p in seen), seen
     assert {p.parent for p in seen} == {run, tmp_path}
-    for f in (run / "learning_curve.png", run / "trajectories.png", run / "robustness_hist.png"):
+    for f in (run / "learning_curve.png", run / "trajectories.png", run / "signals.png",
+              run / "robustness_hist.png", run / "verify_signals.png"):
         assert f.read_bytes().startswith(b"\x89PNG")
     assert b"<svg" in (tmp_path / "sim.svg").read_bytes()[:500]
     assert not [p for p in (*run.iterdir(), *tmp_path.iterdir()) if p.name.endswith(".tmp")]
