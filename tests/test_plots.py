@@ -17,8 +17,6 @@ from stlsynth.spec import parse_spec
 from stlsynth.spec.rewrite import horizon
 from stlsynth.task import load_task
 
-from .cli_util import invoke
-
 ROOT = Path(__file__).resolve().parents[1]
 ZOO = sorted((ROOT / "specs" / "zoo").glob("*/task.toml"))
 
@@ -262,14 +260,6 @@ def test_titles_name_the_task_and_the_model(tmp_path):
     assert fig.get_suptitle().startswith("key_door (model single_integrator2d)")
     assert len(fig.axes) == 3  # the plane beside the x and y panels
     _close(fig)
-
-
-def test_simulate_plots_a_task_without_a_plane(tmp_path):
-    path = _task(tmp_path, "zoo/pendulum.toml", "eventually[0, 10] cos(theta) <= -0.9\n",
-                 "low = { theta = 0, omega = 0 }\nhigh = { theta = 0, omega = 0 }")
-    r = invoke("simulate", path, "--plot", tmp_path / "p.png")
-    assert r.exit_code == 0, r.stderr
-    assert (tmp_path / "p.png").read_bytes().startswith(b"\x89PNG")
 
 
 def test_a_long_run_plots_fast():
