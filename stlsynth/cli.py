@@ -258,7 +258,8 @@ def simulate(target: Path = typer.Argument(..., help="A task .toml (random initi
                                                    "instead of the training states."),
              seed: int = typer.Option(0, help="Seed for initial weights and sampled states."),
              csv: Optional[Path] = typer.Option(None, "--csv", help="Write one CSV per trajectory here."),
-             plot: Optional[Path] = typer.Option(None, "--plot", help="Write a PNG of the trajectories."),
+             plot: Optional[Path] = typer.Option(None, "--plot", help="Write a PNG of the signals over time "
+                                                "(beside the task's \\[plot] plane if it has one)."),
              as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
              device: str = typer.Option("cpu", help="cpu or cuda."),
              dtype: str = typer.Option("float64", help="float32 or float64."),

@@ -320,7 +320,7 @@ def _checkpoint_case(data: bytes) -> None:
         (folder / "c.pt").write_bytes(data)
         run_cli(folder, "simulate", "c.pt", "--json")
         run_cli(folder, "verify", "c.pt", "--samples", "20", "--json", "--engine", "torch",
-                outputs=("verify.json", "verify.md", "robustness_hist.png"))
+                outputs=("verify.json", "verify.md", "robustness_hist.png", "verify_signals.png"))
         run_cli(folder, "export", "c.pt", "--format", "json", "--out", "c.json", outputs=("c.json",))
 
 

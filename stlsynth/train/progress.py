@@ -73,7 +73,7 @@ class Progress:
                            f"smooth {s['updates']['smooth']})")
         o = escape(str(out))
         self.console.print(f"controller: {escape(str(s['controller']))}\nreports:    {o}/report.md, "
-                           f"{o}/learning_curve.png, {o}/trajectories.png")
+                           f"{o}/learning_curve.png, {o}/signals.png")
 
 
 class PortfolioProgress:

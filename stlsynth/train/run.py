@@ -4,7 +4,7 @@ Output folder (never overwritten without `force`):
   controller.pt       checkpoint (weights + texts + training state), written atomically,
                       periodically and at the end (also on Ctrl-C)
   history.jsonl       one JSON line per iteration
-  report.json/.md     the summary; learning_curve.png, trajectories.png
+  report.json/.md     the summary; learning_curve.png, signals.png, trajectories.png
 
 With `force`, an earlier run's files (verification reports and `attempts/` included) stay until
 the new run writes its first checkpoint: until then its history goes to a hidden temporary file,
@@ -38,8 +38,8 @@ from .engine import Engine, TorchEngine, Unsupported
 from .objectives import Objectives
 
 OUTPUTS = ("controller.pt", "history.jsonl", "report.json", "report.md", "learning_curve.png",
-           "trajectories.png")
-VERIFY_OUTPUTS = ("verify.json", "verify.md", "robustness_hist.png")
+           "trajectories.png", "signals.png")
+VERIFY_OUTPUTS = ("verify.json", "verify.md", "robustness_hist.png", "verify_signals.png")
 PARTIAL_HISTORY = ".history.jsonl.partial"  # a new run's history until its first checkpoint
 CHECKPOINT_EVERY_S = 30.0
 

@@ -17,7 +17,7 @@ from stlsynth.train.algorithm import Trainer
 ROOT = Path(__file__).resolve().parents[2]
 DUBINS10 = ROOT / "specs" / "dubins_10" / "task.toml"
 LR = ("--set", "train.lr=1e-4")
-STALE = ("verify.json", "verify.md", "robustness_hist.png")
+STALE = ("verify.json", "verify.md", "robustness_hist.png", "verify_signals.png")
 
 
 @pytest.fixture
