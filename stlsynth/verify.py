@@ -70,6 +70,7 @@ class VerifyResult:
     robustness: np.ndarray = field(repr=False)  # all M values in order, or a HIST_SAMPLE reservoir
     simulate_s: float = 0.0    # of runtime_s: closed-loop rollouts
     robustness_s: float = 0.0  # of runtime_s: exact robustness
+    worst_trajectory: np.ndarray | None = field(default=None, repr=False)  # [T, n], for its plot
 
     @property
     def margin(self) -> float:
@@ -202,7 +203,8 @@ def verify(task, engine, theta: torch.Tensor, samples: int = 100_000, coverage: 
         empirical_satisfaction=satisfied / samples, min_robustness=float(worst_rho),
         worst_initial_state={n: float(v) for n, v in zip(task.states, s0[0].tolist(), strict=True)},
         worst_index=worst, worst_critical=crit, table=table, noise=use_noise,
-        runtime_s=time.perf_counter() - t0, robustness=hist.values, simulate_s=t_sim, robustness_s=t_rob)
+        runtime_s=time.perf_counter() - t0, robustness=hist.values, simulate_s=t_sim, robustness_s=t_rob,
+        worst_trajectory=worst_states[0].cpu().numpy())
 
 
 def headline(res: VerifyResult) -> tuple[str, str]:
@@ -282,10 +284,19 @@ def prepare_folder(out, force: bool) -> None:
         raise write_error(out, exc) from None
 
 
-def save(res: VerifyResult, out, controller: str) -> None:
-    """verify.json, verify.md and robustness_hist.png in `out`, each written atomically."""
+def save(res: VerifyResult, out, controller: str, task) -> None:
+    """verify.json, verify.md, robustness_hist.png and verify_signals.png in `out`, each atomic."""
     from . import jsonout
     from .atomic import atomic_text
     atomic_text(out / "verify.json", jsonout.dumps(res.to_json(), indent=2) + "\n")
     atomic_text(out / "verify.md", markdown(res, controller))
     plot_histogram(out / "robustness_hist.png", res)
+    plot_worst_run(out / "verify_signals.png", task, res)
+
+
+def plot_worst_run(path, task, res: VerifyResult) -> None:
+    """The worst run's signals over time, its critical predicate and step marked."""
+    from .plot import plot_signals, task_title
+    plot_signals(path, res.worst_trajectory[None], task.states, task.spec,
+                 task_title(task, f"worst of {res.samples} verification runs (#{res.worst_index}), "
+                                  f"robustness {res.min_robustness:.4g}"), [res.min_robustness])

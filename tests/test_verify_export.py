@@ -119,7 +119,7 @@ def test_verify_a_satisfying_controller_on_a_box(satisfying_box, tmp_path, level
     assert res["min_robustness"] == pytest.approx(rho.min(), abs=1e-9)
     np.testing.assert_allclose(list(res["worst_initial_state"].values()), s0[np.argmin(rho)], atol=1e-12)
     assert res["margin"] == -res["R_ell"]
-    for f in ("verify.json", "verify.md", "robustness_hist.png"):
+    for f in ("verify.json", "verify.md", "robustness_hist.png", "verify_signals.png"):
         assert (tmp_path / f).stat().st_size > 0
     assert json.loads((tmp_path / "verify.json").read_text())["margin"] == res["margin"]
     lead = (tmp_path / "verify.md").read_text().split("\n")[2]

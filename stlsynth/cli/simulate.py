@@ -20,7 +20,7 @@ def simulate(target: Path = typer.Argument(..., help="A task .toml (random initi
                                                    "draws first) instead of the training states."),
              seed: int = typer.Option(0, help="Seed for initial weights and sampled states."),
              csv: Path | None = typer.Option(None, "--csv", help="Write one CSV per trajectory here."),
-             plot: Path | None = typer.Option(None, "--plot", help="Write a PNG of the trajectories."),
+             plot: Path | None = typer.Option(None, "--plot", help="Write a PNG of the signals over time (beside the task's \\[plot] plane if it has one)."),
              as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
              device: str = typer.Option("cpu", help="cpu or cuda."),
              dtype: DType = choice(DType, DType.float64, "--dtype", "float32 or float64."),
@@ -39,15 +39,12 @@ def simulate(target: Path = typer.Argument(..., help="A task .toml (random initi
     s0, noise = sim.start_states(task, samples, seed, dt)
     run = sim.simulate(task, ctrl, s0, noise, dev)
     rob = run.robustness
-    if plot is not None and task.config.plot is None:
-        raise StlsynthError("the task has no [plot] section (x = ..., y = ...)", file=str(task.path))
     states_np, actions_np = run.states.cpu().numpy(), run.actions.cpu().numpy()
     if csv is not None:
         sim.write_csvs(csv, task, states_np, actions_np, force)
     if plot is not None:
-        from ..plot import plot_trajectories
-        plot_trajectories(plot, states_np, task.states, task.spec.formula, task.config.plot.x,
-                          task.config.plot.y, f"{task.path.parent.name}: {len(rob)} trajectories", rob)
+        from ..plot import plot_simulation
+        plot_simulation(plot, task, states_np, rob.numpy(), run.critical)
     if as_json:
         print(jsonout.dumps({"robustness": [float(r) for r in rob], "min_robustness": float(rob.min()),
                              "initial_states": run.s0.cpu().tolist()}))

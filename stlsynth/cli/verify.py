@@ -51,7 +51,7 @@ def verify(controller: Path = typer.Argument(..., metavar="CONTROLLER.pt", help=
     with _progress(samples, quiet=as_json) as progress:
         res = run_verify(trained.task, eng, trained.theta, samples=samples, coverage=coverage, ell=level,
                          seed=seed, noise=noise, batch_size=batch_size, progress=progress)
-    save(res, out, str(controller))
+    save(res, out, str(controller), trained.task)
     if as_json:
         print(jsonout.dumps(res.to_json()))
     else:
@@ -105,4 +105,5 @@ def _print(res, out: Path, outputs: tuple[str, ...]) -> None:
         t.add_row(f"{c:g}", f"{d:.4g}")
     pr.print(t)
     o = escape(str(out))
-    pr.print(f"reports: {o}/verify.md, {o}/verify.json, {o}/robustness_hist.png ({res.runtime_s:.1f} s)")
+    pr.print(f"reports: {o}/verify.md, {o}/verify.json, {o}/robustness_hist.png, {o}/verify_signals.png "
+             f"({res.runtime_s:.1f} s)")

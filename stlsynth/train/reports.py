@@ -59,17 +59,14 @@ def _summary(out: Path, task: Task, trainer: Trainer, state: State, settings: Tr
 
 
 def _plots(out: Path, task: Task, settings: TrainConfig, states, rho, robustness: float) -> None:
-    from ..plot import plot_learning_curve, plot_trajectories
+    from ..plot import plot_learning_curve, task_title, write_report_plots
     hist = read_history(out / "history.jsonl")
     if hist:
         plot_learning_curve(out / "learning_curve.png", [h["robustness"] for h in hist],
                             [h.get("method", "") for h in hist],
-                            title=f"{task.path.parent.name}: {settings.algorithm} (colour: update chosen that iteration)",
+                            title=task_title(task, f"{settings.algorithm} (colour: update chosen that iteration)"),
                             iterations=[h["iteration"] for h in hist])
-    if task.config.plot is not None:
-        plot_trajectories(out / "trajectories.png", states.cpu().numpy(), task.states, task.spec.formula,
-                          task.config.plot.x, task.config.plot.y,
-                          f"{task.path.parent.name}: trained controller, min robustness {robustness:.4g}", rho)
+    write_report_plots(out, task, states, rho, f"trained controller, min robustness {robustness:.4g}")
 
 
 def _last_success_rate(path: Path) -> float | None:
@@ -94,6 +91,6 @@ def markdown(s: dict, task: Task) -> str:
         "", "## Settings", "", "| key | value |", "|---|---|",
         *[f"| {k} | {v} |" for k, v in st.items()],
         "", "## Files", "",
-        "- `controller.pt` (checkpoint), `history.jsonl`, `learning_curve.png`, `trajectories.png`", "",
+        "- `controller.pt` (checkpoint), `history.jsonl`, `learning_curve.png`, `signals.png`, `trajectories.png`", "",
     ]
     return "\n".join(lines)
