@@ -8,9 +8,19 @@ an obstacle.  The plane plot draws more than boxes (plots/plane.py).
 
 from __future__ import annotations
 
-from .plots import (_plt, draw_signals, draw_simulation, draw_trajectories,  # noqa: F401 (re-exported)
-                    plot_learning_curve, plot_signals, plot_simulation, plot_trajectories,
-                    save_figure, task_title, write_report_plots)
+from .plots import (  # noqa: F401 (re-exported)
+    _plt,
+    draw_signals,
+    draw_simulation,
+    draw_trajectories,
+    plot_learning_curve,
+    plot_signals,
+    plot_simulation,
+    plot_trajectories,
+    save_figure,
+    task_title,
+    write_report_plots,
+)
 from .spec import ast as A
 from .spec.rewrite import nnf
 

@@ -31,6 +31,7 @@ DEFAULT_LABEL = {REACH: "goal", AVOID: "obstacle"}
 def _value(f: A.Formula, env: dict, backend):
     """Robustness of a boolean formula on grid tensors (min/max, negation flips the sign)."""
     import torch
+
     from ..spec.expr import evaluate
     if isinstance(f, A.Pred):
         lhs, rhs = evaluate(f.lhs, env, backend), evaluate(f.rhs, env, backend)
@@ -114,6 +115,7 @@ def _border(S: np.ndarray) -> np.ndarray:
 def draw_regions(ax, regions: list[Region], view, x: str, y: str, fixed: dict[str, float]) -> list:
     """Fill each region on a grid over `view`; returns (label, role, legend patch) per region drawn."""
     from matplotlib.patches import Patch
+
     from ..spec.expr import torch_backend
     X, Y, env = _grid_env(view, x, y, fixed)
     backend = torch_backend()

@@ -50,6 +50,7 @@ class SignalPlot:
 def _critical(cs, states: np.ndarray, names: list[str]):
     """(robustness, pred, time) per trajectory from the critical algebra, or None if it cannot run."""
     import torch
+
     from ..errors import StlsynthError
     from ..semantics import critical
     try:
@@ -63,6 +64,7 @@ def _critical(cs, states: np.ndarray, names: list[str]):
 def _evaluate(e: A.Expr, states: np.ndarray, names: list[str]) -> np.ndarray:
     """The signal `e` on every trajectory and step, [B, T] (the semantics' torch evaluator)."""
     import torch
+
     from ..spec.expr import evaluate, torch_backend, variables
     t = torch.as_tensor(np.asarray(states, dtype=np.float64))
     env = {v: t[:, :, names.index(v)] for v in variables(e)}
