@@ -52,9 +52,11 @@ def build_controller_for(task: Task, seed: int, dtype=torch.float64):
         path = (task.path.parent / cfg.weights).resolve()
         ctrl = load_weights_json(path, n, m, task.steps, dtype=dtype)
         hidden = [layer.out_features for layer in ctrl.layers[:-1]]
-        if cfg.kind != "mlp" or ctrl.time_input != cfg.time_input or hidden != list(cfg.hidden):
+        if cfg.kind != "mlp" or ctrl.time_input != cfg.time_input or hidden != list(cfg.hidden) \
+                or ctrl.activation != cfg.activation:
             raise StlsynthError(f"the initial weights {cfg.weights} do not match [controller] "
-                                f"(hidden = {hidden}, time_input = {ctrl.time_input})", file=str(task.path))
+                                f"(hidden = {hidden}, time_input = {ctrl.time_input}, "
+                                f"activation = {ctrl.activation})", file=str(task.path))
         return ctrl
     return build_controller(cfg, n, m, task.steps, seed, dtype)
 
@@ -66,7 +68,7 @@ def controller_info(task: Task, ctrl) -> dict:
             "horizon": task.steps}
     if cfg.kind == "mlp":
         info.update(architecture=ctrl.architecture, hidden=list(cfg.hidden), time_input=ctrl.time_input,
-                    activation="tanh")
+                    activation=ctrl.activation)
     return info
 
 
@@ -81,7 +83,9 @@ def build_controller_for_checkpoint(data: dict, task: Task, dtype):
                             "(states, actions or horizon)")
     if info["kind"] == "open_loop":
         return OpenLoopController(m, task.steps).to(dtype)
-    return MLPController(n, m, list(info["hidden"]), info["time_input"], task.steps).to(dtype)
+    # checkpoints from before activations were configurable are tanh
+    return MLPController(n, m, list(info["hidden"]), info["time_input"], task.steps,
+                         info.get("activation", "tanh")).to(dtype)
 
 
 def controller_from_checkpoint(data: dict, task: Task, dtype=torch.float64, which: str = "theta"):

@@ -137,7 +137,7 @@ class Noise(_Frozen):
 class ControllerConfig(_Frozen):
     kind: Literal["mlp", "open_loop"] = "mlp"
     hidden: list[int] = [20]
-    activation: Literal["tanh"] = "tanh"
+    activation: Literal["tanh", "relu", "softplus"] = "tanh"  # hidden layers
     time_input: Literal["raw", "normalized", "none"] = "normalized"
     init_std: float = Field(0.5, gt=0)  # std of N(0, std^2) initial weights (seeded)
     weights: str | None = None  # optional initial weights (export JSON or reference JSON), relative path

@@ -3,7 +3,10 @@ and a plain JSON of the layers (any language).
 
 Every format computes the same function: `action = pi(state, k)`, the raw network output; the
 time feature (k, k/K, or none, per the checkpoint) is computed inside the exported graph from
-the integer step k, so a caller passes the step as is.  `include_inputs` adds a second output,
+the integer step k, so a caller passes the step as is.  Hidden layers use the controller's
+activation (tanh, relu or softplus: ONNX Tanh, Relu and Softplus nodes -- ONNX's Softplus has
+no linear threshold, so past 20 it differs from torch's by under 2e-9 -- and the JSON's per-layer
+"activation"); the output layer is linear.  `include_inputs` adds a second output,
 the model's derived `[inputs]` (saturations such as `v = tanh(0.5*a1) + 1`), i.e. what the plant
 actually receives.
 """
@@ -38,6 +41,8 @@ class Policy(nn.Module):
                 dst.weight.copy_(src.weight)
                 dst.bias.copy_(src.bias)
         self.time_input = ctrl.time_input
+        from .dynamics.controller import ACTIVATIONS
+        self.activation, self._act = ctrl.activation, ACTIVATIONS[ctrl.activation]
         self.time_scale = 1.0 if ctrl.time_input == "raw" else 1.0 / ctrl.horizon
         self.dynamics = dynamics
         self.input_names = [n for n, _ in dynamics.input_exprs] if dynamics is not None else []
@@ -50,7 +55,7 @@ class Policy(nn.Module):
         for i, layer in enumerate(self.layers):
             x = layer(x)
             if i < last:
-                x = torch.tanh(x)
+                x = self._act(x)
         if self.dynamics is None:
             return x
         env = self.dynamics.inputs(state, x)
@@ -64,7 +69,7 @@ def to_json(ctrl, task) -> dict:
         "inputs": list(task.states), "time_input": ctrl.time_input, "horizon": task.steps,
         "outputs": list(task.model.actions),
         "layers": [{"weight": l.weight.detach().double().tolist(), "bias": l.bias.detach().double().tolist(),
-                    "activation": "tanh" if i < len(layers) - 1 else "linear"} for i, l in enumerate(layers)],
+                    "activation": ctrl.activation if i < len(layers) - 1 else "linear"} for i, l in enumerate(layers)],
     }
 
 

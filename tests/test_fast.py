@@ -222,3 +222,60 @@ def test_paired_training_is_identical(monkeypatch, tmp_path):
         return [{k: v for k, v in r.items() if k != "elapsed_s"} for r in rows]
     assert len(history("a")) == a["iterations"] and history("a") == history("b")
     assert a["robustness"] == b["robustness"]
+
+
+@pytest.mark.parametrize("activation", ["relu", "softplus"])
+def test_every_activation_agrees(activation):
+    """relu and softplus hidden layers: both rollout kernels and the VJP match torch (relu's
+    derivative at 0 is 0 on both sides), on weights large enough to reach both sides of relu's
+    kink and softplus's threshold (z > 20: the identity)."""
+    task = load_task(ROOT / "specs" / "dubins_100" / "task.toml",
+                     overrides={"controller": {"activation": activation, "hidden": [8, 6]}})
+    K = 12
+    ctrl = build_controller_for(task, seed=4)
+    assert ctrl.activation == activation
+    with torch.no_grad():
+        ctrl.layers[0].bias[0] = 25.0  # past softplus's threshold; relu's identity side
+        ctrl.layers[0].bias[1] = -25.0  # relu's zero side
+    te, ne = engines(task, ctrl, K)
+    assert ne.activation != 0
+    theta = te.get_theta()
+    for B in (3, 70):  # the per-trajectory and the batch-major kernel
+        s0 = task.sample_initial(B, seed=B)
+        st_t, ac_t = te.simulate(theta, s0)
+        st_n, ac_n = ne.simulate(theta, s0)
+        assert float((st_t - st_n).abs().max()) <= 1e-9 * max(1.0, float(st_t.abs().max()))
+        assert float((ac_t - ac_n).abs().max()) <= 1e-9 * max(1.0, float(ac_t.abs().max()))
+    G = torch.randn(2, K + 1, 2, dtype=F64, generator=torch.Generator().manual_seed(7))
+    live = torch.rand(2, K, generator=torch.Generator().manual_seed(8)) > 0.3
+    g_n = ne.vjp(theta, s0[0], ac_n[0], live, G)
+    assert rel(g_n, te.vjp(theta, s0[0], ac_t[0], live, G)) <= 1e-6 and float(g_n.abs().max()) > 0
+
+
+def test_relu_derivative_at_zero_is_zero():
+    """A hidden unit exactly at 0 contributes nothing to the gradient, in torch and the kernels."""
+    model = ModelConfig(name="lin", dt=1.0, states=["x"], actions=["u"], update={"x": "x + u"})
+    dyn = Dynamics(model)
+    ctrl = MLPController(1, 1, [1], "none", 2, "relu").to(F64)
+    with torch.no_grad():  # z = 1*x + 0 = 0 at x = 0; u = 2 relu(z) + 0
+        ctrl.layers[0].weight.fill_(1.0), ctrl.layers[0].bias.zero_()
+        ctrl.layers[1].weight.fill_(2.0), ctrl.layers[1].bias.zero_()
+    te, ne = TorchEngine(dyn, ctrl, 2), NumbaEngine(dyn, ctrl, 2)
+    theta = te.get_theta()
+    s0 = torch.zeros(1, 1, dtype=F64)
+    G = torch.tensor([[[0.0], [1.0], [0.0]]], dtype=F64)
+    live = torch.ones(1, 2, dtype=torch.bool)
+    _, ac = ne.simulate(theta, s0)
+    g_n, g_t = ne.vjp(theta, s0[0], ac[0], live, G), te.vjp(theta, s0[0], ac[0], live, G)
+    # d x1 / d theta: only the output bias moves u (the hidden unit is off): [w1, b1, w2, b2]
+    assert torch.equal(g_n, torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=F64)) and torch.equal(g_t, g_n)
+
+
+def test_tanh_source_differs_only_by_its_activation_code():
+    from stlsynth.fast import build
+    dyn = load_task(ROOT / "specs" / "dubins_100" / "task.toml").dynamics()
+    tanh, relu = build.source(dyn), build.source(dyn, build.ACTIVATIONS["relu"])
+    assert "ACTIVATION = 0\n" in tanh and tanh.replace("ACTIVATION = 0\n", "ACTIVATION = 1\n") == relu
+    for bad in (3, -1, "1", 1.0, True):
+        with pytest.raises(ValueError):
+            build.source(dyn, bad)

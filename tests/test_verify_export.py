@@ -12,6 +12,7 @@ import torch
 from .cli_util import invoke
 from .deps import dev_dependency
 from stlsynth.dynamics import load_weights_json
+from stlsynth.errors import StlsynthError
 from stlsynth.train.checkpoint import load_checkpoint
 from stlsynth.artifacts import controller_from_checkpoint, make_engine, task_from_checkpoint
 from stlsynth.verify import confidence, order_level, verify
@@ -235,3 +236,97 @@ def test_export_refuses_to_clobber_and_bad_format(satisfying, tmp_path):
     assert r.exit_code == 1 and out.read_text() == "keep me"
     r = invoke("export", satisfying, "--format", "tflite", "--out", tmp_path / "x")
     assert r.exit_code == 1 and "--format must be" in r.stderr
+
+
+# ------------------------------------------------------------------------ activations
+
+@pytest.fixture(scope="module", params=["relu", "softplus"])
+def other_activation(request, tmp_path_factory) -> tuple[str, Path]:
+    """A dubins_10 controller with relu / softplus hidden layers, trained a few iterations."""
+    out = tmp_path_factory.mktemp(request.param)
+    r = invoke("train", ROOT / "specs" / "dubins_10" / "task.toml", "--out", out, "--json",
+               "--set", f"controller.activation={request.param}", "--set", 'controller.weights=""',
+               "--set", "controller.hidden=[12, 7]", "--max-iterations", "3")
+    assert r.exit_code in (0, 2), r.stderr
+    assert json.loads(r.stdout)["iterations"] >= 1
+    return request.param, out / "controller.pt"
+
+
+def test_checkpoint_records_and_restores_the_activation(other_activation):
+    act, ckpt = other_activation
+    data = load_checkpoint(ckpt)
+    assert data["controller"]["activation"] == act
+    ctrl = controller_from_checkpoint(data, task_from_checkpoint(data))
+    assert ctrl.activation == act
+
+
+def test_exports_compute_the_controller_with_its_activation(other_activation, tmp_path):
+    """ONNX (onnxruntime), TorchScript and the JSON (reloaded, and by hand) match the checkpoint's
+    controller; the JSON names the activation per layer."""
+    ort = dev_dependency("onnxruntime")
+    act, ckpt = other_activation
+    s, k = random_inputs(2, 13, 10, seed=4)
+    _, _, acts, _ = reference_outputs(ckpt, s, k)
+    for fmt, dtype in (("onnx", "float32"), ("torchscript", "float64"), ("json", "float64")):
+        r = invoke("export", ckpt, "--format", fmt, "--out", tmp_path / fmt, "--dtype", dtype)
+        assert r.exit_code == 0, r.stderr
+    # float32: onnxruntime has no float64 Softplus kernel
+    sess = ort.InferenceSession(str(tmp_path / "onnx"), providers=["CPUExecutionProvider"])
+    (got,) = sess.run(None, {"state": s.float().numpy(), "k": k[:, None].float().numpy()})
+    assert np.abs(got - acts.numpy()).max() <= 1e-5 * max(1.0, float(acts.abs().max()))
+    got = torch.jit.load(str(tmp_path / "torchscript"))(s, k[:, None].double())
+    assert torch.allclose(got, acts, rtol=1e-10, atol=1e-10)
+    doc = json.loads((tmp_path / "json").read_text())
+    assert [l["activation"] for l in doc["layers"]] == [act, act, "linear"]
+    ctrl = load_weights_json(tmp_path / "json", 2, 2, 10)
+    assert ctrl.activation == act
+    with torch.no_grad():
+        assert torch.equal(torch.cat([ctrl(s[i:i + 1], int(k[i])) for i in range(13)]), acts)
+    x = np.concatenate([s.numpy(), k.numpy()[:, None].astype(float)], axis=1)
+    fn = {"relu": lambda v: np.maximum(v, 0.0), "softplus": lambda v: np.where(v > 20, v, np.log1p(np.exp(v)))}[act]
+    for l in doc["layers"]:
+        x = x @ np.array(l["weight"]).T + np.array(l["bias"])
+        x = fn(x) if l["activation"] == act else x
+    np.testing.assert_allclose(x, acts.numpy(), rtol=1e-10, atol=1e-10)
+
+
+def test_verify_and_simulate_with_an_activation(other_activation, tmp_path):
+    """verify (compiled engine) agrees with an independent torch-engine recomputation."""
+    _, ckpt = other_activation
+    r = invoke("verify", ckpt, "--samples", 50, "--seed", 2, "--out", tmp_path, "--json")
+    assert r.exit_code in (0, 2), r.stderr
+    res = json.loads(r.stdout)
+    _, rho = _independent_robustness(ckpt, 50, seed=2)
+    assert res["min_robustness"] == pytest.approx(rho.min(), abs=1e-9)
+    sim = invoke("simulate", ckpt, "--json")
+    assert sim.exit_code == 0, sim.stderr
+    assert json.loads(sim.stdout)["min_robustness"] == pytest.approx(rho.min(), abs=1e-9)  # one start
+
+
+def test_checkpoints_without_an_activation_are_tanh(satisfying, tmp_path):
+    data = torch.load(satisfying, weights_only=True)
+    del data["controller"]["activation"]
+    old = tmp_path / "old.pt"
+    torch.save(data, old)
+    loaded = load_checkpoint(old)
+    assert controller_from_checkpoint(loaded, task_from_checkpoint(loaded)).activation == "tanh"
+    data["controller"]["activation"] = "sigmoid"
+    torch.save(data, old)
+    r = invoke("verify", old)
+    assert r.exit_code == 1 and "damaged checkpoint" in r.stderr and "controller.activation" in r.stderr
+
+
+@pytest.mark.parametrize("acts,message", [
+    (["sigmoid", "linear"], "unsupported activation `sigmoid`"),
+    (["relu", "tanh", "linear"], "share one activation"),
+    (["relu", "relu"], "output layer's activation must be linear"),
+    (["linear", "linear"], "share one activation"),
+])
+def test_weights_json_activation_errors(tmp_path, acts, message):
+    widths = [3] + [4] * (len(acts) - 1) + [2]
+    layers = [{"weight": np.zeros((o, i)).tolist(), "bias": [0.0] * o, "activation": a}
+              for a, i, o in zip(acts, widths[:-1], widths[1:])]
+    p = tmp_path / "w.json"
+    p.write_text(json.dumps({"time_input": "raw", "layers": layers}))
+    with pytest.raises(StlsynthError, match=message):
+        load_weights_json(p, 2, 2, 10)

@@ -1,7 +1,7 @@
 """Controllers: the MLP feedback policy pi_theta(s, k) and an open-loop action sequence.
 
-The MLP is `[state (+ time), hidden..., actions]`, tanh on hidden layers, linear output (the
-plant applies its own saturations).  Its time input is the raw step k, k/K ("normalized") or
+The MLP is `[state (+ time), hidden..., actions]`, one activation on every hidden layer (tanh,
+relu or softplus: `ACTIVATIONS`), linear output (the plant applies its own saturations).  Its time input is the raw step k, k/K ("normalized") or
 nothing.  Parameters flatten layer by layer as weight (row-major) then bias, the layout of the
 reference MATLAB code, so its saved weights load unchanged.
 """
@@ -13,15 +13,22 @@ from pathlib import Path
 
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 from ..errors import StlsynthError
 from ..files import read_text
 
 
+# hidden-layer nonlinearities; torch's relu has derivative 0 at 0 (so do the compiled kernels)
+ACTIVATIONS = {"tanh": torch.tanh, "relu": torch.relu, "softplus": F.softplus}
+
+
 class MLPController(nn.Module):
-    def __init__(self, n_state: int, n_action: int, hidden: list[int], time_input: str, horizon: int):
+    def __init__(self, n_state: int, n_action: int, hidden: list[int], time_input: str, horizon: int,
+                 activation: str = "tanh"):
         super().__init__()
         self.n_state, self.n_action = n_state, n_action
+        self.activation, self._act = activation, ACTIVATIONS[activation]
         self.time_input, self.horizon = time_input, horizon
         n_in = n_state + (0 if time_input == "none" else 1)
         widths = [n_in, *hidden, n_action]
@@ -42,7 +49,7 @@ class MLPController(nn.Module):
             w = first.weight
             h = torch.addmm(first.bias + self.time_feature(k) * w[:, -1], s, w[:, :-1].T)
         for layer in self.layers[1:]:
-            h = layer(torch.tanh(h))
+            h = layer(self._act(h))
         return h
 
 
@@ -67,7 +74,7 @@ def build_controller(cfg, n_state: int, n_action: int, horizon: int, seed: int =
         with torch.no_grad():
             ctrl.actions.normal_(0.0, cfg.init_std, generator=gen)
         return ctrl.to(dtype)
-    ctrl = MLPController(n_state, n_action, list(cfg.hidden), cfg.time_input, horizon)
+    ctrl = MLPController(n_state, n_action, list(cfg.hidden), cfg.time_input, horizon, cfg.activation)
     with torch.no_grad():
         for p in ctrl.parameters():
             p.normal_(0.0, cfg.init_std, generator=gen)
@@ -79,8 +86,9 @@ def load_weights_json(path: str | Path, n_state: int, n_action: int, horizon: in
     """An MLP from a weights JSON: stlsynth's export format or the reference code's format.
 
     Export: {"inputs", "time_input": raw|normalized|none, "outputs", "layers": [{"weight",
-    "bias", "activation"}]}.  Reference: {"architecture", "time_input": "raw step k", "layers":
-    [{"weight", "bias"}]} (tanh hidden, linear output, raw k).
+    "bias", "activation"}]} (one of ACTIVATIONS on every hidden layer, "linear" on the last).
+    Reference: {"architecture", "time_input": "raw step k", "layers": [{"weight", "bias"}]}
+    (tanh hidden, linear output, raw k).
     """
     path = Path(path)
     text = read_text(path, "weights")
@@ -102,9 +110,7 @@ def load_weights_json(path: str | Path, n_state: int, n_action: int, horizon: in
     time_input = "raw" if tin.startswith("raw") else tin
     if time_input not in ("raw", "normalized", "none"):
         raise StlsynthError(f"unknown time_input `{tin}`", file=str(path))
-    for l in layers:
-        if l.get("activation", None) not in (None, "tanh", "linear"):
-            raise StlsynthError(f"unsupported activation `{l['activation']}`", file=str(path))
+    activation = _hidden_activation(layers, data.get("activation_hidden"), path)
     n_in = n_state + (0 if time_input == "none" else 1)
     if weights[0].ndim != 2 or weights[0].shape[1] != n_in or weights[-1].shape[0] != n_action:
         raise StlsynthError(f"weights expect {weights[0].shape[1] if weights[0].ndim == 2 else '?'} inputs "
@@ -112,7 +118,7 @@ def load_weights_json(path: str | Path, n_state: int, n_action: int, horizon: in
                             f"({n_state} states{'' if time_input == 'none' else ' + time'}) and {n_action} outputs",
                             file=str(path))
     hidden = [w.shape[0] for w in weights[:-1]]
-    ctrl = MLPController(n_state, n_action, hidden, time_input, horizon).to(dtype)
+    ctrl = MLPController(n_state, n_action, hidden, time_input, horizon, activation).to(dtype)
     with torch.no_grad():
         for layer, w, b in zip(ctrl.layers, weights, biases):
             if layer.weight.shape != w.shape or layer.bias.shape != b.shape:
@@ -120,3 +126,20 @@ def load_weights_json(path: str | Path, n_state: int, n_action: int, horizon: in
             layer.weight.copy_(w)
             layer.bias.copy_(b)
     return ctrl
+
+
+def _hidden_activation(layers: list, default, path: Path) -> str:
+    """The one activation of a weights file's hidden layers (per layer, else the reference
+    format's `activation_hidden`, else tanh); the output layer is linear."""
+    names = [l.get("activation") if isinstance(l, dict) else None for l in layers]
+    hidden = {n for n in names[:-1] if n is not None} or {default or "tanh"}
+    for n in [*names, default]:
+        if n is not None and (not isinstance(n, str) or (n not in ACTIVATIONS and n != "linear")):
+            raise StlsynthError(f"unsupported activation `{n}` (supported: {', '.join(ACTIVATIONS)}, "
+                                f"linear)", file=str(path))
+    if names[-1] not in (None, "linear"):
+        raise StlsynthError(f"the output layer's activation must be linear, not `{names[-1]}`", file=str(path))
+    if len(hidden) > 1 or "linear" in hidden:
+        raise StlsynthError(f"the hidden layers must share one activation of {', '.join(ACTIVATIONS)} "
+                            f"(found {', '.join(sorted(hidden))})", file=str(path))
+    return hidden.pop()

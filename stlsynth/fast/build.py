@@ -37,12 +37,14 @@ CONTINUOUS = {continuous}
 METHOD = {method}
 SUBSTEPS = {substeps}
 H = {h!r}
+ACTIVATION = {activation}
 
 '''
 KERNELS = "kernels.py.in"  # the generic kernels, appended after the model (not a module itself)
 
 _loaded: dict[str, object] = {}
 GENERATOR_VERSION = "4"  # bump when codegen/kernels change in a way the source text does not show
+ACTIVATIONS = {"tanh": 0, "relu": 1, "softplus": 2}  # the MLP's hidden-layer code in the header
 DEPENDS = ("build.py", "codegen.py", KERNELS, "vmath.py")  # what a generated module is made of
 
 
@@ -63,20 +65,25 @@ def _depends_hash() -> str:
     return h.hexdigest()
 
 
-def source(dynamics) -> str:
+def source(dynamics, activation: int = 0) -> str:
+    """The module of `dynamics` whose MLP kernels use hidden-layer `activation` (ACTIVATIONS)."""
+    if type(activation) is not int or activation not in ACTIVATIONS.values():
+        raise ValueError(f"unknown activation code {activation!r}")
     n, m = len(dynamics.states), len(dynamics.actions)
     h = float(dynamics.dt) / int(dynamics.substeps)
     if not math.isfinite(h):
         raise ValueError(f"the integration step {h} is not finite")
     head = HEADER.format(n=int(n), m=int(m), continuous=bool(dynamics.continuous),
-                         method=0 if dynamics.method == "euler" else 1, substeps=int(dynamics.substeps), h=h)
+                         method=0 if dynamics.method == "euler" else 1, substeps=int(dynamics.substeps), h=h,
+                         activation=int(activation))
     kernels = resources.files(__package__).joinpath(KERNELS).read_text()
     return head + model_source(dynamics) + "\n\n" + kernels
 
 
-def load(dynamics):
-    """The compiled kernel module for `dynamics` (generated and cached on first use)."""
-    return load_source(source(dynamics), "model")
+def load(dynamics, activation: int = 0):
+    """The compiled kernel module for `dynamics` and an MLP `activation` code (generated and
+    cached on first use)."""
+    return load_source(source(dynamics, activation), "model")
 
 
 def load_source(src: str, kind: str):

@@ -47,11 +47,13 @@ class NumbaEngine:
         self.n, self.m = len(dynamics.states), len(dynamics.actions)
         if isinstance(controller, MLPController):
             self.kind = 0
+            self.activation = build.ACTIVATIONS[controller.activation]
             self.widths = np.array(controller.architecture, dtype=np.int64)
             self.tmode = 0 if controller.time_input == "none" else 1
             self.tscale = 1.0 if controller.time_input == "raw" else 1.0 / controller.horizon
         elif isinstance(controller, OpenLoopController):
             self.kind, self.widths, self.tmode, self.tscale = 1, np.array([self.n, self.m], dtype=np.int64), 0, 0.0
+            self.activation = 0  # unused by open-loop kernels
         else:
             raise Unsupported(f"no compiled kernels for {type(controller).__name__}")
         self._theta0 = parameters_to_vector(controller.parameters()).detach().to(torch.float64).clone()
@@ -60,7 +62,7 @@ class NumbaEngine:
         self._pool = None
         t0 = time.perf_counter()
         try:
-            self.k = build.load(dynamics)
+            self.k = build.load(dynamics, self.activation)
         except UnsafeCache as exc:
             raise Unsupported(exc.message) from None
         except (OSError, ValueError, SyntaxError) as exc:
@@ -69,7 +71,7 @@ class NumbaEngine:
             self._warmup()
         except Exception:  # a stale or foreign numba cache: rebuild once, then give up cleanly
             build.clear_numba_cache(self.k)
-            self.k = build.load(dynamics)
+            self.k = build.load(dynamics, self.activation)
             try:
                 self._warmup()
             except Exception as exc:

@@ -107,6 +107,7 @@ class ControllerInfo(_Model):
     hidden: list[Annotated[int, Field(ge=1)]] | None = None
     time_input: Literal["raw", "normalized", "none"] | None = None
     architecture: list[int] | None = None
+    activation: Literal["tanh", "relu", "softplus"] = "tanh"  # absent in older checkpoints: tanh
 
     @model_validator(mode="after")
     def _architecture(self):
