@@ -276,6 +276,3 @@ def test_tanh_source_differs_only_by_its_activation_code():
     dyn = load_task(ROOT / "specs" / "dubins_100" / "task.toml").dynamics()
     tanh, relu = build.source(dyn), build.source(dyn, build.ACTIVATIONS["relu"])
     assert "ACTIVATION = 0\n" in tanh and tanh.replace("ACTIVATION = 0\n", "ACTIVATION = 1\n") == relu
-    for bad in (3, -1, "1", 1.0, True):
-        with pytest.raises(ValueError):
-            build.source(dyn, bad)

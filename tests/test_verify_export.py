@@ -330,3 +330,15 @@ def test_weights_json_activation_errors(tmp_path, acts, message):
     p.write_text(json.dumps({"time_input": "raw", "layers": layers}))
     with pytest.raises(StlsynthError, match=message):
         load_weights_json(p, 2, 2, 10)
+
+
+def test_initial_weights_must_match_the_configured_activation(other_activation, tmp_path):
+    act, ckpt = other_activation
+    weights = tmp_path / "w.json"
+    assert invoke("export", ckpt, "--format", "json", "--out", weights).exit_code == 0
+    base = ("train", ROOT / "specs" / "dubins_10" / "task.toml", "--max-iterations", "1", "--quiet",
+            "--set", f"controller.weights='{weights}'", "--set", "controller.hidden=[12, 7]")
+    r = invoke(*base, "--out", tmp_path / "a")
+    assert r.exit_code == 1 and f"activation = {act}" in r.stderr and "do not match" in r.stderr
+    r = invoke(*base, "--set", f"controller.activation={act}", "--out", tmp_path / "b", "--json")
+    assert r.exit_code in (0, 2), r.stderr

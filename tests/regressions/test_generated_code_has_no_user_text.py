@@ -90,3 +90,12 @@ def test_non_finite_constants_stay_valid_source():
 def test_python_keywords_are_not_names():
     from stlsynth.spec.names import name_problem
     assert all(name_problem(k) for k in keyword.kwlist)
+
+
+@pytest.mark.parametrize("code", [3, -1, "0\nimport os", 1.0, True, None])
+def test_activation_code_is_a_checked_integer(code):
+    """The header's ACTIVATION is one of build.ACTIVATIONS' integers; anything else is refused."""
+    dyn = Dynamics(unchecked_model(["x"]))
+    with pytest.raises(ValueError, match="activation code"):
+        build.source(dyn, code)
+    assert "ACTIVATION = 2\n" in build.source(dyn, build.ACTIVATIONS["softplus"])
