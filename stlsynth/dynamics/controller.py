@@ -18,7 +18,6 @@ from torch.nn import functional as F
 from ..errors import StlsynthError
 from ..files import read_text
 
-
 # hidden-layer nonlinearities; torch's relu has derivative 0 at 0 (so do the compiled kernels)
 ACTIVATIONS = {"tanh": torch.tanh, "relu": torch.relu, "softplus": F.softplus}
 
