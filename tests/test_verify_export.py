@@ -342,3 +342,12 @@ def test_initial_weights_must_match_the_configured_activation(other_activation, 
     assert r.exit_code == 1 and f"activation = {act}" in r.stderr and "do not match" in r.stderr
     r = invoke(*base, "--set", f"controller.activation={act}", "--out", tmp_path / "b", "--json")
     assert r.exit_code in (0, 2), r.stderr
+
+
+def test_weights_json_activation_of_the_wrong_type(tmp_path):
+    p = tmp_path / "w.json"
+    p.write_text(json.dumps({"time_input": "raw", "layers": [
+        {"weight": [[0.0] * 3] * 4, "bias": [0.0] * 4, "activation": ["relu"]},
+        {"weight": [[0.0] * 4] * 2, "bias": [0.0] * 2}]}))
+    with pytest.raises(StlsynthError, match="unsupported activation"):
+        load_weights_json(p, 2, 2, 10)

@@ -1,8 +1,8 @@
 """Controllers: the MLP feedback policy pi_theta(s, k) and an open-loop action sequence.
 
-The MLP is `[state (+ time), hidden..., actions]`, one activation on every hidden layer (tanh,
-relu or softplus: `ACTIVATIONS`), linear output (the plant applies its own saturations).  Its time input is the raw step k, k/K ("normalized") or
-nothing.  Parameters flatten layer by layer as weight (row-major) then bias, the layout of the
+The MLP is `[state (+ time), hidden..., actions]`, tanh (relu, softplus: `ACTIVATIONS`) on hidden
+layers, linear output (the plant applies its own saturations).  Its time input is the raw step k,
+k/K ("normalized") or nothing.  Parameters flatten layer by layer as weight (row-major) then bias, the layout of the
 reference MATLAB code, so its saved weights load unchanged.
 """
 
@@ -131,11 +131,11 @@ def _hidden_activation(layers: list, default, path: Path) -> str:
     """The one activation of a weights file's hidden layers (per layer, else the reference
     format's `activation_hidden`, else tanh); the output layer is linear."""
     names = [l.get("activation") if isinstance(l, dict) else None for l in layers]
-    hidden = {n for n in names[:-1] if n is not None} or {default or "tanh"}
     for n in [*names, default]:
         if n is not None and (not isinstance(n, str) or (n not in ACTIVATIONS and n != "linear")):
             raise StlsynthError(f"unsupported activation `{n}` (supported: {', '.join(ACTIVATIONS)}, "
                                 f"linear)", file=str(path))
+    hidden = {n for n in names[:-1] if n is not None} or {default or "tanh"}
     if names[-1] not in (None, "linear"):
         raise StlsynthError(f"the output layer's activation must be linear, not `{names[-1]}`", file=str(path))
     if len(hidden) > 1 or "linear" in hidden:
