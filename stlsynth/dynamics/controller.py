@@ -2,8 +2,8 @@
 
 The MLP is `[state (+ time), hidden..., actions]`, tanh (relu, softplus: `ACTIVATIONS`) on hidden
 layers, linear output (the plant applies its own saturations).  Its time input is the raw step k,
-k/K ("normalized") or nothing.  Parameters flatten layer by layer as weight (row-major) then bias, the layout of the
-reference MATLAB code, so its saved weights load unchanged.
+k/K ("normalized") or nothing.  Parameters flatten layer by layer as weight (row-major) then
+bias, the layout of the reference MATLAB code, so its saved weights load unchanged.
 """
 
 from __future__ import annotations
