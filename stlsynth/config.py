@@ -137,7 +137,7 @@ class Noise(_Frozen):
 class ControllerConfig(_Frozen):
     kind: Literal["mlp", "open_loop"] = "mlp"
     hidden: list[int] = [20]
-    activation: Literal["tanh"] = "tanh"
+    activation: Literal["tanh", "relu", "softplus"] = "tanh"  # hidden layers
     time_input: Literal["raw", "normalized", "none"] = "normalized"
     init_std: float = Field(0.5, gt=0)  # std of N(0, std^2) initial weights (seeded)
     # the output layer's initial weights are init_std * output_gain (small initial actions keep the
