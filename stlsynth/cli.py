@@ -480,6 +480,10 @@ def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
         raise typer.Exit(2)
 
 
+BACKEND_HELP = "local | ray: where the parallel work runs (ray: pip install 'stlsynth[ray]')."
+ADDRESS_HELP = "The Ray cluster for --backend ray (default: RAY_ADDRESS, else a Ray instance started for this call)."
+
+
 @app.command()
 @user_errors
 def verify(controller: Path = typer.Argument(..., metavar="CONTROLLER.pt", help="A checkpoint from `stlsynth train`."),
@@ -494,8 +498,12 @@ def verify(controller: Path = typer.Argument(..., metavar="CONTROLLER.pt", help=
            out: Optional[Path] = typer.Option(None, "--out", help="Folder for verify.json/.md and robustness_hist.png "
                                               "(default: the checkpoint's folder)."),
            force: bool = typer.Option(False, "--force", help="Overwrite existing verification files."),
-           as_json: bool = typer.Option(False, "--json", help="Print the result as JSON.")) -> None:
+           as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
+           backend: str = typer.Option("local", "--backend", help=BACKEND_HELP),
+           address: Optional[str] = typer.Option(None, "--address", help=ADDRESS_HELP)) -> None:
     """Statistical verification: simulate M random initial states and bound the satisfaction probability."""
+    from .backends import check_backend
+    check_backend(backend, address)
     if samples < 1:
         raise StlsynthError("--samples must be >= 1")
     if batch_size < 1:
@@ -528,11 +536,15 @@ def verify(controller: Path = typer.Argument(..., metavar="CONTROLLER.pt", help=
     con = Console(stderr=True, highlight=False)
     bar = Progress("verify", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn(),
                    console=con, disable=as_json)
-    with bar:
+    from .backends import distributed
+    from .verify import Source
+    with bar, distributed(backend, address) as ex:
         job = bar.add_task("runs", total=samples)
         res = run_verify(task, eng, theta, samples=samples, coverage=coverage, ell=level, seed=seed,
                          noise=noise, batch_size=batch_size,
-                         progress=lambda done, total: bar.update(job, completed=done))
+                         progress=lambda done, total: bar.update(job, completed=done), executor=ex,
+                         source=None if ex is None else Source(data, engine, dev),
+                         on_retry=lambda line: con.print(f"stlsynth: {line}", markup=False))
     from .atomic import atomic_text
     atomic_text(out / "verify.json", jsonout.dumps(res.to_json(), indent=2) + "\n")
     atomic_text(out / "verify.md", markdown(res, str(controller)))

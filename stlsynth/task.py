@@ -103,6 +103,7 @@ class Task:
 
         def draw(n: int) -> torch.Tensor:
             return low + (high - low) * torch.rand((n, len(self.states)), generator=gen, dtype=dtype)
+        draw.generator = gen  # its state at a sample: where a distributed block resumes the stream
         return draw
 
     def check_batch(self, batch: int, what: str, hint: str | None = None) -> None:

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import time
+import uuid
 from dataclasses import dataclass, field
 from fractions import Fraction
 
@@ -31,6 +32,7 @@ import numpy as np
 import torch
 from scipy.special import betainc
 
+from .errors import StlsynthError
 from .limits import MAX_ELEMENTS
 
 NOISE_BLOCK = 256  # noise is drawn per block of samples, so results do not depend on --batch-size
@@ -153,59 +155,129 @@ class _Reservoir:
         self.seen += len(values)
 
 
+BLOCK_RUNS = 10_000  # runs per distributed block (whole batches): a few ms of task overhead per block
+
+
+class _Fold:
+    """verify's running statistics, fed batch by batch in sample order (whoever simulated them)."""
+
+    def __init__(self, samples: int, ell: int, seed: int):
+        self.samples, self.ell = samples, ell
+        self.low_side = ell <= samples + 1 - ell  # keep the l smallest R, or the M + 1 - l smallest rho
+        self.order = _Smallest(ell if self.low_side else samples + 1 - ell)
+        MAX_ELEMENTS.check(self.order.k, f"the number of values kept for R_(l), min(l, M + 1 - l) with l = {ell}, "
+                           f"M = {samples},", hint="choose --level nearer 1 or M")
+        self.hist = _Reservoir(HIST_SAMPLE, seed)
+        self.worst_states, self.worst_rho, self.worst = None, math.inf, 0  # kept to explain it (no re-simulation)
+        self.satisfied = 0
+        self.t_sim = self.t_rob = 0.0
+
+    def push(self, out: "_Batch") -> None:
+        rho = out.rho
+        self.order.push(-rho if self.low_side else rho)
+        self.hist.push(rho)
+        self.satisfied += int(np.count_nonzero(rho > 0))
+        if self.worst_states is None or rho[out.worst] < self.worst_rho:
+            self.worst_states, self.worst_rho, self.worst = out.worst_states, rho[out.worst], out.start + out.worst
+        self.t_sim, self.t_rob = self.t_sim + out.sim_s, self.t_rob + out.rob_s
+
+    def R_ell(self) -> float:
+        return self.order.value() if self.low_side else -self.order.value()
+
+
+@dataclass
+class _Batch:
+    """One batch's robustness values, its first worst run's trajectory and timings."""
+    start: int
+    rho: np.ndarray
+    worst: int
+    worst_states: torch.Tensor
+    sim_s: float
+    rob_s: float
+
+
+class _Runner:
+    """Simulates and scores batches: the same code on the driver and on a worker."""
+
+    def __init__(self, task, engine, theta, use_noise: bool, seed: int):
+        from .semantics import compile_spec
+        self.task, self.engine, self.theta, self.use_noise, self.seed = task, engine, theta, use_noise, seed
+        self.cs = compile_spec(task.spec)
+        self.fast = None
+        if engine.compiled:
+            from .fast.spec_engine import fast_critical
+            self.fast = fast_critical(self.cs, task.states)
+
+    def batch(self, start: int, s0: torch.Tensor) -> _Batch:
+        from .semantics import robustness
+        stop = start + len(s0)
+        w = None
+        if self.use_noise:
+            d0, w = _noise(self.task, self.seed, start, stop, torch.float64)
+            if d0 is not None:
+                s0 = s0 + d0
+        t1 = time.perf_counter()
+        states, _ = self.engine.simulate(self.theta, s0, w)
+        t2 = time.perf_counter()
+        if self.fast is not None:
+            r = torch.from_numpy(self.fast(states.numpy())[0])
+        else:
+            r = robustness(self.cs, states, self.task.states)
+        rho = torch.nan_to_num(r, nan=-math.inf, posinf=math.inf, neginf=-math.inf).cpu().numpy()
+        i = int(np.argmin(rho))
+        return _Batch(start, rho, i, states[i:i + 1].clone(), t2 - t1, time.perf_counter() - t2)
+
+
+@dataclass(frozen=True)
+class Source:
+    """How a worker rebuilds what verify needs: the checkpoint's contents (texts and weights, never a
+    path), the engine's name and device."""
+    checkpoint: dict
+    engine: str = "auto"
+    device: str = "cpu"
+    token: str = field(default_factory=lambda: uuid.uuid4().hex)  # names this Source in a worker's cache
+
+    def build(self):
+        from .train.run import controller_from_checkpoint, make_engine, task_from_checkpoint
+        task = task_from_checkpoint(self.checkpoint)
+        ctrl = controller_from_checkpoint(self.checkpoint, task, torch.float64)
+        engine = make_engine(task, ctrl, torch.float64, self.device, self.engine)
+        return task, engine, self.checkpoint["theta"].to(torch.float64)
+
+
 def verify(task, engine, theta: torch.Tensor, samples: int = 100_000, coverage: float = 0.9998,
            miss: float | str = "1e-4", ell: int | None = None, seed: int = 0, noise: bool | None = None,
-           batch_size: int = 2000, progress=None) -> VerifyResult:
-    """Verify `theta` on `task` with `samples` i.i.d. initial states, in chunks of `batch_size`."""
-    from .semantics import compile_spec, critical, robustness
+           batch_size: int = 2000, progress=None, executor=None, source: Source | None = None,
+           block_runs: int | None = None, on_retry=None) -> VerifyResult:
+    """Verify `theta` on `task` with `samples` i.i.d. initial states, in chunks of `batch_size`.
+
+    With an `executor` (and the `source` its workers rebuild the task from), blocks of whole
+    batches run as its jobs and are folded here in sample order: every figure is the local one."""
+    from .semantics import compile_spec, critical
     t0 = time.perf_counter()
     dtype = torch.float64
     has_noise = task.process_std() is not None or task.initial_std() is not None
     use_noise = has_noise if noise is None else (noise and has_noise)
     ell = ell if ell is not None else order_level(samples, miss)
-    # R_(l) is the l-th smallest R = -rho: keep the l smallest R, or the M + 1 - l smallest rho
-    low_side = ell <= samples + 1 - ell
-    order = _Smallest(ell if low_side else samples + 1 - ell)
-    MAX_ELEMENTS.check(order.k, f"the number of values kept for R_(l), min(l, M + 1 - l) with l = {ell}, M = {samples},",
-                       hint="choose --level nearer 1 or M")
+    fold = _Fold(samples, ell, seed)
     task.check_batch(min(batch_size, samples), "a verification batch", hint="lower --batch-size")
-    cs = compile_spec(task.spec)
-    fast = None
-    if engine.compiled:
-        from .fast.spec_engine import fast_critical
-        fast = fast_critical(cs, task.states)
     draw = task.initial_draws(seed, dtype)
-    hist = _Reservoir(HIST_SAMPLE, seed)
-    worst_states, worst_rho, worst = None, math.inf, 0  # the worst run, kept to explain it (no re-simulation)
-    satisfied = 0
-    t_sim = t_rob = 0.0
-    for start in range(0, samples, batch_size):
-        stop = min(start + batch_size, samples)
-        s0 = draw(stop - start)
-        w = None
-        if use_noise:
-            d0, w = _noise(task, seed, start, stop, dtype)
-            if d0 is not None:
-                s0 = s0 + d0
-        t1 = time.perf_counter()
-        states, _ = engine.simulate(theta, s0, w)
-        t2 = time.perf_counter()
-        if fast is not None:
-            r = torch.from_numpy(fast(states.numpy())[0])
-        else:
-            r = robustness(cs, states, task.states)
-        rho = torch.nan_to_num(r, nan=-math.inf, posinf=math.inf, neginf=-math.inf).cpu().numpy()
-        t_sim, t_rob = t_sim + t2 - t1, t_rob + time.perf_counter() - t2
-        order.push(-rho if low_side else rho)
-        hist.push(rho)
-        satisfied += int(np.count_nonzero(rho > 0))
-        i = int(np.argmin(rho))
-        if worst_states is None or rho[i] < worst_rho:
-            worst_states, worst_rho, worst = states[i:i + 1].clone(), rho[i], start + i
-        if progress is not None:
-            progress(stop, samples)
-    R_ell = order.value() if low_side else -order.value()
+    if executor is None:
+        runner = _Runner(task, engine, theta, use_noise, seed)
+        for start in range(0, samples, batch_size):
+            stop = min(start + batch_size, samples)
+            fold.push(runner.batch(start, draw(stop - start)))
+            if progress is not None:
+                progress(stop, samples)
+    else:
+        if source is None:
+            raise ValueError("a distributed verify needs the Source its workers rebuild the task from")
+        _distributed(executor, source, draw, fold, samples, batch_size, block_runs, use_noise, seed,
+                     progress, on_retry)
+    R_ell = fold.R_ell()
+    worst_states = fold.worst_states
     s0 = worst_states[:, 0]
+    cs = compile_spec(task.spec)
     c = critical(cs, worst_states, task.states)
     pid = int(c.pred[0])
     crit = {"predicate": cs.predicate_text(pid), "line": cs.predicate_line(pid), "time": int(c.time[0]),
@@ -217,10 +289,87 @@ def verify(task, engine, theta: torch.Tensor, samples: int = 100_000, coverage: 
     return VerifyResult(
         samples=samples, ell=ell, R_ell=R_ell, guarantee_holds=R_ell < 0, coverage=coverage,
         confidence=confidence(coverage, ell, samples),
-        empirical_satisfaction=satisfied / samples, min_robustness=float(worst_rho),
+        empirical_satisfaction=fold.satisfied / samples, min_robustness=float(fold.worst_rho),
         worst_initial_state={n: float(v) for n, v in zip(task.states, s0[0].tolist())},
-        worst_index=worst, worst_critical=crit, table=table, noise=use_noise,
-        runtime_s=time.perf_counter() - t0, robustness=hist.values, simulate_s=t_sim, robustness_s=t_rob)
+        worst_index=fold.worst, worst_critical=crit, table=table, noise=use_noise,
+        runtime_s=time.perf_counter() - t0, robustness=fold.hist.values, simulate_s=fold.t_sim,
+        robustness_s=fold.t_rob)
+
+
+BLOCK_RETRIES = 2  # a block lost with its worker is rerun (exactly: it is seeded) this many times
+
+
+def _distributed(executor, source, draw, fold, samples, batch_size, block_runs, use_noise, seed,
+                 progress, on_retry) -> None:
+    """Blocks of whole batches as executor jobs, at most 2 per worker slot in flight (so the driver
+    holds O(blocks in flight) values), folded in sample order as their predecessors arrive.
+
+    A block gets the initial-state generator's state at its first sample (the driver advances
+    the stream, draw by draw as the local run does, without keeping the draws)."""
+    from .backends import WorkerLost
+    per_block = max(1, (block_runs or BLOCK_RUNS) // batch_size) * batch_size
+    shared = executor.share(source)
+    window = 2 * executor.slots
+    gen = draw.generator
+    blocks = iter(range(0, samples, per_block))
+    running: dict = {}   # job -> (block start, its spec, tries)
+    ready: dict = {}     # block start -> its batches, waiting for earlier blocks
+    nxt = 0              # the next sample to fold
+    try:
+        while True:
+            while len(running) < window:
+                start = next(blocks, None)
+                if start is None:
+                    break
+                stop = min(start + per_block, samples)
+                spec = (start, stop, batch_size, gen.get_state(), use_noise, seed)
+                for a in range(start, stop, batch_size):
+                    draw(min(a + batch_size, stop) - a)  # advance the stream past this block
+                running[executor.submit(verify_block, shared, spec)] = (start, spec, 0)
+            if not running:
+                break
+            for job in executor.wait(list(running), timeout=None):
+                start, spec, tries = running.pop(job)
+                try:
+                    ready[start] = executor.result(job)
+                except WorkerLost as exc:
+                    if tries >= BLOCK_RETRIES:
+                        raise StlsynthError(f"verify: block of runs {start}..{spec[1] - 1} lost {tries + 1} "
+                                            f"times with its worker ({exc})") from None
+                    if on_retry is not None:
+                        on_retry(f"verify: block of runs {start}..{spec[1] - 1} lost with its worker ({exc}); "
+                                 f"rerunning it (try {tries + 2} of {BLOCK_RETRIES + 1})")
+                    running[executor.submit(verify_block, shared, spec)] = (start, spec, tries + 1)
+            while nxt in ready:
+                batches = ready.pop(nxt)
+                for b in batches:
+                    fold.push(b)
+                nxt = batches[-1].start + len(batches[-1].rho)
+                if progress is not None:
+                    progress(nxt, samples)
+    finally:
+        for job in running:
+            executor.cancel(job)
+
+
+_BUILT: dict = {}  # per worker process: the task and engine of the last Source, built once
+
+
+def verify_block(source: Source, spec) -> list[_Batch]:
+    """A worker's block: the batches of runs start..stop-1, from the generator state given."""
+    from .backends import fault_point, single_threaded
+    start, stop, batch_size, gen_state, use_noise, seed = spec
+    fault_point("verify", start)
+    key = source.token
+    if _BUILT.get("key") != (key, use_noise, seed):
+        single_threaded()
+        task, engine, theta = source.build()
+        _BUILT.clear()
+        _BUILT.update(key=(key, use_noise, seed), runner=_Runner(task, engine, theta, use_noise, seed))
+    runner = _BUILT["runner"]
+    draw = runner.task.initial_draws(0, torch.float64)
+    draw.generator.set_state(gen_state)
+    return [runner.batch(a, draw(min(a + batch_size, stop) - a)) for a in range(start, stop, batch_size)]
 
 
 def markdown(res: VerifyResult, controller: str) -> str:

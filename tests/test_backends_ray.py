@@ -1,0 +1,104 @@
+"""`--backend ray`: verify's blocks, train's restarts and sweep's runs as Ray tasks.
+
+Results are those of the local run (verify: every figure of verify.json); a worker killed
+mid-job is reported in one line and its deterministic block rerun; no Ray process outlives
+the call.  Skipped where Ray is not installed (`pip install 'stlsynth[ray]'`)."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+ray = pytest.importorskip("ray")
+
+from .cli_util import invoke  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+REF_WEIGHTS = ROOT / "examples" / "dubins_K100_reference_weights.json"
+TIMING = {"runtime_s", "simulate_s", "robustness_s"}
+
+
+def ray_processes() -> list[int]:
+    """Ray's own processes (raylet, gcs_server, workers) still alive on this machine."""
+    out = []
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ")
+        except OSError:
+            continue
+        if b"raylet" in cmd or b"gcs_server" in cmd or b"default_worker.py" in cmd:
+            out.append(int(pid))
+    return out
+
+
+@pytest.fixture(autouse=True)
+def no_leftover_ray(monkeypatch):
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    before = set(ray_processes())
+    yield
+    assert not ray.is_initialized()
+    import time
+    for _ in range(50):  # processes exit a moment after ray.shutdown returns
+        left = set(ray_processes()) - before
+        if not left:
+            break
+        time.sleep(0.2)
+    assert not left, f"Ray processes left running: {sorted(left)}"
+
+
+@pytest.fixture(scope="module")
+def noisy(tmp_path_factory) -> Path:
+    """A checkpoint of a noisy task from a box of initial states: the initial-state stream and
+    both noise streams are exercised."""
+    out = tmp_path_factory.mktemp("noisy")
+    r = invoke("train", ROOT / "specs" / "linear2d_noisy" / "task.toml", "--out", out, "--json",
+               "--max-iterations", "2", "--set", "initial.low={x=-1.2,y=-1.2}",
+               "--set", "initial.high={x=-0.8,y=-0.8}")
+    assert r.exit_code in (0, 2), r.stderr
+    return out / "controller.pt"
+
+
+def _verify(ckpt: Path, out: Path, *extra) -> dict:
+    r = invoke("verify", ckpt, "--samples", "3000", "--batch-size", "250", "--seed", "5",
+               "--out", out, "--json", *extra)
+    assert r.exit_code == 2, r.stderr  # an untrained controller: the guarantee does not hold
+    return json.loads((out / "verify.json").read_text())
+
+
+def test_verify_on_ray_is_the_local_run(noisy, tmp_path, monkeypatch):
+    import stlsynth.verify as V
+    monkeypatch.setattr(V, "BLOCK_RUNS", 500)  # 6 blocks of 2 batches, folded out of order
+    local = _verify(noisy, tmp_path / "local")
+    remote = _verify(noisy, tmp_path / "ray", "--backend", "ray")
+    assert {k: v for k, v in remote.items() if k not in TIMING} == \
+        {k: v for k, v in local.items() if k not in TIMING}
+    assert local["noise"] is True and local["worst_index"] > 0
+
+
+def test_a_killed_worker_reruns_its_block(noisy, tmp_path, monkeypatch):
+    import stlsynth.verify as V
+    monkeypatch.setattr(V, "BLOCK_RUNS", 500)
+    marker = tmp_path / "killed"
+    local = _verify(noisy, tmp_path / "local")
+    monkeypatch.setenv("STLSYNTH_TEST_KILL", f"verify:1000:{marker}")
+    r = invoke("verify", noisy, "--samples", "3000", "--batch-size", "250", "--seed", "5",
+               "--out", tmp_path / "ray", "--backend", "ray")
+    assert r.exit_code == 2, r.stderr
+    assert marker.exists()  # the worker did die
+    assert "block of runs 1000..1499 lost with its worker" in r.stderr
+    remote = json.loads((tmp_path / "ray" / "verify.json").read_text())
+    assert {k: v for k, v in remote.items() if k not in TIMING} == \
+        {k: v for k, v in local.items() if k not in TIMING}
+
+
+def test_an_unreachable_address_is_one_line(noisy, tmp_path):
+    r = invoke("verify", noisy, "--samples", "100", "--out", tmp_path, "--backend", "ray",
+               "--address", "127.0.0.1:1")
+    assert r.exit_code == 1
+    assert "cannot connect to the Ray cluster at 127.0.0.1:1" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
