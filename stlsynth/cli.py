@@ -24,6 +24,10 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
                   help="Synthesize neural-network feedback controllers for DT-STL tasks.")
 
 
+BACKEND_HELP = "local | ray: where the parallel work runs (ray: pip install 'stlsynth[ray]')."
+ADDRESS_HELP = "The Ray cluster for --backend ray (default: RAY_ADDRESS, else a Ray instance started for this call)."
+
+
 def _fail(message: str) -> None:
     print(message, file=sys.stderr)
     raise typer.Exit(1)
@@ -355,7 +359,7 @@ def simulate(target: Path = typer.Argument(..., help="A task .toml (random initi
 
 
 def _train_portfolio(task_file, out, restarts, workers, overrides, param, dev, engine, force,
-                     max_iterations, seed, quiet, as_json) -> None:
+                     max_iterations, seed, quiet, as_json, backend="local", address=None) -> None:
     import os
     from .task import load_task
     from .train.portfolio import train_portfolio
@@ -364,13 +368,16 @@ def _train_portfolio(task_file, out, restarts, workers, overrides, param, dev, e
     for line in task.config.notices:
         print(line, file=sys.stderr)
     task.check_training(len(task.train_states(task.config.train.seed)))
-    workers = workers if workers is not None else min(restarts, os.cpu_count() or 1)
+    if workers is None:  # on Ray: as many at once as the cluster has cores
+        workers = min(restarts, os.cpu_count() or 1) if backend == "local" else restarts
     base_seed = seed if seed is not None else task.config.train.seed
     try:
         with PortfolioProgress(restarts, max_iterations or task.config.train.max_iterations, quiet or as_json) as prog:
             report = train_portfolio(task_file, out, restarts, workers, params=parse_params(param),
                                      overrides=overrides, device=dev, engine_name=engine, force=force,
-                                     max_iterations=max_iterations, seed=base_seed, on_event=prog.update)
+                                     max_iterations=max_iterations, seed=base_seed, on_event=prog.update,
+                                     backend=backend, address=address,
+                                     on_notice=lambda line: print(f"stlsynth: {line}", file=sys.stderr))
     except KeyboardInterrupt:  # the attempts checkpoint themselves, like a single run
         print(f"stlsynth: interrupted; each attempt's checkpoint is in {out / 'attempts'}/N "
               f"(continue one with --resume --out {out / 'attempts'}/N)", file=sys.stderr)
@@ -434,8 +441,14 @@ def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
           workers: Optional[int] = typer.Option(None, "--workers", help="Worker processes for --restarts "
                                                 "(default: min(restarts, CPU cores))."),
           set_: Optional[list[str]] = typer.Option(None, "--set", help="Override a task key, e.g. train.N1=60."),
-          param: Optional[list[str]] = typer.Option(None, "--param", help="Override a spec param, e.g. K=500.")) -> None:
+          param: Optional[list[str]] = typer.Option(None, "--param", help="Override a spec param, e.g. K=500."),
+          backend: str = typer.Option("local", "--backend", help="Where --restarts' attempts run: " + BACKEND_HELP),
+          address: Optional[str] = typer.Option(None, "--address", help=ADDRESS_HELP)) -> None:
     """Train a controller for a task (Algorithm 1 by default) and write checkpoint and reports."""
+    from .backends import check_backend
+    check_backend(backend, address)
+    if backend != "local" and restarts < 2:
+        raise StlsynthError("--backend ray runs the attempts of --restarts R (R >= 2); a single run trains here")
     overrides = parse_sets(set_)
     if seed is not None:
         overrides.setdefault("train", {})["seed"] = seed
@@ -457,7 +470,7 @@ def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
         if resume:
             raise StlsynthError("--resume continues a single run; resume one of DIR/attempts/N instead")
         _train_portfolio(task_file, out, restarts, workers, overrides, param, dev, engine, force,
-                         max_iterations, seed, quiet, as_json)
+                         max_iterations, seed, quiet, as_json, backend, address)
         return
     from .train.run import Interrupted, train as run_train
     from .train.progress import Progress
@@ -478,10 +491,6 @@ def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
         progress.summary(summary, out)
     if not summary["satisfied"]:
         raise typer.Exit(2)
-
-
-BACKEND_HELP = "local | ray: where the parallel work runs (ray: pip install 'stlsynth[ray]')."
-ADDRESS_HELP = "The Ray cluster for --backend ray (default: RAY_ADDRESS, else a Ray instance started for this call)."
 
 
 @app.command()

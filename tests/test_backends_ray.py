@@ -102,3 +102,44 @@ def test_an_unreachable_address_is_one_line(noisy, tmp_path):
     assert r.exit_code == 1
     assert "cannot connect to the Ray cluster at 127.0.0.1:1" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+# ----------------------------------------------------------------------------- train --restarts
+
+DUBINS10 = ROOT / "specs" / "dubins_10" / "task.toml"
+
+
+def test_restarts_on_ray_bring_the_files_back(tmp_path):
+    from stlsynth.train.checkpoint import load_checkpoint
+    r = invoke("train", DUBINS10, "--out", tmp_path / "ray", "--json", "--restarts", "2", "--seed", "5",
+               "--backend", "ray")
+    assert r.exit_code == 0, r.stderr
+    s = json.loads(r.stdout)
+    data = load_checkpoint(tmp_path / "ray" / "controller.pt")
+    assert data["portfolio"]["backend"] == "ray"
+    assert data["portfolio"]["attempt"] == s["attempt"] and data["portfolio"]["seed"] == s["seed"] == 5 + s["attempt"]
+    folder = tmp_path / "ray" / "attempts" / str(s["attempt"])
+    assert (folder / "history.jsonl").exists() and (folder / "report.json").exists()
+    report = json.loads((tmp_path / "ray" / "report.json").read_text())
+    assert report["portfolio"]["backend"] == "ray" and len(report["portfolio"]["attempts"]) == 2
+    # the attempt is the same training as a local run with its seed
+    one = invoke("train", DUBINS10, "--out", tmp_path / "one", "--json", "--seed", str(s["seed"]))
+    assert one.exit_code == 0, one.stderr
+    assert torch_equal(load_checkpoint(tmp_path / "one" / "controller.pt")["theta"], data["theta"])
+
+
+def torch_equal(a, b) -> bool:
+    import torch
+    return bool(torch.equal(a, b))
+
+
+def test_a_killed_attempt_is_reported_and_the_rest_go_on(tmp_path, monkeypatch):
+    marker = tmp_path / "killed"
+    monkeypatch.setenv("STLSYNTH_TEST_KILL", f"train:0:{marker}")
+    r = invoke("train", DUBINS10, "--out", tmp_path / "ray", "--restarts", "2", "--seed", "5",
+               "--backend", "ray", "--quiet")
+    assert marker.exists()
+    assert "attempt 0 (seed 5) lost: its worker died" in r.stderr
+    assert r.exit_code in (0, 2), r.stderr
+    attempts = json.loads((tmp_path / "ray" / "report.json").read_text())["portfolio"]["attempts"]
+    assert "worker died" in attempts[0]["error"] and attempts[1]["seed"] == 6 and "robustness" in attempts[1]

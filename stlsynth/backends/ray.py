@@ -106,3 +106,53 @@ def _reachable(address: str, timeout_s: float = 5.0) -> None:
     except OSError as exc:
         raise StlsynthError(f"cannot connect to the Ray cluster at {address}: {exc.strerror or exc} "
                             f"(start one with `ray start --head`)") from None
+
+
+class _BoardActor:
+    """Progress records from the jobs to the driver, and the driver's stop flag to the jobs."""
+
+    def __init__(self):
+        self.records, self.stop = [], False
+
+    def post(self, item) -> None:
+        self.records.append(item)
+
+    def drain(self) -> list:
+        out, self.records = self.records, []
+        return out
+
+    def set_stop(self) -> None:
+        self.stop = True
+
+    def stopped(self) -> bool:
+        return self.stop
+
+
+class Board:
+    """A picklable handle on a _BoardActor, with the Event / Queue calls the local path uses."""
+
+    POLL_S = 0.25  # a job asks for the stop flag at most this often (one round trip each)
+
+    def __init__(self):
+        import ray
+        self.actor = ray.remote(num_cpus=0)(_BoardActor).remote()
+        self._seen, self._last = False, 0.0
+
+    def put(self, item) -> None:
+        self.actor.post.remote(item)  # fire and forget: records arrive in order from one job
+
+    def drain(self) -> list:
+        import ray
+        return ray.get(self.actor.drain.remote())
+
+    def set(self) -> None:
+        import ray
+        ray.get(self.actor.set_stop.remote())
+
+    def is_set(self) -> bool:
+        import ray
+        import time
+        if not self._seen and time.monotonic() - self._last > self.POLL_S:
+            self._last = time.monotonic()
+            self._seen = ray.get(self.actor.stopped.remote())
+        return self._seen

@@ -27,10 +27,10 @@ from .run import OUTPUTS, VERIFY_OUTPUTS, prepare_out
 
 
 def _attempt(i: int, seed: int, task_path: str, out: str, params, overrides, device, engine_name,
-             max_iterations, stop, events) -> dict:
-    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
-    import torch
-    torch.set_num_threads(1)
+             max_iterations, stop, events, texts=None) -> dict:
+    from ..backends import fault_point, single_threaded
+    single_threaded()
+    fault_point("train", i)
     from .run import Interrupted, train
     if stop.is_set():
         return {"attempt": i, "seed": seed, "skipped": True, "satisfied": False}
@@ -44,7 +44,8 @@ def _attempt(i: int, seed: int, task_path: str, out: str, params, overrides, dev
 
     try:
         s = train(Path(task_path), Path(out), params=params, overrides=over, device=device,
-                  engine_name=engine_name, force=True, max_iterations=max_iterations, on_record=on_record)
+                  engine_name=engine_name, force=True, max_iterations=max_iterations, on_record=on_record,
+                  texts=texts)
     except Interrupted as exc:
         s = exc.summary
     except StlsynthError as exc:
@@ -57,10 +58,18 @@ def _attempt(i: int, seed: int, task_path: str, out: str, params, overrides, dev
 
 def train_portfolio(task_path: Path, out: Path, restarts: int, workers: int, *, params=None, overrides=None,
                     device="cpu", engine_name="auto", force=False, max_iterations=None, seed: int = 0,
-                    on_event=None) -> dict:
+                    on_event=None, backend: str = "local", address: str | None = None, on_notice=None) -> dict:
     if restarts < 1 or workers < 1:
         raise StlsynthError("--restarts and --workers must be >= 1")
+    from ..backends import check_backend
+    check_backend(backend, address)
     prepare_out(out, resume=False, force=force)
+    if backend == "ray":
+        from .remote import run_attempts
+        t0 = time.perf_counter()
+        results = run_attempts(task_path, out, restarts, workers, params, overrides, device, engine_name,
+                               max_iterations, seed, on_event, address, on_notice)
+        return _finish(out, results, restarts, workers, t0, "ray")
     ctx = mp.get_context("spawn")
     with ctx.Manager() as manager:  # shut down on the way out, so no process outlives the call
         return _run_attempts(manager, ctx, task_path, out, restarts, workers, params, overrides, device,
@@ -88,13 +97,22 @@ def _run_attempts(manager, ctx, task_path, out, restarts, workers, params, overr
             stop.set()
             raise
         results = [f.result() for f in futures]
-    while True:  # drain
+    _drain(events, on_event)
+    return _finish(out, results, restarts, workers, t0, "local")
+
+
+def _drain(events, on_event) -> None:
+    while True:
         try:
             i, record = events.get_nowait()
             if on_event is not None:
                 on_event(i, record)
         except queue.Empty:
             break
+
+
+def _finish(out: Path, results: list[dict], restarts: int, workers: int, t0: float, backend: str) -> dict:
+    """The winner's checkpoint and reports at the top of `out`, from the attempts' folders."""
     ran = [r for r in results if "robustness" in r]
     if not ran:
         errors = [r["error"] for r in results if "error" in r]
@@ -102,11 +120,11 @@ def _run_attempts(manager, ctx, task_path, out, restarts, workers, params, overr
     ok = [r for r in ran if r["satisfied"]]
     winner = max(ok or ran, key=lambda r: r["robustness"])  # the best satisfying attempt, else the best
     src = out / "attempts" / str(winner["attempt"])
-    _mark_winner(src / "controller.pt", out / "controller.pt", winner, restarts)
+    _mark_winner(src / "controller.pt", out / "controller.pt", winner, restarts, backend)
     report = json.loads((src / "report.json").read_text())
     report.update(controller=str(out / "controller.pt"),
                   portfolio={"winner": winner["attempt"], "seed": winner["seed"], "restarts": restarts,
-                             "workers": workers, "wall_s": round(time.perf_counter() - t0, 3), "attempts": results})
+                             "workers": workers, "backend": backend, "wall_s": round(time.perf_counter() - t0, 3), "attempts": results})
     atomic_text(out / "report.json", jsonout.dumps(report, indent=2) + "\n")
     for f in OUTPUTS:
         if f not in ("controller.pt", "report.json") and (src / f).exists():
@@ -133,11 +151,12 @@ def _remove_stale(out: Path, src: Path, fresh: set[str]) -> None:
         raise write_error(out, exc) from None
 
 
-def _mark_winner(src: Path, dst: Path, winner: dict, restarts: int) -> None:
-    """The winner's checkpoint at `dst`, recording which attempt it is."""
+def _mark_winner(src: Path, dst: Path, winner: dict, restarts: int, backend: str = "local") -> None:
+    """The winner's checkpoint at `dst`, recording which attempt it is and where it ran."""
     from .checkpoint import load_checkpoint, save_checkpoint
     data = load_checkpoint(src)
-    data["portfolio"] = {"winner": int(winner["attempt"]), "seed": int(winner["seed"]), "restarts": int(restarts)}
+    data["portfolio"] = {"winner": int(winner["attempt"]), "attempt": int(winner["attempt"]),
+                         "seed": int(winner["seed"]), "restarts": int(restarts), "backend": backend}
     for k in ("format", "version", "stlsynth_version", "torch_version"):
         data.pop(k, None)
     save_checkpoint(dst, data)

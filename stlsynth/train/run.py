@@ -192,8 +192,12 @@ def remove_previous(out: Path) -> None:
 
 def train(task_path: Path, out: Path, *, params: dict | None = None, overrides: dict | None = None,
           device: str = "cpu", engine_name: str = "auto", resume: bool = False, force: bool = False, max_iterations: int | None = None,
-          on_start=None, on_record=None, checkpoint_every_s: float = CHECKPOINT_EVERY_S) -> dict:
-    """Train; returns the summary (also written to report.json).  Raises Interrupted on Ctrl-C."""
+          on_start=None, on_record=None, checkpoint_every_s: float = CHECKPOINT_EVERY_S,
+          texts: dict[str, str] | None = None) -> dict:
+    """Train; returns the summary (also written to report.json).  Raises Interrupted on Ctrl-C.
+
+    `texts` (path -> contents of the task, model and spec files) trains without reading them
+    from disk: a worker on another machine."""
     dtype = torch.float64  # margins of 1e-3 on coordinates of ~100: float32 is not enough (measured)
     prepare_out(out, resume, force)
     ckpt_path = out / "controller.pt"
@@ -209,7 +213,7 @@ def train(task_path: Path, out: Path, *, params: dict | None = None, overrides: 
         overrides = dict(overrides or {})
         if max_iterations is not None:
             overrides.setdefault("train", {})["max_iterations"] = max_iterations
-        task = load_task(Path(task_path).resolve(), params, overrides or None)
+        task = load_task(Path(task_path).resolve(), params, overrides or None, texts=texts)
         params = dict(params or {})
     seed = task.config.train.seed
     S0 = task.train_states(seed, dtype).to(device)  # sizes checked before anything is compiled
