@@ -635,6 +635,11 @@ def _write_csvs(folder: Path, task, states, actions, force: bool) -> None:
         atomic_text(path, "\n".join(rows) + "\n")
 
 
+from .sweep import register as _register_sweep  # noqa: E402  (the command needs the helpers above)
+
+_register_sweep(app)
+
+
 def main() -> None:
     try:
         app()
