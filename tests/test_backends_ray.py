@@ -143,3 +143,40 @@ def test_a_killed_attempt_is_reported_and_the_rest_go_on(tmp_path, monkeypatch):
     assert r.exit_code in (0, 2), r.stderr
     attempts = json.loads((tmp_path / "ray" / "report.json").read_text())["portfolio"]["attempts"]
     assert "worker died" in attempts[0]["error"] and attempts[1]["seed"] == 6 and "robustness" in attempts[1]
+
+
+# ----------------------------------------------------------------------------- sweep
+
+def _interrupt_after_first_row(monkeypatch):
+    import stlsynth.sweep as S
+    original, calls = S.write_tables, []
+
+    def once(*args, **kwargs):
+        doc = original(*args, **kwargs)
+        calls.append(1)
+        if len(calls) == 1:
+            raise KeyboardInterrupt
+        return doc
+    monkeypatch.setattr(S, "write_tables", once)
+
+
+@pytest.mark.parametrize("backend", ["local", "ray"])
+def test_sweep_ctrl_c_keeps_the_finished_rows(tmp_path, monkeypatch, backend):
+    _interrupt_after_first_row(monkeypatch)
+    r = invoke("sweep", DUBINS10, "--seeds", "0-3", "--max-iterations", "2", "--out", tmp_path,
+               "--workers", "1", "--backend", backend)
+    assert r.exit_code == 130
+    assert "interrupted; the finished runs are in" in r.stderr
+    doc = json.loads((tmp_path / "sweep.json").read_text())
+    assert doc["interrupted"] and len(doc["rows"]) == 1 and doc["backend"] == backend
+
+
+def test_sweep_on_ray_matches_local(tmp_path):
+    args = ("sweep", DUBINS10, "--seeds", "5-6", "--set", "train.lr=0.01,1e-12", "--max-iterations", "3")
+    a = invoke(*args, "--out", tmp_path / "local", "--workers", "2")
+    b = invoke(*args, "--out", tmp_path / "ray", "--backend", "ray")
+    assert a.exit_code == b.exit_code == 0, a.stderr + b.stderr
+    rows = [json.loads((tmp_path / d / "sweep.json").read_text())["rows"] for d in ("local", "ray")]
+    strip = [[{k: v for k, v in r.items() if k != "seconds"} for r in rs] for rs in rows]
+    assert strip[0] == strip[1] and len(strip[0]) == 4
+    assert (tmp_path / "ray" / "runs" / "train.lr=0.01" / "seed-6" / "history.jsonl").exists()
