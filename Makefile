@@ -4,7 +4,9 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install test test-slow test-explore demo clean bench bench-quick bench-monitor bench-semantics \
+RAY_STAMP := $(VENV)/.installed-ray
+
+.PHONY: install install-ray test test-slow test-explore demo clean bench bench-quick bench-monitor bench-semantics \
 	bench-rollout bench-fast bench-verify bench-cases bench-faithful bench-reliability bench-tie \
 	bench-multi-dubins bench-ablation-dubins bench-ablation-quad bench-portfolio bench-noise
 
@@ -20,6 +22,13 @@ $(STAMP): pyproject.toml | $(PY)
 	touch $(STAMP)
 
 install: $(STAMP)
+
+# the optional Ray backend (`--backend ray`); `make install` and `make test` work without it
+$(RAY_STAMP): $(STAMP)
+	$(PY) -m pip install --quiet -e '.[dev,ray]'
+	touch $(RAY_STAMP)
+
+install-ray: $(RAY_STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest
