@@ -24,7 +24,7 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
                   help="Synthesize neural-network feedback controllers for DT-STL tasks.")
 
 
-BACKEND_HELP = "local | ray: where the parallel work runs (ray: pip install 'stlsynth[ray]')."
+BACKEND_HELP = "local | ray: where the parallel work runs (ray: pip install 'stlsynth\\[ray]')."
 ADDRESS_HELP = "The Ray cluster for --backend ray (default: RAY_ADDRESS, else a Ray instance started for this call)."
 
 
