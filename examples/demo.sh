@@ -31,8 +31,8 @@ echo "== 6. monitor its trace, with the critical predicate and the smooth LB4TL 
 echo
 echo "Files:"
 echo "  $OUT/dubins_100/controller.pt      trained controller (checkpoint)"
-echo "  $OUT/dubins_100/report.md          training report; learning_curve.png, trajectories.png"
-echo "  $OUT/dubins_100/verify.md          verification report; robustness_hist.png"
+echo "  $OUT/dubins_100/report.md          training report; learning_curve.png, signals.png, trajectories.png"
+echo "  $OUT/dubins_100/verify.md          verification report; robustness_hist.png, verify_signals.png"
 echo "  $OUT/controller.onnx, controller.json  exported controller"
-echo "  $OUT/simulated.png                 trajectories with the goal and obstacle drawn"
+echo "  $OUT/simulated.png                 signals over time and the plane, goal and obstacle drawn"
 echo "  $OUT/traces/*.csv                  traces usable by stlsynth monitor"
