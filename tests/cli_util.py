@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import signal
+from contextlib import contextmanager
 from pathlib import Path
 
 from typer.testing import CliRunner
@@ -24,3 +26,17 @@ def invoke(*args):
 def history(out) -> list[dict]:
     """The lines of a training run's history.jsonl."""
     return [json.loads(l) for l in (Path(out) / "history.jsonl").read_text().splitlines()]
+
+
+@contextmanager
+def time_limit(seconds: int):
+    """Fail (TimeoutError) instead of hanging the suite when the block runs past `seconds`."""
+    def expired(signum, frame):
+        raise TimeoutError(f"did not finish within {seconds} s")
+    old = signal.signal(signal.SIGALRM, expired)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)

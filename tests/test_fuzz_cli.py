@@ -15,16 +15,14 @@ overrides the count of the slow run).
 from __future__ import annotations
 
 import os
-import signal
 import tempfile
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from tests.cli_util import runner
+from tests.cli_util import runner, time_limit
 from stlsynth.cli import app
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -98,23 +96,6 @@ def spec_text(draw) -> bytes:
 
 
 # ------------------------------------------------------------------------- running
-
-class Hang(Exception):
-    pass
-
-
-@contextmanager
-def time_limit(seconds: int):
-    def raise_hang(signum, frame):
-        raise Hang(f"no answer within {seconds} s")
-    old = signal.signal(signal.SIGALRM, raise_hang)
-    signal.alarm(seconds)
-    try:
-        yield
-    finally:
-        signal.alarm(0)
-        signal.signal(signal.SIGALRM, old)
-
 
 def tree(folder: Path) -> set[str]:
     return {str(p.relative_to(folder)) for p in folder.rglob("*")}

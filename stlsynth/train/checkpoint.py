@@ -19,6 +19,7 @@ import math
 import os
 import pickle
 import re
+import warnings
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -244,7 +245,9 @@ def save_checkpoint(path: str | Path, payload: dict, before_replace=None) -> Non
 
 def _read(path: Path):
     try:
-        return torch.load(path, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():  # torch's remarks on a garbled file ("pickle protocol 175")
+            warnings.simplefilter("ignore")  # are not the user's business: the error below is
+            return torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
         # a planted global or object construction is refused as such; anything else is garbage
         m = re.search(r"GLOBAL ([\w.]+)", str(exc))

@@ -81,3 +81,19 @@ def test_a_planted_global_is_still_refused_as_such(tmp_path):
     torch.save({"format": "stlsynth-controller", "x": Evil()}, evil)
     with pytest.raises(StlsynthError, match="refusing to load: it references `(builtins\\.)?print`"):
         load_checkpoint(evil)
+
+
+def test_torch_warnings_about_a_garbled_file_are_not_shown(tmp_path):
+    """A flipped byte in data.pkl's protocol header made torch warn "Detected pickle protocol 175"
+    on stderr before stlsynth's own one-line error (found by tests/test_fuzz_cli.py)."""
+    import io
+    buf = io.BytesIO()
+    torch.save({"format": "x"}, buf)
+    raw = bytearray(buf.getvalue())
+    start = raw.index(b"\x80\x02", raw.index(b"data.pkl"))  # the PROTO opcode and protocol 2
+    raw[start + 1] = 175
+    path = tmp_path / "c.pt"
+    path.write_bytes(bytes(raw))
+    r = invoke("simulate", path, "--json")
+    assert r.exit_code == 1 and r.stderr.startswith(f"{path}: error: "), r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr

@@ -7,31 +7,19 @@ took 153 s to report its error.  These inputs are 100k characters; each must fin
 
 from __future__ import annotations
 
-import signal
-from contextlib import contextmanager
-
 import pytest
 
 from stlsynth.config import key_line
 from stlsynth.spec import parse_spec
 from stlsynth.errors import StlsynthError
-from ..cli_util import invoke
+from ..cli_util import invoke, time_limit
 
 N = 100_000
 LIMIT_S = 5
 
 
-@contextmanager
 def deadline(seconds: int = LIMIT_S):
-    def expired(signum, frame):
-        raise TimeoutError(f"did not finish within {seconds} s")
-    old = signal.signal(signal.SIGALRM, expired)
-    signal.alarm(seconds)
-    try:
-        yield
-    finally:
-        signal.alarm(0)
-        signal.signal(signal.SIGALRM, old)
+    return time_limit(seconds)
 
 
 @pytest.mark.parametrize("line", [
