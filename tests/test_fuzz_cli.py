@@ -230,8 +230,12 @@ def csv_text(draw) -> bytes:
     rows = [r.split(",") for r in TRACE.strip().splitlines()]
     for _ in range(draw(st.integers(1, 4))):
         i = draw(st.integers(0, len(rows) - 1))
+        if not rows[i]:  # every cell of this row was dropped already
+            rows[i].append(draw(st.sampled_from(NUMBERS)))
         j = draw(st.integers(0, len(rows[i]) - 1))
         op = draw(st.sampled_from(["cell", "cell", "drop_row", "drop_cell", "extra", "header"]))
+        if op == "header" and len(rows[0]) <= j:  # the header is shorter than row i
+            op = "extra"
         if op == "cell":
             rows[i][j] = draw(st.sampled_from(NUMBERS + ["", "x", '"', "\u0000", "1,2", "k"]))
         elif op == "drop_row" and len(rows) > 1:
