@@ -207,12 +207,16 @@ class Soft(_Frozen):
 class StopRule(_Frozen):
     """When training stops: `samples` = exact robustness > target from every training initial
     state; `success_rate` = every `every` iterations, the fraction of `samples` random (noisy)
-    rollouts that satisfy the spec exceeds `rate` (for tasks with [noise])."""
+    rollouts that satisfy the spec exceeds `rate` (for tasks with [noise]); and in any case at
+    `time_limit` seconds."""
 
     rule: Literal["samples", "success_rate"] = "samples"
     rate: float = Field(0.95, gt=0, le=1)
     every: int = Field(50, ge=1)
     samples: int = Field(100, ge=1)
+    # seconds of wall-clock time a run may take (`train --time-limit`): it then stops after the
+    # iteration in progress, with its checkpoint and reports, unsatisfied
+    time_limit: float | None = Field(None, gt=0)
 
 
 class TrainConfig(_Frozen):

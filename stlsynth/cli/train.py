@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import math
 import sys
+import time
+from dataclasses import replace
 from pathlib import Path
 
 import typer
@@ -12,7 +15,8 @@ from ..errors import StlsynthError
 from ..train.request import TrainRequest
 from .base import Algorithm, EngineName, app, choice, parse_params, parse_sets, torch_device, user_errors
 
-JSON_KEYS = ("robustness", "iterations", "runtime_s", "controller", "updates", "satisfied")
+JSON_KEYS = ("robustness", "iterations", "runtime_s", "controller", "updates", "satisfied", "stop_reason",
+             "validation_rate")
 
 
 @app.command()
@@ -23,6 +27,13 @@ def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
           algorithm: Algorithm | None = choice(Algorithm, None, "--algorithm",
                                                   "dropout (Algorithm 1) | standard (Algorithm 2)."),
           max_iterations: int | None = typer.Option(None, "--max-iterations", help="Iteration cap."),
+          time_limit: float | None = typer.Option(None, "--time-limit", metavar="SECONDS",
+                                                  help="Stop after the iteration in progress once this much "
+                                                  "wall-clock time has passed (checkpoint and reports as "
+                                                  "at the cap; exit 2); overrides train.stop.time_limit."),
+          validate: int | None = typer.Option(None, "--validate", metavar="N",
+                                              help="Also check N initial states drawn from the initial box "
+                                              "(stop only when they satisfy too); overrides train.validate."),
           device: str = typer.Option("cpu", help="cpu | cuda"),
           engine: EngineName = choice(EngineName, EngineName.auto, "--engine",
                                       "auto (compiled numba kernels on CPU, else torch) | numba | torch."),
@@ -39,6 +50,7 @@ def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
           set_: list[str] | None = typer.Option(None, "--set", help="Override a task key, e.g. train.N1=60."),
           param: list[str] | None = typer.Option(None, "--param", help="Override a spec param, e.g. K=500.")) -> None:
     """Train a controller for a task (Algorithm 1 by default) and write checkpoint and reports."""
+    started = time.time()  # --time-limit counts from here
     overrides = parse_sets(set_)
     if seed is not None:
         overrides.setdefault("train", {})["seed"] = seed
@@ -46,10 +58,16 @@ def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
         overrides.setdefault("train", {})["faithful"] = True
     if algorithm is not None:
         overrides.setdefault("train", {})["algorithm"] = algorithm.value
+    if validate is not None:
+        if validate < 0:
+            raise StlsynthError("--validate must be >= 0 (0: no validation states)")
+        overrides.setdefault("train", {})["validate"] = validate
     if max_iterations is not None and max_iterations < 1:
         raise StlsynthError("--max-iterations must be >= 1")
+    if time_limit is not None and not (math.isfinite(time_limit) and time_limit > 0):
+        raise StlsynthError(f"--time-limit must be a positive number of seconds, got {time_limit:g}")
     if resume and (overrides or param):
-        raise StlsynthError("--resume continues the run as it was; only --max-iterations may change")
+        raise StlsynthError("--resume continues the run as it was; only --max-iterations and --time-limit may change")
     dev = str(torch_device(device))
     if restarts < 1:
         raise StlsynthError("--restarts must be >= 1")
@@ -58,7 +76,7 @@ def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
     request = TrainRequest(task=task_file, out=out if out is not None else Path("runs") / task_file.resolve().parent.name,
                            params=parse_params(param), overrides=overrides, device=dev, engine=engine.value,
                            resume=resume, force=force, max_iterations=max_iterations, restarts=restarts,
-                           workers=workers)
+                           workers=workers, time_limit_s=time_limit, started=started)
     run = _portfolio if restarts > 1 else _single
     summary = run(request, quiet=quiet or as_json, report=not as_json)
     if as_json:
@@ -82,6 +100,7 @@ def _single(request: TrainRequest, quiet: bool, report: bool) -> dict:
         print(f"stlsynth: interrupted; checkpoint saved to {exc.summary['controller']} "
               f"(continue with --resume)", file=sys.stderr)
         raise typer.Exit(130) from None
+    _announce_stop(summary)
     if report:
         progress.summary(summary, request.out)
     return summary
@@ -95,15 +114,26 @@ def _portfolio(request: TrainRequest, quiet: bool, report: bool) -> dict:
     for line in task.config.notices:
         print(line, file=sys.stderr)
     task.check_training(len(task.train_states(task.config.train.seed)))
+    if request.time_limit_s is None and task.config.train.stop.time_limit is not None:
+        request = replace(request, time_limit_s=task.config.train.stop.time_limit)  # one deadline for all
     out = request.out
     try:
         cap = request.max_iterations or task.config.train.max_iterations
-        with PortfolioProgress(request.restarts, cap, quiet) as prog:
+        with PortfolioProgress(request.restarts, cap, quiet, task.config.train.stall.iterations) as prog:
             summary = train_portfolio(request, seed=task.config.train.seed, on_event=prog.update)
     except KeyboardInterrupt:  # the attempts checkpoint themselves, like a single run
         print(f"stlsynth: interrupted; each attempt's checkpoint is in {out / 'attempts'}/N "
               f"(continue one with --resume --out {out / 'attempts'}/N)", file=sys.stderr)
         raise typer.Exit(130) from None
+    _announce_stop(summary)
     if report:
         prog.summary(summary, out)
     return summary
+
+
+def _announce_stop(summary: dict) -> None:
+    """A run that stopped at its time limit says so (also with --json: on stderr)."""
+    from ..train.reports import stop_line
+    line = stop_line(summary)
+    if line is not None:
+        print(f"stlsynth: {line}", file=sys.stderr, flush=True)

@@ -65,6 +65,7 @@ class State:
     iteration: int = 0                       # iterations evaluated so far
     best_theta: torch.Tensor | None = None
     best_robustness: float = -math.inf
+    best_iteration: int = 0                  # the iteration that evaluated best_theta (0: unknown)
     robustness: float = -math.inf            # min exact robustness of the latest evaluated theta
     initial_robustness: float | None = None
     updates: dict = field(default_factory=lambda: dict.fromkeys(METHODS, 0))
@@ -86,7 +87,7 @@ class State:
         else:
             self.since_best += 1
         if rho > self.best_robustness or self.best_theta is None:
-            self.best_robustness, self.best_theta = rho, self.theta.clone()
+            self.best_robustness, self.best_theta, self.best_iteration = rho, self.theta.clone(), j
 
     def snapshot(self) -> State:
         """An independent copy (tensors, counters and the RNG)."""
@@ -107,7 +108,7 @@ class State:
             "theta_current": cpu(self.theta), "adam_m": cpu(self.moments.m), "adam_v": cpu(self.moments.v),
             "best_theta": cpu(self.best_theta if self.best_theta is not None else self.theta),
             "iteration": self.iteration, "robustness": float(self.robustness),
-            "best_robustness": float(self.best_robustness),
+            "best_robustness": float(self.best_robustness), "best_iteration": self.best_iteration,
             "initial_robustness": float(self.initial_robustness if self.initial_robustness is not None else math.nan),
             "updates": dict(self.updates), "rejected_steps": self.rejected_steps, "done": self.done,
             "rejected_smooth": self.rejected_smooth, "restarts": self.restarts, "since_best": self.since_best,
@@ -129,7 +130,7 @@ class State:
                    updates=dict(t["updates"]), rejected_steps=int(t["rejected_steps"]), done=bool(t["done"]),
                    elapsed_s=float(t["elapsed_s"]), rng=rng_from_state(t["rng"]),
                    rejected_smooth=int(t.get("rejected_smooth", 0)), restarts=int(t.get("restarts", 0)),
-                   since_best=int(t.get("since_best", 0)))
+                   since_best=int(t.get("since_best", 0)), best_iteration=int(t.get("best_iteration", 0)))
 
 
 # --------------------------------------------------------------------------- one iteration's data

@@ -146,6 +146,7 @@ class Training(_Model):
     iteration: NonNegative
     robustness: NotNaN
     best_robustness: NotNaN
+    best_iteration: NonNegative = 0
     initial_robustness: float  # NaN: not evaluated yet
     updates: dict[Literal["waypoint", "critical", "smooth"], NonNegative]
     rejected_steps: NonNegative

@@ -35,7 +35,7 @@ def _attempt(i: int, request: TrainRequest, stop, events) -> dict:
     torch.set_num_threads(1)
     from .run import Interrupted, train
     seed = request.overrides["train"]["seed"]
-    if stop.is_set():
+    if stop.is_set() or request.expired():  # another attempt won, or the time limit has passed
         return {"attempt": i, "seed": seed, "skipped": True, "satisfied": False}
 
     def on_record(record, state):
@@ -52,7 +52,7 @@ def _attempt(i: int, request: TrainRequest, stop, events) -> dict:
     if s["satisfied"]:
         stop.set()
     return {"attempt": i, "seed": seed, **{k: s[k] for k in ("robustness", "satisfied", "iterations",
-                                                              "runtime_s", "updates", "interrupted")}}
+                                                              "runtime_s", "updates", "interrupted", "stop_reason")}}
 
 
 def train_portfolio(request: TrainRequest, seed: int = 0, on_event=None) -> dict:
@@ -63,7 +63,8 @@ def train_portfolio(request: TrainRequest, seed: int = 0, on_event=None) -> dict
     if request.restarts < 1 or workers < 1:
         raise StlsynthError("--restarts and --workers must be >= 1")
     prepare_out(request.out, resume=False, force=request.force)
-    base = replace(request, task=Path(request.task).resolve(), workers=workers)
+    started = request.started if request.started is not None else time.time()  # one deadline for all
+    base = replace(request, task=Path(request.task).resolve(), workers=workers, started=started)
     ctx = mp.get_context("spawn")
     with ctx.Manager() as manager:  # shut down on the way out, so no process outlives the call
         return _run_attempts(manager, ctx, base, workers, seed, on_event)

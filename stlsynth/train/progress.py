@@ -1,5 +1,8 @@
 """Live training progress (rich) and the final summary; plain log lines with --quiet.
 
+Events beyond a plain update (a stall and what the trainer does about it, a vanished critical
+gradient) get a line of their own in either form (events.py).
+
 Without a terminal (a pipe, a log file, a test's CliRunner) there is no live bar either: rich would
 draw it only once, when it stops, so a log would show no progress while the run goes on.  The plain
 lines are printed (and flushed) as they happen, before the summary they lead to.
@@ -14,7 +17,8 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, Progress as RichProgress, TaskID, TextColumn, TimeElapsedColumn
 
-LOG_EVERY = 50
+from .events import LOG_EVERY, Events
+from .reports import checkpoint_line
 
 
 class Progress:
@@ -24,9 +28,17 @@ class Progress:
         self._bar: RichProgress | None = None
         self._task: TaskID | None = None
         self._t0 = time.monotonic()
+        self._events = Events()
 
     def __enter__(self):
         return self
+
+    def _say(self, line: str) -> None:
+        """An event line: above the live bar, or a plain log line."""
+        if self._bar is not None:
+            self._bar.console.print(escape(line))
+        else:
+            print(line, file=sys.stderr, flush=True)
 
     def __exit__(self, *exc):
         if self._bar is not None:
@@ -36,6 +48,7 @@ class Progress:
     def start(self, task, settings, state, engine: str = "") -> None:
         self._t0 = time.monotonic()
         self._max = settings.max_iterations
+        self._events = Events(settings.stall.iterations)
         head = (f"training {task.path.parent.name} ({settings.algorithm}, K = {task.steps}, "
                 f"{len(task.states)} states, lr {settings.lr:g}, seed {settings.seed}"
                 + (f", tie mode {settings.ties.tolerance:g}" if settings.ties.tolerance > 0 else "")
@@ -64,10 +77,11 @@ class Progress:
             if j == 1 or j % LOG_EVERY == 0 or record.method == "done":
                 print(f"it {j}: min robustness {record.robustness:.6g}, objective {record.method}, "
                       f"updates w/c/s {counts}, {time.monotonic() - self._t0:.1f} s", file=sys.stderr, flush=True)
-            return
-        if self._bar is not None and self._task is not None:
+        elif self._bar is not None and self._task is not None:
             self._bar.update(self._task, completed=record.iteration, rho=f"{record.robustness:.5g}",
                              method=record.method, counts=counts)
+        for line in self._events.lines(record, state.best_robustness):
+            self._say(line)
 
     def summary(self, s: dict, out) -> None:
         ok = s["satisfied"]
@@ -76,6 +90,8 @@ class Progress:
                            f"initial states after {s['iterations']} iterations, {s['runtime_s']:.1f} s "
                            f"(updates: waypoint {s['updates']['waypoint']}, critical {s['updates']['critical']}, "
                            f"smooth {s['updates']['smooth']})")
+        if "checkpoint" in s:
+            self.console.print(escape(checkpoint_line(s)))
         o = escape(str(out))
         self.console.print(f"controller: {escape(str(s['controller']))}\nreports:    {o}/report.md, "
                            f"{o}/learning_curve.png, {o}/signals.png")
@@ -84,7 +100,7 @@ class Progress:
 class PortfolioProgress:
     """One progress row per attempt of `train --restarts`."""
 
-    def __init__(self, restarts: int, max_iterations: int, quiet: bool = False):
+    def __init__(self, restarts: int, max_iterations: int, quiet: bool = False, stall_iterations: int | None = None):
         self.console = Console(stderr=True, highlight=False)
         self.quiet, self.restarts = quiet or not self.console.is_terminal, restarts
         self._bar = None if self.quiet else RichProgress(
@@ -94,6 +110,7 @@ class PortfolioProgress:
             console=self.console, refresh_per_second=4)
         self._rows: dict[int, TaskID] = {}
         self._max = max_iterations
+        self._events = [Events(stall_iterations) for _ in range(restarts)]
 
     def __enter__(self):
         if self._bar is not None:
@@ -109,6 +126,14 @@ class PortfolioProgress:
 
     def update(self, i: int, record) -> None:
         """After each iteration of attempt i: `record` is its train.history.Record."""
+        lines = [f"attempt {i}: {line}" for line in self._events[i].lines(record)]
+        if record.method == "done":
+            lines.append(f"attempt {i}: satisfied at iteration {record.iteration}; the other attempts stop")
+        for line in lines:
+            if self._bar is not None:
+                self._bar.console.print(escape(line))
+            else:
+                print(line, file=sys.stderr, flush=True)
         if self._bar is None:
             if record.iteration % LOG_EVERY == 0 or record.method == "done":
                 print(f"attempt {i} it {record.iteration}: min robustness {record.robustness:.6g}, "
@@ -123,4 +148,6 @@ class PortfolioProgress:
         self.console.print(f"{mark}: attempt {pf['winner']} (seed {pf['seed']}) of {self.restarts}: min robustness "
                            f"{report['robustness']:.6g} after {report['iterations']} iterations; "
                            f"wall {pf['wall_s']:.1f} s")
+        if "checkpoint" in report:
+            self.console.print(escape(checkpoint_line(report)))
         self.console.print(f"controller: {escape(str(report['controller']))}\nattempts:   {escape(str(out))}/attempts/")

@@ -13,41 +13,49 @@ from ..task import Task
 from .algorithm import State, Trainer
 from .rundir import read_history
 
+STOP_REASONS = ("satisfied", "max_iterations", "time_limit", "interrupted")
+
 
 def write_reports(out: Path, task: Task, trainer: Trainer, state: State, settings: TrainConfig,
-                  device: str, interrupted: bool) -> dict:
-    """Evaluate the reported weights on the training states; write and return the summary."""
+                  device: str, stopped: str, time_limit_s: float | None = None) -> dict:
+    """Evaluate the reported weights on the training states; write and return the summary.
+    `stopped` is why the run ended (one of STOP_REASONS)."""
     theta = state.theta if state.done or state.best_theta is None else state.best_theta
     states, _ = trainer.engine.simulate(theta, trainer.S0)
     rho = trainer.obj.exact(states).cpu()
-    summary = _summary(out, task, trainer, state, settings, device, interrupted, rho)
+    hist = read_history(out / "history.jsonl")
+    summary = _summary(out, task, trainer, state, settings, device, stopped, rho, hist)
+    summary["time_limit_s"] = time_limit_s
     # [train] validate: the fraction of the validation initial states the controller satisfies
     checked = trainer.validation(theta)
     summary["validation_rate"] = None if checked is None else checked[0]
     atomic_text(out / "report.json", jsonout.dumps(summary, indent=2) + "\n")
     atomic_text(out / "report.md", markdown(summary, task))
-    _plots(out, task, settings, states, rho, summary["robustness"])
+    _plots(out, task, settings, states, rho, summary["robustness"], hist)
     return summary
 
 
 def _summary(out: Path, task: Task, trainer: Trainer, state: State, settings: TrainConfig, device: str,
-             interrupted: bool, rho: torch.Tensor) -> dict:
+             stopped: str, rho: torch.Tensor, hist: list[dict]) -> dict:
     robustness = float(rho.min())
     return {
         "robustness": robustness,
         "satisfied": state.done if settings.stop.rule == "success_rate" else robustness > settings.target,
         "stop": settings.stop.rule,
-        "success_rate": _last_success_rate(out / "history.jsonl"),
+        "stop_reason": stopped,
+        "success_rate": _last_success_rate(hist),
         "iterations": state.iteration,
         "runtime_s": round(state.elapsed_s, 3),
         "controller": str(out / "controller.pt"),
+        "checkpoint": _checkpoint_iterate(state, robustness),
+        "last_robustness": hist[-1]["robustness"] if hist else None,
         "updates": dict(state.updates),
         "rejected_steps": state.rejected_steps,
         "rejected_smooth": state.rejected_smooth,
         "restarts": state.restarts,
         "best_robustness": state.best_robustness,
         "initial_robustness": state.initial_robustness,
-        "interrupted": interrupted,
+        "interrupted": stopped == "interrupted",
         "task": str(task.path),
         "train_samples": len(rho),
         "per_sample_robustness": [float(r) for r in rho],
@@ -58,9 +66,38 @@ def _summary(out: Path, task: Task, trainer: Trainer, state: State, settings: Tr
     }
 
 
-def _plots(out: Path, task: Task, settings: TrainConfig, states, rho, robustness: float) -> None:
+def _checkpoint_iterate(state: State, robustness: float) -> dict:
+    """Which weights the checkpoint holds: the best iterate unless the run satisfied the spec
+    (then the satisfying, last one) -- so it may differ from the last iteration's robustness."""
+    last = state.done or state.best_theta is None or torch.equal(state.best_theta, state.theta)
+    return {"iterate": "last" if last else "best",
+            "iteration": state.iteration if last or not state.best_iteration else state.best_iteration,
+            "robustness": robustness}
+
+
+def checkpoint_line(s: dict) -> str:
+    """The summary's line about the checkpoint's weights (report.md and the end of `train`): the
+    best iterate may be an earlier one than the progress output's last value."""
+    c = s.get("checkpoint")
+    if c is None:
+        return ""
+    line = f"checkpoint: {c['iterate']} iterate, iteration {c['iteration']}, robustness {c['robustness']:.6g}"
+    last = s.get("last_robustness")
+    if c["iterate"] == "best" and last is not None and c["iteration"] != s["iterations"]:
+        line += f" (last iteration, {s['iterations']}: {last:.6g})"
+    return line
+
+
+def stop_line(s: dict) -> str | None:
+    """A line saying the run stopped at its time limit (None for any other stop)."""
+    if s.get("stop_reason") != "time_limit":
+        return None
+    return (f"stopped at the time limit ({s['time_limit_s']:g} s) after iteration {s['iterations']}, "
+            f"not satisfied (continue with --resume)")
+
+
+def _plots(out: Path, task: Task, settings: TrainConfig, states, rho, robustness: float, hist: list[dict]) -> None:
     from ..plot import plot_learning_curve, task_title, write_report_plots
-    hist = read_history(out / "history.jsonl")
     if hist:
         plot_learning_curve(out / "learning_curve.png", [h["robustness"] for h in hist],
                             [h.get("method", "") for h in hist],
@@ -69,21 +106,24 @@ def _plots(out: Path, task: Task, settings: TrainConfig, states, rho, robustness
     write_report_plots(out, task, states, rho, f"trained controller, min robustness {robustness:.4g}")
 
 
-def _last_success_rate(path: Path) -> float | None:
-    rates = [h["success_rate"] for h in read_history(path) if "success_rate" in h]
+def _last_success_rate(hist: list[dict]) -> float | None:
+    rates = [h["success_rate"] for h in hist if "success_rate" in h]
     return rates[-1] if rates else None
 
 
 def markdown(s: dict, task: Task) -> str:
     """report.md from the summary."""
     st = s["settings"]
-    status = "satisfied" if s["satisfied"] else ("interrupted" if s["interrupted"] else "NOT satisfied")
+    status = ("satisfied" if s["satisfied"] else "interrupted" if s["interrupted"]
+              else "NOT satisfied, stopped at the time limit" if s.get("stop_reason") == "time_limit"
+              else "NOT satisfied")
     lines = [
         f"# Training report: {task.path.parent.name}", "",
         f"- task: `{s['task']}`",
         f"- result: **{status}** — min exact robustness over {s['train_samples']} training initial "
         f"states = {s['robustness']:.6g} (target > {st['target']:g})",
         f"- iterations: {s['iterations']}, runtime: {s['runtime_s']:.1f} s, device: {s['device']}",
+        f"- {checkpoint_line(s)}",
         f"- updates: waypoint {s['updates']['waypoint']}, critical {s['updates']['critical']}, "
         f"smooth {s['updates']['smooth']}; smooth phases refused by the guard: {s['rejected_smooth']}; "
         f"stall restarts: {s['restarts']}; rejected non-finite steps: {s['rejected_steps']}",

@@ -6,6 +6,7 @@ own seed and folder (`attempt`).
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -26,6 +27,13 @@ class TrainRequest:
     restarts: int = 1                  # > 1: a portfolio of independently seeded attempts
     workers: int | None = None         # processes of a portfolio (None: min(restarts, CPU cores))
     checkpoint_every_s: float = CHECKPOINT_EVERY_S
+    time_limit_s: float | None = None  # --time-limit (None: the task's [train.stop] time_limit, if any)
+    started: float | None = None       # time.time() when the run began (a portfolio's attempts share it)
+
+    def expired(self) -> bool:
+        """Whether the time limit has passed already (an attempt not yet begun is skipped)."""
+        return (self.time_limit_s is not None and self.started is not None
+                and time.time() - self.started > self.time_limit_s)
 
     def attempt(self, i: int, seed: int) -> TrainRequest:
         """Attempt i of a portfolio: a single run with `seed`, in out/attempts/i."""

@@ -161,17 +161,21 @@ def train(request: TrainRequest, *, on_start=None, on_record=None) -> dict:
     """Train; returns the summary (also written to report.json).  Raises Interrupted on Ctrl-C.
 
     `on_start(task, settings, state, description)` once before the first iteration,
-    `on_record(record, state)` after each (a `history.Record`)."""
+    `on_record(record, state)` after each (a `history.Record`).  Past the time limit (the
+    request's, else the task's `[train.stop] time_limit`) the run stops after the iteration in
+    progress, like at the iteration cap (`stop_reason` "time_limit")."""
+    started = request.started if request.started is not None else time.time()
     prepare_out(request.out, request.resume, request.force)
     run = open_run(request)
+    limit = request.time_limit_s if request.time_limit_s is not None else run.settings.stop.time_limit
     if on_start is not None:
         on_start(run.task, run.settings, run.state, run.description)
     ckpt_path = request.out / "controller.pt"
     history = History(request.out, request.resume)
     try:
-        state, interrupted, diverged = _loop(run, history, on_record)
+        state, stopped, diverged = _loop(run, history, on_record, None if limit is None else started + limit)
         save_checkpoint(ckpt_path, run.payload(state, True), before_replace=history.publish)
-        if interrupted:
+        if stopped == "interrupted":
             truncate_history(history.path, state.iteration)
     finally:
         history.discard()  # a run that never checkpointed leaves the folder as it was
@@ -179,20 +183,22 @@ def train(request: TrainRequest, *, on_start=None, on_record=None) -> dict:
         raise StlsynthError(f"training diverged: the update of iteration {diverged} made the weights or "
                             f"their Adam moments non-finite; {ckpt_path} holds iteration {state.iteration}, "
                             f"the last finite one (try a smaller train.lr)")
-    summary = write_reports(request.out, run.task, run.trainer, state, run.settings, request.device, interrupted)
-    if interrupted:
+    summary = write_reports(request.out, run.task, run.trainer, state, run.settings, request.device,
+                            stopped, time_limit_s=limit)
+    if stopped == "interrupted":
         raise Interrupted(summary)
     return summary
 
 
-def _loop(run: Run, history: History, on_record) -> tuple[State, bool, int | None]:
-    """Iterate until done or the cap, checkpointing every `checkpoint_every_s`; returns the state
-    to checkpoint (after an interrupt or a divergence: the last completed iteration), whether the
-    run was interrupted and the iteration that diverged (None if none)."""
+def _loop(run: Run, history: History, on_record, deadline: float | None) -> tuple[State, str, int | None]:
+    """Iterate until done, the cap or the `deadline` (time.time()), checkpointing every
+    `checkpoint_every_s`; returns the state to checkpoint (after an interrupt or a divergence:
+    the last completed iteration), why the run stopped (`stop_reason`: satisfied,
+    max_iterations, time_limit, interrupted) and the iteration that diverged (None if none)."""
     state, trainer, settings = run.state, run.trainer, run.settings
     ckpt_path = run.request.out / "controller.pt"
     last_save = time.monotonic()
-    interrupted, diverged = False, None
+    interrupted, timed_out, diverged = False, False, None
     committed = state.snapshot()  # the state after the last iteration in history.jsonl
     previous = _sigterm_as_interrupt()
     try:
@@ -208,7 +214,11 @@ def _loop(run: Run, history: History, on_record) -> tuple[State, bool, int | Non
             if time.monotonic() - last_save > run.request.checkpoint_every_s:
                 save_checkpoint(ckpt_path, run.payload(state, False), before_replace=history.publish)
                 last_save = time.monotonic()
-        if diverged is None and not state.done and state.iteration >= settings.max_iterations:
+            if (deadline is not None and not state.done and state.iteration < settings.max_iterations
+                    and time.time() > deadline):
+                timed_out = True  # the last update stays unevaluated: --resume continues exactly
+                break
+        if diverged is None and not timed_out and not state.done and state.iteration >= settings.max_iterations:
             _evaluate_last_update(run, state)
     except KeyboardInterrupt:
         interrupted = True
@@ -218,7 +228,9 @@ def _loop(run: Run, history: History, on_record) -> tuple[State, bool, int | Non
         history.close()
     if interrupted or diverged is not None:
         state = committed  # mid-iteration: back to the last completed iteration
-    return state, interrupted, diverged
+    reason = ("interrupted" if interrupted else "satisfied" if state.done
+              else "time_limit" if timed_out else "max_iterations")
+    return state, reason, diverged
 
 
 def _evaluate_last_update(run: Run, state: State) -> None:
@@ -228,6 +240,7 @@ def _evaluate_last_update(run: Run, state: State) -> None:
     state.robustness = float(rho.min())
     if state.robustness > state.best_robustness:
         state.best_robustness, state.best_theta = state.robustness, state.theta.clone()
+        state.best_iteration = state.iteration  # the update iteration N made, evaluated after it
     if settings.stop.rule == "samples":
         state.done = state.robustness > settings.target
 
