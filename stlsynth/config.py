@@ -155,12 +155,32 @@ class ControllerConfig(_Frozen):
 
 
 class Waypoints(_Frozen):
-    """J^wp = sum_i exp(-||p(s) - w_i||^2 / scale^2) over the listed coordinates."""
+    """J^wp = sum_i exp(-||p(s) - w_i||^2 / scale^2) over the listed coordinates.
 
-    enabled: bool = True
+    Giving points turns them on: `enabled` defaults to whether there are any, so a
+    `--set train.waypoints.points=...` is never a silent no-op; an explicit `enabled = false`
+    keeps them off (an ablation), `enabled = true` without points is an error."""
+
+    enabled: bool | None = None  # resolved below (None: whether points are given)
     coordinates: list[Name] = []
     points: list[list[float]] = []
     scale: float = Field(1.0, gt=0)
+
+    @model_validator(mode="after")
+    def _resolve(self) -> "Waypoints":
+        if self.enabled is None:
+            object.__setattr__(self, "enabled", bool(self.points))
+        elif self.enabled and not self.points:
+            raise ValueError("waypoints are enabled but no `points` are given (add points = [[...], ...] "
+                             "and coordinates, or delete `enabled`)")
+        if self.points and not self.coordinates:
+            raise ValueError("waypoint points need `coordinates`: the states each point gives values of "
+                             "(e.g. coordinates = [\"x\", \"y\"])")
+        for i, p in enumerate(self.points, 1):
+            if len(p) != len(self.coordinates):
+                raise ValueError(f"waypoint {i} has {len(p)} values but there are {len(self.coordinates)} "
+                                 f"coordinates ({', '.join(self.coordinates)})")
+        return self
 
 
 # Algorithm settings ([train]).  The paper's parameters are flat keys; every behaviour beyond
@@ -244,7 +264,7 @@ class TrainConfig(_Frozen):
     time_sampling: bool | None = None
     seed: int = 0
     stop: StopRule = StopRule()
-    waypoints: Waypoints = Waypoints(enabled=False)
+    waypoints: Waypoints = Waypoints()
     faithful: bool = False                  # exactly the paper's Algorithm 1: the keys below are reset
     # stop only when N more initial states drawn from the initial box (a fixed, seeded set, not
     # the training states) satisfy too; until then iterations work from the worst of them
@@ -295,7 +315,7 @@ class TrainConfig(_Frozen):
 
     @property
     def uses_waypoints(self) -> bool:
-        return self.waypoints.enabled and len(self.waypoints.points) > 0
+        return bool(self.waypoints.enabled) and len(self.waypoints.points) > 0
 
     def with_steps(self, K: int) -> "TrainConfig":
         """These settings with `M` resolved for a horizon of K steps."""
@@ -489,6 +509,9 @@ def load_task_config(path: str | Path, text: str | None = None,
         notes += [n for n in more if n not in notes]
         cfg = _validate(TaskConfig, _deep_merge(data, overrides), path, text)
     lines = []
+    disabled = _disabled_waypoints(cfg, overrides or {}, path, text)
+    if disabled is not None:
+        lines.append(disabled)
     if notes:
         lines.append(f"{path}: warning: old [train] keys: {', '.join(notes)} (they still load; "
                      f"write the new names)")
@@ -497,6 +520,24 @@ def load_task_config(path: str | Path, text: str | None = None,
                      + ", ".join(f"train.{k}" for k in cfg.train.ignored_by_faithful))
     cfg._notices = tuple(lines)
     return cfg, text
+
+
+def _disabled_waypoints(cfg: TaskConfig, overrides: dict, path: Path, text: str) -> str | None:
+    """Waypoint points that `enabled = false` in the task file keeps off: a warning line, or an
+    error where the points come from the overrides (--set) alone -- then they were meant to be used."""
+    wp = cfg.train.waypoints
+    if wp.enabled or not wp.points:
+        return None
+    given = overrides.get("train", {}).get("waypoints", {})
+    if "enabled" in given:
+        return None  # disabled right here (an ablation): nothing to warn about
+    if "points" in given:
+        line = key_line(text, ("train", "waypoints", "enabled"))
+        raise StlsynthError("the waypoint points given with --set are not used: the task file sets "
+                            "`train.waypoints.enabled = false` (add --set train.waypoints.enabled=true)",
+                            file=str(path), span=Span(line, 0) if line else None)
+    return (f"{path}: warning: train.waypoints.enabled = false, so its {len(wp.points)} waypoint(s) are "
+            f"not used (delete `enabled` to use them)")
 
 
 def migrate(data: dict, path: Path, text: str) -> tuple[dict, list[str]]:

@@ -183,11 +183,7 @@ def load_task(path: str | Path, params: dict[str, float] | None = None,
         _check_names(path, text, ("plot",), [cfg.plot.x, cfg.plot.y], states, "[plot]")
     wp = cfg.train.waypoints
     _check_names(path, text, ("train", "waypoints"), wp.coordinates, states, "[train.waypoints] coordinates")
-    for p in wp.points:
-        if len(p) != len(wp.coordinates):
-            line = key_line(text, ("train", "waypoints", "points"))
-            raise StlsynthError(f"a waypoint has {len(p)} values but there are {len(wp.coordinates)} coordinates",
-                                file=str(path), span=Span(line, 0) if line else None)
+    # (the points' lengths against the coordinates: config.Waypoints)
     steps = cfg.steps if cfg.steps is not None else spec.horizon
     if steps < 1:  # a rollout needs at least one control step
         raise StlsynthError("the spec's horizon is 0 steps, so there is nothing to control; "

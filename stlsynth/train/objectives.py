@@ -59,7 +59,7 @@ class Objectives:
         self.wp_index = [self.names.index(c) for c in wp.coordinates]
         self.wp_points = torch.tensor(wp.points, dtype=dtype, device=device).reshape(len(wp.points), len(wp.coordinates))
         self.wp_scale = wp.scale
-        self.has_waypoints = wp.enabled and len(wp.points) > 0
+        self.has_waypoints = bool(wp.enabled) and len(wp.points) > 0
 
     # -- exact robustness
     def _fast(self, states: torch.Tensor):
