@@ -28,14 +28,16 @@ from .request import TrainRequest
 from .rundir import OUTPUTS, VERIFY_OUTPUTS, prepare_out
 
 
-def _attempt(i: int, request: TrainRequest, stop, events) -> dict:
-    """Attempt i in its worker process: `request` is already its own (seed, folder)."""
+def _attempt(i: int, request: TrainRequest, stop, events, queued: bool = False) -> dict:
+    """Attempt i in its worker process: `request` is already its own (seed, folder); `queued`:
+    it waited for a worker (the first attempts always run, at least one iteration each, like a
+    single run; a queued one is skipped once the time limit has passed)."""
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
     import torch
     torch.set_num_threads(1)
     from .run import Interrupted, train
     seed = request.overrides["train"]["seed"]
-    if stop.is_set() or request.expired():  # another attempt won, or the time limit has passed
+    if stop.is_set() or (queued and request.expired()):
         return {"attempt": i, "seed": seed, "skipped": True, "satisfied": False}
 
     def on_record(record, state):
@@ -76,7 +78,8 @@ def _run_attempts(manager, ctx, request: TrainRequest, workers: int, seed: int, 
     t0 = time.perf_counter()
     from concurrent.futures import ProcessPoolExecutor
     with ProcessPoolExecutor(max_workers=min(workers, restarts), mp_context=ctx) as pool:
-        futures = [pool.submit(_attempt, i, request.attempt(i, seed + i), stop, events) for i in range(restarts)]
+        futures = [pool.submit(_attempt, i, request.attempt(i, seed + i), stop, events, i >= workers)
+                   for i in range(restarts)]
         try:
             while not all(f.done() for f in futures):
                 try:

@@ -241,8 +241,9 @@ def _evaluate_last_update(run: Run, state: State) -> None:
     if state.robustness > state.best_robustness:
         state.best_robustness, state.best_theta = state.robustness, state.theta.clone()
         state.best_iteration = state.iteration  # the update iteration N made, evaluated after it
-    if settings.stop.rule == "samples":
-        state.done = state.robustness > settings.target
+    if settings.stop.rule == "samples" and state.robustness > settings.target:
+        checked = run.trainer.validation(state.theta)  # as in Trainer.step: the validation states too
+        state.done = checked is None or checked[0] >= 1.0
 
 
 def _sigterm_as_interrupt():
