@@ -22,8 +22,12 @@ ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
 COMMANDS = typer.main.get_command(app).commands
 
+# "When training does not converge": the waypoint example
+WAYPOINTS = ("stlsynth train specs/zoo/pendulum_swingup/task.toml --set \"train.waypoints.coordinates=['theta', 'omega']\" "
+             "--set \"train.waypoints.points=[[3.14159, 0.0]]\"")
 # README line -> arguments appended so that it runs in seconds (the README's run is the real one)
 CHEAPER = {
+    WAYPOINTS: ["--max-iterations", "1", "--engine", "torch", "--set", "train.N1=2"],
     "stlsynth train specs/dubins_500/task.toml --out runs/dubins_500": ["--max-iterations", "1"],
     "stlsynth verify runs/dubins_500/controller.pt --samples 100000": ["--samples", "200"],
 }
@@ -39,6 +43,7 @@ EXIT = {
     "stlsynth train specs/dubins_500/task.toml --out runs/dubins_500": 2,
     "stlsynth verify runs/dubins_500/controller.pt --samples 100000": 2,
     "stlsynth simulate specs/dubins_100/task.toml --plot out.png --csv traces/": 0,
+    WAYPOINTS: 2,
 }
 
 
