@@ -23,8 +23,8 @@ README = (ROOT / "README.md").read_text()
 COMMANDS = typer.main.get_command(app).commands
 
 # "When training does not converge": the waypoint example
-WAYPOINTS = ("stlsynth train specs/zoo/pendulum_swingup/task.toml --set \"train.waypoints.coordinates=['theta', 'omega']\" "
-             "--set \"train.waypoints.points=[[3.14159, 0.0]]\"")
+WAYPOINTS = ("stlsynth train specs/zoo/pendulum_swingup/task.toml "
+             "--set \"train.waypoints.coordinates=['theta', 'omega']\" --set \"train.waypoints.points=[[3.14159, 0.0]]\"")
 # README line -> arguments appended so that it runs in seconds (the README's run is the real one)
 CHEAPER = {
     WAYPOINTS: ["--max-iterations", "1", "--engine", "torch", "--set", "train.N1=2"],

@@ -196,3 +196,36 @@ def test_a_satisfying_run_reports_its_last_iterate(tmp_path):
     s = json.loads(r.stdout)
     assert _report(tmp_path / "ok")["checkpoint"] == {"iterate": "last", "iteration": s["iterations"],
                                                       "robustness": s["robustness"]}
+
+
+def test_the_live_bar_prints_event_lines_above_it():
+    """With a terminal the event line goes through the bar's console (above the live bar)."""
+    import io
+    from types import SimpleNamespace
+
+    from rich.console import Console
+
+    from stlsynth.task import load_task
+    from stlsynth.train.progress import Progress
+    task = load_task(DUBINS10)
+    p = Progress()
+    buf = io.StringIO()
+    p.console = Console(file=buf, force_terminal=True, width=200, highlight=False, color_system=None)
+    p.quiet = False
+    state = SimpleNamespace(iteration=0, best_robustness=-1.5)
+    with p:
+        p.start(task, task.config.train, state, "torch")
+        p.update(Record(iteration=7, robustness=-1.6, worst_sample=0, restart=True, method="critical",
+                        updates={"waypoint": 0, "critical": 7, "smooth": 0}), state)
+    assert "iteration 7: stall: no improvement of the robustness for 200 iterations (best -1.5) -> back to the " \
+           "best iterate" in buf.getvalue()
+
+
+def test_portfolio_log_names_the_attempt(capsys):
+    from stlsynth.train.progress import PortfolioProgress
+    with PortfolioProgress(2, 100, quiet=True, stall_iterations=50) as prog:
+        prog.update(1, Record(iteration=51, robustness=-1.0, worst_sample=0, escape=True, soft_b=0.5, method="smooth"))
+        prog.update(0, Record(iteration=3, robustness=0.1, worst_sample=0, method="done"))
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith("attempt 1: iteration 51: stall: no improvement of the robustness for 50 iterations")
+    assert "attempt 0: satisfied at iteration 3; the other attempts stop" in err

@@ -79,7 +79,8 @@ def test_points_switched_off_by_the_file(tmp_path):
 
 
 def test_switching_them_off_on_the_command_line_is_quiet(tmp_path):
-    r = _train(ROOT / "specs" / "dubins_10" / "task.toml", tmp_path / "ablation", "--set", "train.waypoints.enabled=false")
+    r = _train(ROOT / "specs" / "dubins_10" / "task.toml", tmp_path / "ablation",
+               "--set", "train.waypoints.enabled=false")
     assert r.exit_code in (0, 2) and "warning" not in r.stderr
     assert "rho_waypoint" not in history(tmp_path / "ablation")[0]
 
