@@ -117,7 +117,7 @@ def test_validation_states_keep_training_going(tmp_path):
     checked = [h["validation_rate"] for h in history(tmp_path / "val") if "validation_rate" in h]
     assert s["iterations"] == 8 and checked and max(checked) < 1.0
     assert s["validation_rate"] is not None and s["validation_rate"] < 1.0
-    assert s["stop_reason"] == "max_iterations"
+    assert s["stop_reason"] == "max_iterations" and s["satisfied"] is False  # not while validation states fail
 
 
 # ------------------------------------------------------------------ progress events

@@ -29,6 +29,8 @@ def write_reports(out: Path, task: Task, trainer: Trainer, state: State, setting
     # [train] validate: the fraction of the validation initial states the controller satisfies
     checked = trainer.validation(theta)
     summary["validation_rate"] = None if checked is None else checked[0]
+    if checked is not None and checked[0] < 1.0:  # satisfied means the validation states too
+        summary["satisfied"] = False
     atomic_text(out / "report.json", jsonout.dumps(summary, indent=2) + "\n")
     atomic_text(out / "report.md", markdown(summary, task))
     _plots(out, task, settings, states, rho, summary["robustness"], hist)
