@@ -202,6 +202,9 @@ class Soft(_Frozen):
 
     enabled: bool = True                  # false: the paper (re-smoothing with b only)
     sharpness: float = Field(2.0, gt=0)   # b_soft * spread
+    # anneal the regular smooth phase too: b_j = min(b, sharpness / min(spread, |rho_j|)), soft
+    # while the robustness is far from 0 (on the spread's scale), the task's b as it nears 0
+    anneal: bool = False
 
 
 class StopRule(_Frozen):

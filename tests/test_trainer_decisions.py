@@ -322,3 +322,15 @@ def test_the_stall_escape_of_the_standard_algorithm_is_a_soft_step():
     records = [t.step(st) for _ in range(4)]
     assert [r.escape for r in records] == [None, None, True, None]
     assert records[2].soft_b == pytest.approx(0.2) and records[1].soft_b is None
+
+
+def test_annealing_softens_the_regular_smooth_phase_far_from_satisfaction():
+    # spread 10 (the fake's); rho = -20: |rho| >= spread, so b_j = 2 / 10; rho = -0.5: 2 / 0.5 = 4
+    for rho, b in ((-20.0, 0.2), (-0.5, 4.0), (-0.01, 15.0)):  # near 0 the task's b = 15 caps it
+        t = trainer(lambda s0, th, rho=rho: rho, soft={"anneal": True})
+        r = t.step(fresh())
+        assert r.method == "smooth" and r.soft_b == pytest.approx(b) and t.obj.b_used == pytest.approx(b)
+    plain = trainer(lambda s0, th: -20.0)  # off by default: the task's b
+    r = plain.step(fresh())
+    assert r.method == "smooth" and r.soft_b is None and plain.obj.b_used is None
+    assert TrainConfig(soft={"anneal": True}, faithful=True).soft.anneal is False

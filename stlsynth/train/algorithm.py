@@ -548,9 +548,14 @@ class Trainer:
         return None
 
     def _resmooth(self, it: Iteration) -> Update:
-        """Step 5: the smooth phase from theta_j, accepted as is (or reviewed by the guard)."""
+        """Step 5: the smooth phase from theta_j, accepted as is (or reviewed by the guard); with
+        annealing on, its sharpness follows the distance to satisfaction (SoftObjective.annealed)."""
+        b = None
+        if self.soft is not None and self.soft.anneal:
+            b = self.soft.annealed(self.obj.spread(it.states), it.rho, self.cfg.b)
+            it = replace(it, b=b)
         theta, mom = self._smooth_phase(it, it.theta, it.moments, it.start, it.tied)
-        update = Update("smooth", theta, mom)
+        update = Update("smooth", theta, mom, soft_b=b)
         if self.guard is not None and not it.escape:
             return self.guard.review(it, update, self._backoff_along)
         return update
@@ -598,6 +603,9 @@ class Trainer:
         soft_b = None
         if it.escape and self.soft is not None:
             soft_b = self.soft.b(self.obj.spread(it.states), self.cfg.b)
+            it = replace(it, b=soft_b)
+        elif self.soft is not None and self.soft.anneal:
+            soft_b = self.soft.annealed(self.obj.spread(it.states), it.rho, self.cfg.b)
             it = replace(it, b=soft_b)
         if not self.cfg.time_sampling:
             g = self._smooth_gradient(it.theta, it.s0, it)

@@ -174,13 +174,21 @@ class SoftObjective:
     weighs only its maximum (exp(-b d)), which may be the very step the actions cannot reach."""
 
     sharpness: float
+    anneal: bool = False
 
     @staticmethod
     def of(cfg: SoftConfig) -> SoftObjective | None:
-        return SoftObjective(cfg.sharpness) if cfg.enabled else None
+        return SoftObjective(cfg.sharpness, cfg.anneal) if cfg.enabled else None
 
     def b(self, spread: float, b: float) -> float:
         """b_soft = min(b, sharpness / spread) (b itself for a spread of zero)."""
         if not (math.isfinite(spread) and spread > 0):
             return b
         return min(b, self.sharpness / spread)
+
+    def annealed(self, spread: float, rho: float, b: float) -> float:
+        """The regular smooth phase's sharpness: b_j = min(b, sharpness / min(spread, |rho|)),
+        the soft b while |rho| >= spread, rising to the task's b as the robustness nears 0 (the
+        bound's gap, ~log(n) / b_j, shrinks with the distance to satisfaction)."""
+        scale = min(spread, abs(rho)) if math.isfinite(rho) else spread
+        return self.b(scale, b)
