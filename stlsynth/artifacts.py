@@ -61,6 +61,23 @@ def build_controller_for(task: Task, seed: int, dtype=torch.float64):
     return build_controller(cfg, n, m, task.steps, seed, dtype)
 
 
+REINIT_SEED = 7_919  # the k-th fresh initial weights of a run are drawn with seed + 7919 (k + 1)
+
+
+def fresh_weights(task: Task, seed: int, dtype=torch.float64):
+    """k -> flat random initial weights for the k-th re-initialisation of a run seeded `seed`
+    (`[train.stall] reinit`; drawn like a fresh controller's, even where the task gives weights)."""
+    from torch.nn.utils import parameters_to_vector
+
+    from .dynamics import build_controller
+    n, m = len(task.model.states), len(task.model.actions)
+
+    def draw(k: int) -> torch.Tensor:
+        ctrl = build_controller(task.config.controller, n, m, task.steps, seed + REINIT_SEED * (k + 1), dtype)
+        return parameters_to_vector(ctrl.parameters()).detach().clone()
+    return draw
+
+
 def controller_info(task: Task, ctrl) -> dict:
     """The checkpoint's `controller` section: enough to rebuild the network's shape."""
     cfg = task.config.controller

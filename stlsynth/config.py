@@ -192,6 +192,9 @@ class Stall(_Frozen):
     # costs the tasks that progress nothing; shorter windows are unmeasured on the long tasks
     iterations: int = Field(200, ge=0)
     action: Literal["escape", "restart"] = "escape"  # one unguarded smooth phase | back to the best iterate
+    # after this many stall actions in a row without a new best iterate, the next one starts
+    # again from fresh random initial weights (the best iterate is kept); 0: never
+    reinit: int = Field(0, ge=0)
 
 
 class Soft(_Frozen):
@@ -202,8 +205,8 @@ class Soft(_Frozen):
 
     enabled: bool = True                  # false: the paper (re-smoothing with b only)
     sharpness: float = Field(2.0, gt=0)   # b_soft * spread
-    # anneal the regular smooth phase too: b_j = min(b, sharpness / min(spread, |rho_j|)), soft
-    # while the robustness is far from 0 (on the spread's scale), the task's b as it nears 0
+    # anneal the regular smooth phase too: b_j = min(b, sharpness / |rho_j|), soft while the
+    # robustness is far from 0 (in the user's units), the task's b as it nears 0
     anneal: bool = False
 
 

@@ -325,8 +325,8 @@ def test_the_stall_escape_of_the_standard_algorithm_is_a_soft_step():
 
 
 def test_annealing_softens_the_regular_smooth_phase_far_from_satisfaction():
-    # spread 10 (the fake's); rho = -20: |rho| >= spread, so b_j = 2 / 10; rho = -0.5: 2 / 0.5 = 4
-    for rho, b in ((-20.0, 0.2), (-0.5, 4.0), (-0.01, 15.0)):  # near 0 the task's b = 15 caps it
+    # b_j = sharpness 2 / |rho|, capped by the task's b = 15 near 0
+    for rho, b in ((-20.0, 0.1), (-0.5, 4.0), (-0.01, 15.0)):  # near 0 the task's b = 15 caps it
         t = trainer(lambda s0, th, rho=rho: rho, soft={"anneal": True})
         r = t.step(fresh())
         assert r.method == "smooth" and r.soft_b == pytest.approx(b) and t.obj.b_used == pytest.approx(b)
@@ -334,3 +334,26 @@ def test_annealing_softens_the_regular_smooth_phase_far_from_satisfaction():
     r = plain.step(fresh())
     assert r.method == "smooth" and r.soft_b is None and plain.obj.b_used is None
     assert TrainConfig(soft={"anneal": True}, faithful=True).soft.anneal is False
+
+
+def test_repeated_stalls_start_again_from_fresh_weights_and_keep_the_best():
+    draws = []
+
+    def initializer(k):
+        draws.append(k)
+        return torch.tensor([5.0 + k, 0.0], dtype=F64)
+    cfg = TrainConfig(N1=5, N2=2, M=2, N=3, epsilon=1e-6, stall={"iterations": 2, "reinit": 1})
+    t = Trainer(SimpleNamespace(steps=K), FakeEngine({1: [0.0, 0.0], 3: [0.0, 0.0], 4: [0.0, 0.0]}),
+                FakeObjectives(lambda s0, th: -1.0), cfg, torch.zeros(1, 1, dtype=F64), initializer=initializer)
+    st = fresh()
+    records = [t.step(st) for _ in range(8)]
+    # stalls every 2 iterations without progress: 3 (escape), 5 (the second in a row without a
+    # new best: fresh weights), 7 (escape again: the streak starts over)
+    assert [r.iteration for r in records if r.escape] == [3, 7]
+    assert [(r.iteration, r.reinit) for r in records if r.reinit] == [(5, 1)] and draws == [0]
+    assert st.reinits == 1 and torch.equal(st.theta, torch.tensor([5.0, 0.0], dtype=F64))
+    assert torch.equal(st.best_theta, torch.zeros(2, dtype=F64))  # the best iterate is kept
+    no_init = Trainer(SimpleNamespace(steps=K), FakeEngine({1: [0.0, 0.0], 3: [0.0, 0.0], 4: [0.0, 0.0]}),
+                      FakeObjectives(lambda s0, th: -1.0), cfg, torch.zeros(1, 1, dtype=F64))
+    st = fresh()
+    assert not any(no_init.step(st).reinit for _ in range(8)) and st.reinits == 0

@@ -72,6 +72,8 @@ class State:
     rejected_smooth: int = 0                 # smooth phases refused by the guard
     restarts: int = 0                        # stall actions taken
     since_best: int = 0                      # iterations since the best robustness improved
+    stall_streak: int = 0                    # stall actions since the best robustness improved
+    reinits: int = 0                         # fresh initial weights drawn (stall.reinit)
     done: bool = False                       # the target was reached
     elapsed_s: float = 0.0
     rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))
@@ -82,7 +84,7 @@ class State:
         if self.initial_robustness is None:
             self.initial_robustness = rho
         if rho > self.best_robustness + PROGRESS_DELTA or self.best_theta is None:
-            self.since_best = 0
+            self.since_best = self.stall_streak = 0
         else:
             self.since_best += 1
         if rho > self.best_robustness or self.best_theta is None:
@@ -111,6 +113,7 @@ class State:
             "initial_robustness": float(self.initial_robustness if self.initial_robustness is not None else math.nan),
             "updates": dict(self.updates), "rejected_steps": self.rejected_steps, "done": self.done,
             "rejected_smooth": self.rejected_smooth, "restarts": self.restarts, "since_best": self.since_best,
+            "stall_streak": self.stall_streak, "reinits": self.reinits,
             "elapsed_s": self.elapsed_s, "rng": json.dumps(self.rng.bit_generator.state),
         }
 
@@ -129,7 +132,8 @@ class State:
                    updates=dict(t["updates"]), rejected_steps=int(t["rejected_steps"]), done=bool(t["done"]),
                    elapsed_s=float(t["elapsed_s"]), rng=rng_from_state(t["rng"]),
                    rejected_smooth=int(t.get("rejected_smooth", 0)), restarts=int(t.get("restarts", 0)),
-                   since_best=int(t.get("since_best", 0)))
+                   since_best=int(t.get("since_best", 0)), stall_streak=int(t.get("stall_streak", 0)),
+                   reinits=int(t.get("reinits", 0)))
 
 
 # --------------------------------------------------------------------------- one iteration's data
@@ -216,7 +220,8 @@ def paper_halvings(size: float, epsilon: float) -> int:
 
 class Trainer:
     def __init__(self, task, engine: Engine, objectives: Objectives, settings: TrainConfig,
-                 train_states: torch.Tensor, initial_sampler=None, noise_sampler=None, validation_states=None):
+                 train_states: torch.Tensor, initial_sampler=None, noise_sampler=None, validation_states=None,
+                 initializer: Callable[[int], torch.Tensor] | None = None):
         self.task, self.engine, self.obj, self.cfg = task, engine, objectives, settings
         self.S0 = train_states
         self.K = task.steps
@@ -224,9 +229,10 @@ class Trainer:
         self.waypoints = objectives.has_waypoints
         self.initial_sampler = initial_sampler  # rng -> s0 [n] (random initial states)
         self.noise_sampler = noise_sampler      # rng -> (s0 perturbation [n], process noise [K, n]) or None
+        self.initializer = initializer          # k -> the k-th fresh initial theta (stall.reinit)
         self.ties = TieMode.of(settings.ties)
         self.guard = Guard.of(settings.guard)
-        self.stall = StallPolicy.of(settings.stall)
+        self.stall = StallPolicy.of(settings.stall, initializer is not None)
         self.perturbation = Perturbation.of(settings.perturbation)
         self.gradient_backoff = GradientBackoff() if settings.gradient_backoff else None
         self.soft = SoftObjective.of(settings.soft)
@@ -305,7 +311,12 @@ class Trainer:
             return self._record(state, t0, Record(**head, method="done"))
 
         stalled = self.stall.act(state) if self.stall is not None else None
-        if stalled == "restart":
+        if stalled == "reinit":
+            assert self.initializer is not None  # StallPolicy reinitialises only with one
+            state.theta = self.initializer(state.reinits).to(state.theta.device, state.theta.dtype)
+            state.moments = Moments.zeros_like(state.theta)
+            state.reinits += 1
+        if stalled in ("restart", "reinit"):
             states_all, _ = self.engine.simulate(state.theta, self.S0)
             worst = int(torch.argmin(self.obj.exact(states_all)))
         it, tied = self._iteration(state, j, states_all, worst, escape=stalled == "escape", s0=start)
@@ -320,7 +331,8 @@ class Trainer:
                                                  "gradient_backoff_scale", "rho_smooth", "smooth_backoff_scale",
                                                  "zero_gradient", "reachable", "soft_b")}
         return self._record(state, t0, Record(**head, escape=True if stalled == "escape" else None,
-                                              restart=True if stalled == "restart" else None, tied=tied,
+                                              restart=True if stalled == "restart" else None,
+                                              reinit=state.reinits if stalled == "reinit" else None, tied=tied,
                                               method=update.method, **notes))
 
     def _record(self, state: State, t0: float, record: Record) -> Record:
@@ -552,7 +564,7 @@ class Trainer:
         annealing on, its sharpness follows the distance to satisfaction (SoftObjective.annealed)."""
         b = None
         if self.soft is not None and self.soft.anneal:
-            b = self.soft.annealed(self.obj.spread(it.states), it.rho, self.cfg.b)
+            b = self.soft.annealed(it.rho, self.cfg.b)
             it = replace(it, b=b)
         theta, mom = self._smooth_phase(it, it.theta, it.moments, it.start, it.tied)
         update = Update("smooth", theta, mom, soft_b=b)
@@ -605,7 +617,7 @@ class Trainer:
             soft_b = self.soft.b(self.obj.spread(it.states), self.cfg.b)
             it = replace(it, b=soft_b)
         elif self.soft is not None and self.soft.anneal:
-            soft_b = self.soft.annealed(self.obj.spread(it.states), it.rho, self.cfg.b)
+            soft_b = self.soft.annealed(it.rho, self.cfg.b)
             it = replace(it, b=soft_b)
         if not self.cfg.time_sampling:
             g = self._smooth_gradient(it.theta, it.s0, it)

@@ -152,6 +152,8 @@ class Training(_Model):
     rejected_smooth: NonNegative = 0
     restarts: NonNegative = 0
     since_best: NonNegative = 0
+    stall_streak: NonNegative = 0
+    reinits: NonNegative = 0
     done: bool
     elapsed_s: Annotated[Finite, Field(ge=0)]
     rng: Annotated[str, AfterValidator(_rng_text)]

@@ -118,23 +118,31 @@ class StallPolicy:
     """After `iterations` iterations without significant progress: `escape` replaces this
     iteration by the soft smooth phase (SoftObjective, or the plain one where it is off),
     unchecked by the guard; `restart` goes back to the best iterate with fresh Adam moments.
-    The best iterate is kept for the final controller."""
+    With `reinit` = r > 0, the stall action after r in a row without a new best iterate starts
+    again from fresh random weights instead (a run's time to success is heavy-tailed over its
+    initial weights; sequential restarts cut the tail).  The best iterate is kept for the final
+    controller."""
 
     iterations: int
     action: str
+    reinit: int = 0
 
     @staticmethod
-    def of(cfg: StallConfig) -> StallPolicy | None:
-        return StallPolicy(cfg.iterations, cfg.action) if cfg.iterations > 0 else None
+    def of(cfg: StallConfig, can_reinit: bool = False) -> StallPolicy | None:
+        return StallPolicy(cfg.iterations, cfg.action, cfg.reinit if can_reinit else 0) if cfg.iterations > 0 else None
 
     def act(self, state: State) -> str | None:
-        """The action taken on `state` ("escape" or "restart"), or None (no stall)."""
+        """The action taken on `state` ("escape", "restart" or "reinit"), or None (no stall)."""
         if state.since_best < self.iterations:
             return None
-        if self.action == "restart":
-            state.theta, state.moments = state.best_theta.clone(), Moments.zeros_like(state.theta)
         state.restarts += 1
         state.since_best = 0
+        if self.reinit and state.stall_streak >= self.reinit:
+            state.stall_streak = 0
+            return "reinit"  # the trainer draws the weights
+        state.stall_streak += 1
+        if self.action == "restart":
+            state.theta, state.moments = state.best_theta.clone(), Moments.zeros_like(state.theta)
         return self.action
 
 
@@ -186,9 +194,8 @@ class SoftObjective:
             return b
         return min(b, self.sharpness / spread)
 
-    def annealed(self, spread: float, rho: float, b: float) -> float:
-        """The regular smooth phase's sharpness: b_j = min(b, sharpness / min(spread, |rho|)),
-        the soft b while |rho| >= spread, rising to the task's b as the robustness nears 0 (the
-        bound's gap, ~log(n) / b_j, shrinks with the distance to satisfaction)."""
-        scale = min(spread, abs(rho)) if math.isfinite(rho) else spread
-        return self.b(scale, b)
+    def annealed(self, rho: float, b: float) -> float:
+        """The regular smooth phase's sharpness: b_j = min(b, sharpness / |rho_j|), soft while
+        the robustness is far from 0 (in the user's units), the task's b as it nears 0 (LB4TL's
+        gap, ~log(n) / b_j, shrinks with the distance to satisfaction)."""
+        return self.b(abs(rho), b) if math.isfinite(rho) else b

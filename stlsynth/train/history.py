@@ -18,6 +18,7 @@ class Record:
     validation_rate: float | None = None  # [train] validate: the validation states' satisfied fraction, when checked
     escape: bool | None = None     # stall: this iteration's smooth phase bypassed the guard
     restart: bool | None = None    # stall: back to the best iterate, fresh moments
+    reinit: int | None = None      # stall: fresh random initial weights (the how-many-th)
     tied: int | None = None        # tie mode: training states tied with the worst
     rho_critical: float | None = None   # rho of the critical candidate theta_c
     rho_waypoint: float | None = None   # rho of the waypoint candidate theta_w

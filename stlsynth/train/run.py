@@ -28,6 +28,7 @@ from ..artifacts import (
     build_controller_for_checkpoint,
     controller_from_checkpoint,
     controller_info,
+    fresh_weights,
     make_engine,
     task_from_checkpoint,
 )
@@ -135,7 +136,8 @@ def open_run(request: TrainRequest) -> Run:
     spec_s = time.perf_counter() - t_obj
     trainer = Trainer(task, engine, objectives, task.config.train, S0,
                       initial_sampler=training_initial(task, DTYPE, device),
-                      noise_sampler=training_noise(task, DTYPE, device))
+                      noise_sampler=training_noise(task, DTYPE, device),
+                      initializer=fresh_weights(task, seed, DTYPE))
     if data is None:
         theta = engine.get_theta()
         state = State(theta=theta, moments=Moments.zeros_like(theta), rng=np.random.default_rng(seed))
