@@ -194,6 +194,8 @@ class Stall(_Frozen):
     action: Literal["escape", "restart"] = "escape"  # one unguarded smooth phase | back to the best iterate
     # after this many stall actions in a row without a new best iterate, the next one starts
     # again from fresh random initial weights (the best iterate is kept); 0: never
+    # Measured (seeds 0-3, 2000-iteration cap): reinit = 1 solved narrow_passage 3/4 (4/4 without),
+    # key_door 0/2 either way: not a default
     reinit: int = Field(0, ge=0)
 
 
@@ -207,6 +209,7 @@ class Soft(_Frozen):
     sharpness: float = Field(2.0, gt=0)   # b_soft * spread
     # anneal the regular smooth phase too: b_j = min(b, sharpness / |rho_j|), soft while the
     # robustness is far from 0 (in the user's units), the task's b as it nears 0
+    # Measured (selection seed 0, 600 iterations): pendulum_swingup stays at -1.8131 either way
     anneal: bool = False
 
 
