@@ -135,6 +135,18 @@ def test_stall_escapes_and_restarts_get_one_line_each(tmp_path):
         assert all("no improvement of the robustness for 3 iterations" in e and says in e for e in events)
 
 
+def test_a_stall_reinit_gets_its_line_and_the_best_iterate_is_kept(tmp_path):
+    out = tmp_path / "reinit"
+    r = _train(out, DUBINS10, "--quiet", "--max-iterations", "9", "--set", "train.stall.iterations=3",
+               "--set", "train.stall.reinit=1", *SLOW)
+    assert r.exit_code == 2, r.stderr
+    h = history(out)
+    assert [x["iteration"] for x in h if x.get("escape")] == [4] and [x["iteration"] for x in h if x.get("reinit")] == [7]
+    assert [line.split(":")[0] for line in r.stderr.splitlines() if "stall:" in line] == ["iteration 4", "iteration 7"]
+    assert "fresh random initial weights, draw 1" in r.stderr
+    assert _report(out)["best_robustness"] >= max(x["robustness"] for x in h)  # (the cap evaluates the last update too)
+
+
 def test_a_vanished_critical_gradient_is_said_once(tmp_path):
     r = _train(tmp_path / "di", DI, "--quiet", "--seed", "1", "--max-iterations", "10")
     assert r.exit_code == 0, r.stderr

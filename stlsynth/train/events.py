@@ -2,7 +2,8 @@
 per iteration.
 
 The events are those a history record (train.history.Record) marks: a stall (`escape`: the
-soft smooth phase, or an unguarded one; `restart`: back to the best iterate) and a vanished
+soft smooth phase, or an unguarded one; `restart`: back to the best iterate; `reinit`: fresh
+random weights) and a vanished
 critical gradient (`zero_gradient`: theta_c climbed the best reachable critical predicate,
 `reachable`, or none had a gradient and the soft smooth phase ran, `soft_b`).  A stall happens at
 most once per stall window; a vanished gradient may recur every iteration, so after its line the
@@ -30,7 +31,7 @@ class Events:
         """The lines for `record` (usually none); `best` is the best robustness so far, if known."""
         j = record.iteration
         out = []
-        if record.escape or record.restart:
+        if record.escape or record.restart or record.reinit:
             out.append(f"iteration {j}: {self._stall(best)} -> {self._stall_action(record, best)}")
         if record.zero_gradient:
             kind = "reachable" if record.reachable else "vanished"
@@ -48,6 +49,8 @@ class Events:
     def _stall_action(record, best: float | None) -> str:
         if record.restart:
             return "back to the best iterate with fresh Adam moments (stall restart)"
+        if record.reinit:
+            return f"fresh random initial weights, draw {record.reinit} (stall reinit; the best iterate is kept)"
         if record.soft_b is not None:
             return _soft(record) + " this iteration, unguarded (stall escape)"
         return "this iteration's smooth phase runs unguarded (stall escape)"
