@@ -3,8 +3,9 @@ PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+RAY_STAMP := $(VENV)/.installed-ray
 
-.PHONY: install test test-slow test-explore lint demo clean bench bench-quick bench-monitor bench-semantics \
+.PHONY: install install-ray test test-slow test-explore lint demo clean bench bench-quick bench-monitor bench-semantics \
 	bench-rollout bench-fast bench-verify bench-cases bench-faithful bench-reliability bench-tie \
 	bench-multi-dubins bench-ablation-dubins bench-ablation-quad bench-portfolio bench-noise
 
@@ -20,6 +21,13 @@ $(STAMP): pyproject.toml | $(PY)
 	touch $(STAMP)
 
 install: $(STAMP)
+
+# the optional Ray backend (`--backend ray`); `make install` and `make test` work without it
+$(RAY_STAMP): $(STAMP)
+	$(PY) -m pip install --quiet -e '.[dev,ray]'
+	touch $(RAY_STAMP)
+
+install-ray: $(RAY_STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest
