@@ -43,6 +43,7 @@ def uniform_states(task, seed: int = 0, dtype=torch.float64):
     def draw(n: int) -> torch.Tensor:
         u = torch.rand((n, len(task.states)), generator=gen, dtype=torch.float64)
         return (low + (high - low) * u).to(dtype)
+    draw.generator = gen  # type: ignore[attr-defined]  # its state at a run: where a block resumes
     return draw
 
 
@@ -92,6 +93,21 @@ class Runs:
             s0, w = perturbed(self.task, self.seed, s0, self.start, self.dtype)
         self.start += n
         return s0, w
+
+    def skip(self, n: int) -> None:
+        """Pass over the next n runs, as `take(n)` would (the noise is drawn per run: nothing to skip)."""
+        self.states(n)
+        self.start += n
+
+    def position(self) -> tuple[int, torch.Tensor]:
+        """(the next run, the uniform stream's state there): `resume` continues from it elsewhere."""
+        return self.start, self.states.generator.get_state()
+
+    def resume(self, position: tuple[int, torch.Tensor]) -> Runs:
+        """Continue from a `position` of this seed's runs (another process's, say); returns self."""
+        self.start = position[0]
+        self.states.generator.set_state(position[1])
+        return self
 
 
 def perturbed(task, seed: int, s0: torch.Tensor, start: int = 0, dtype=torch.float64):

@@ -18,12 +18,17 @@ min(l, M + 1 - l) values on the short side of it (a partial sort every time the 
 at most MAX_ELEMENTS of them).  Every figure equals the one from sorting all M values.  The
 histogram is drawn from all M robustness values when M <= HIST_SAMPLE, else from a uniform
 reservoir sample of HIST_SAMPLE of them (seeded), scaled to M runs.
+
+On another backend (`--backend ray`) blocks of whole batches are jobs on other workers: each
+gets the checkpoint's contents and the random stream's position at its first run, and the
+driver folds the blocks' values in run order, so every figure is the one of the local run.
 """
 
 from __future__ import annotations
 
 import math
 import time
+import uuid
 from dataclasses import dataclass, field
 from fractions import Fraction
 
@@ -32,6 +37,7 @@ import torch
 from scipy.special import betainc
 
 from .draws import NOISE_BLOCK, Runs, has_noise
+from .errors import StlsynthError
 from .limits import MAX_ELEMENTS
 from .train.rundir import VERIFY_OUTPUTS as OUTPUTS  # the files a verification adds to a run folder
 
@@ -141,54 +147,125 @@ class _Reservoir:
         self.seen += len(values)
 
 
+class _Fold:
+    """verify's running statistics, fed batch by batch in run order (whoever simulated them)."""
+
+    def __init__(self, samples: int, ell: int, seed: int):
+        # R_(l) is the l-th smallest R = -rho: keep the l smallest R, or the M + 1 - l smallest rho
+        self.low_side = ell <= samples + 1 - ell
+        self.order = _Smallest(ell if self.low_side else samples + 1 - ell)
+        MAX_ELEMENTS.check(self.order.k, f"the number of values kept for R_(l), min(l, M + 1 - l) with l = {ell}, "
+                           f"M = {samples},", hint="choose --level nearer 1 or M")
+        self.hist = _Reservoir(HIST_SAMPLE, seed)
+        self.worst_states: torch.Tensor | None = None  # the worst run, kept to explain it (no re-simulation)
+        self.worst_rho, self.worst = math.inf, 0
+        self.satisfied = 0
+        self.t_sim = self.t_rob = 0.0
+
+    def push(self, b: _Batch) -> None:
+        rho = b.rho
+        self.order.push(-rho if self.low_side else rho)
+        self.hist.push(rho)
+        self.satisfied += int(np.count_nonzero(rho > 0))
+        if self.worst_states is None or rho[b.worst] < self.worst_rho:
+            self.worst_states, self.worst_rho, self.worst = b.worst_states, rho[b.worst], b.start + b.worst
+        self.t_sim, self.t_rob = self.t_sim + b.sim_s, self.t_rob + b.rob_s
+
+    def R_ell(self) -> float:
+        return self.order.value() if self.low_side else -self.order.value()
+
+
+@dataclass
+class _Batch:
+    """One batch of runs: its robustness values, its first worst run (index and trajectory), timings."""
+    start: int
+    rho: np.ndarray
+    worst: int
+    worst_states: torch.Tensor
+    sim_s: float
+    rob_s: float
+
+
+class _Runner:
+    """Simulates and scores batches of runs: the same code on the driver and on a worker."""
+
+    def __init__(self, task, engine, theta: torch.Tensor):
+        from .semantics import compile_spec
+        self.task, self.engine, self.theta = task, engine, theta
+        self.cs = compile_spec(task.spec)
+        self.fast = None
+        if engine.compiled:
+            from .fast.spec_engine import fast_critical
+            self.fast = fast_critical(self.cs, task.states)
+
+    def batch(self, runs: Runs, n: int) -> _Batch:
+        """The next n runs of `runs`."""
+        from .semantics import robustness
+        start = runs.start
+        s0, w = runs.take(n)
+        t1 = time.perf_counter()
+        states, _ = self.engine.simulate(self.theta, s0, w)
+        t2 = time.perf_counter()
+        if self.fast is not None:
+            r = torch.from_numpy(self.fast(states.numpy())[0])
+        else:
+            r = robustness(self.cs, states, self.task.states)
+        rho = torch.nan_to_num(r, nan=-math.inf, posinf=math.inf, neginf=-math.inf).cpu().numpy()
+        i = int(np.argmin(rho))
+        return _Batch(start, rho, i, states[i:i + 1].clone(), t2 - t1, time.perf_counter() - t2)
+
+
+@dataclass(frozen=True)
+class Source:
+    """How a worker rebuilds what verify needs: the checkpoint's contents (texts and weights, never a
+    path: no file system is shared), the engine's name and the device."""
+    checkpoint: dict
+    engine: str = "auto"
+    device: str = "cpu"
+    token: str = field(default_factory=lambda: uuid.uuid4().hex)  # names this Source in a worker's cache
+
+    def build(self):
+        from .artifacts import controller_from_checkpoint, make_engine, task_from_checkpoint
+        task = task_from_checkpoint(self.checkpoint)
+        ctrl = controller_from_checkpoint(self.checkpoint, task, torch.float64)
+        engine = make_engine(task, ctrl, torch.float64, self.device, self.engine)
+        return task, engine, self.checkpoint["theta"].to(torch.float64)
+
+
 def verify(task, engine, theta: torch.Tensor, samples: int = 100_000, coverage: float = 0.9998,
            miss: float | str = "1e-4", ell: int | None = None, seed: int = 0, noise: bool | None = None,
-           batch_size: int = 2000, progress=None) -> VerifyResult:
-    """Verify `theta` on `task` with `samples` i.i.d. initial states, in chunks of `batch_size`."""
-    from .semantics import compile_spec, critical, robustness
+           batch_size: int = 2000, progress=None, executor=None, source: Source | None = None,
+           on_retry=None) -> VerifyResult:
+    """Verify `theta` on `task` with `samples` i.i.d. initial states, in chunks of `batch_size`.
+
+    With an `executor` (`backends.open_executor`; `source` is what its workers rebuild the task
+    from), blocks of whole batches run as its jobs and are folded here in run order: every
+    figure is the one of the run without it.  `on_retry(line)` when a lost block is rerun."""
+    from .semantics import compile_spec, critical
     t0 = time.perf_counter()
     dtype = torch.float64
     noisy = has_noise(task)
     use_noise = noisy if noise is None else (noise and noisy)
     ell = ell if ell is not None else order_level(samples, miss)
-    # R_(l) is the l-th smallest R = -rho: keep the l smallest R, or the M + 1 - l smallest rho
-    low_side = ell <= samples + 1 - ell
-    order = _Smallest(ell if low_side else samples + 1 - ell)
-    MAX_ELEMENTS.check(order.k, f"the number of values kept for R_(l), min(l, M + 1 - l) with l = {ell}, M = {samples},",
-                       hint="choose --level nearer 1 or M")
+    fold = _Fold(samples, ell, seed)
     task.check_batch(min(batch_size, samples), "a verification batch", hint="lower --batch-size")
-    cs = compile_spec(task.spec)
-    fast = None
-    if engine.compiled:
-        from .fast.spec_engine import fast_critical
-        fast = fast_critical(cs, task.states)
     runs = Runs(task, seed, use_noise, dtype)
-    hist = _Reservoir(HIST_SAMPLE, seed)
-    worst_states, worst_rho, worst = None, math.inf, 0  # the worst run, kept to explain it (no re-simulation)
-    satisfied = 0
-    t_sim = t_rob = 0.0
-    for start in range(0, samples, batch_size):
-        stop = min(start + batch_size, samples)
-        s0, w = runs.take(stop - start)
-        t1 = time.perf_counter()
-        states, _ = engine.simulate(theta, s0, w)
-        t2 = time.perf_counter()
-        if fast is not None:
-            r = torch.from_numpy(fast(states.numpy())[0])
-        else:
-            r = robustness(cs, states, task.states)
-        rho = torch.nan_to_num(r, nan=-math.inf, posinf=math.inf, neginf=-math.inf).cpu().numpy()
-        t_sim, t_rob = t_sim + t2 - t1, t_rob + time.perf_counter() - t2
-        order.push(-rho if low_side else rho)
-        hist.push(rho)
-        satisfied += int(np.count_nonzero(rho > 0))
-        i = int(np.argmin(rho))
-        if worst_states is None or rho[i] < worst_rho:
-            worst_states, worst_rho, worst = states[i:i + 1].clone(), rho[i], start + i
-        if progress is not None:
-            progress(stop, samples)
-    R_ell = order.value() if low_side else -order.value()
+    if executor is None:
+        runner = _Runner(task, engine, theta)
+        for start in range(0, samples, batch_size):
+            stop = min(start + batch_size, samples)
+            fold.push(runner.batch(runs, stop - start))
+            if progress is not None:
+                progress(stop, samples)
+    else:
+        if source is None:
+            raise ValueError("a distributed verify needs the Source its workers rebuild the task from")
+        _distributed(executor, source, runs, fold, samples, batch_size, progress, on_retry)
+    R_ell = fold.R_ell()
+    worst_states = fold.worst_states
+    assert worst_states is not None  # samples >= 1
     s0 = worst_states[:, 0]
+    cs = compile_spec(task.spec)
     c = critical(cs, worst_states, task.states)
     pid = int(c.pred[0])
     crit = {"predicate": cs.predicate_text(pid), "line": cs.predicate_line(pid), "time": int(c.time[0]),
@@ -200,11 +277,97 @@ def verify(task, engine, theta: torch.Tensor, samples: int = 100_000, coverage: 
     return VerifyResult(
         samples=samples, ell=ell, R_ell=R_ell, guarantee_holds=R_ell < 0, coverage=coverage,
         confidence=confidence(coverage, ell, samples),
-        empirical_satisfaction=satisfied / samples, min_robustness=float(worst_rho),
+        empirical_satisfaction=fold.satisfied / samples, min_robustness=float(fold.worst_rho),
         worst_initial_state={n: float(v) for n, v in zip(task.states, s0[0].tolist(), strict=True)},
-        worst_index=worst, worst_critical=crit, table=table, noise=use_noise,
-        runtime_s=time.perf_counter() - t0, robustness=hist.values, simulate_s=t_sim, robustness_s=t_rob,
-        worst_trajectory=worst_states[0].cpu().numpy())
+        worst_index=fold.worst, worst_critical=crit, table=table, noise=use_noise,
+        runtime_s=time.perf_counter() - t0, robustness=fold.hist.values, simulate_s=fold.t_sim,
+        robustness_s=fold.t_rob, worst_trajectory=worst_states[0].cpu().numpy())
+
+
+# ------------------------------------------------------------------ blocks on other workers
+
+BLOCK_RUNS = 10_000   # runs per distributed block (whole batches): a few ms of job overhead per block
+BLOCK_RETRIES = 2     # a block lost with its worker is rerun (exactly: it is seeded) this many times
+
+
+@dataclass(frozen=True)
+class _Block:
+    """Runs start..stop-1 in batches of `batch_size`, from the stream's `position` at `start`."""
+    start: int
+    stop: int
+    batch_size: int
+    position: tuple
+    noise: bool
+    seed: int
+
+
+def _distributed(executor, source: Source, runs: Runs, fold: _Fold, samples: int, batch_size: int,
+                 progress, on_retry) -> None:
+    """Blocks of whole batches as executor jobs, at most 2 per worker slot in flight (so the driver
+    holds O(blocks in flight) values), folded in run order as their predecessors arrive.
+
+    Each block gets the stream's position at its first run; the driver passes over its runs batch
+    by batch, as the local loop draws them, without keeping the draws."""
+    from .backends import WorkerLost
+    per_block = max(1, BLOCK_RUNS // batch_size) * batch_size
+    shared = executor.share(source)
+    window = 2 * executor.slots
+    starts = iter(range(0, samples, per_block))
+    running: dict = {}   # job -> (its block, tries so far)
+    ready: dict = {}     # block start -> its batches, waiting for earlier blocks
+    nxt = 0              # the next run to fold
+    try:
+        while True:
+            while len(running) < window:
+                start = next(starts, None)
+                if start is None:
+                    break
+                stop = min(start + per_block, samples)
+                block = _Block(start, stop, batch_size, runs.position(), runs.noise, runs.seed)
+                for a in range(start, stop, batch_size):
+                    runs.skip(min(a + batch_size, stop) - a)
+                running[executor.submit(verify_block, shared, block)] = (block, 0)
+            if not running:
+                break
+            for job in executor.wait(list(running), timeout=None):
+                block, tries = running.pop(job)
+                try:
+                    ready[block.start] = executor.result(job)
+                except WorkerLost as exc:
+                    what = f"verify: block of runs {block.start}..{block.stop - 1}"
+                    if tries >= BLOCK_RETRIES:
+                        raise StlsynthError(f"{what} lost {tries + 1} times with its worker ({exc})") from None
+                    if on_retry is not None:
+                        on_retry(f"{what} lost with its worker ({exc}); rerunning it "
+                                 f"(try {tries + 2} of {BLOCK_RETRIES + 1})")
+                    running[executor.submit(verify_block, shared, block)] = (block, tries + 1)
+            while nxt in ready:
+                batches = ready.pop(nxt)
+                for b in batches:
+                    fold.push(b)
+                nxt = batches[-1].start + len(batches[-1].rho)
+                if progress is not None:
+                    progress(nxt, samples)
+    finally:
+        for job in running:
+            executor.cancel(job)
+
+
+_BUILT: dict = {}  # per worker process: the runner of the last Source, built once
+
+
+def verify_block(source: Source, block: _Block) -> list[_Batch]:
+    """A worker's block: its batches, simulated and scored as the local loop does them."""
+    from .backends import fault_point, single_threaded
+    fault_point("verify", block.start)
+    if _BUILT.get("key") != source.token:
+        single_threaded()
+        _BUILT.clear()
+        _BUILT.update(key=source.token, runner=_Runner(*source.build()))
+    runner = _BUILT["runner"]
+    runs = Runs(runner.task, block.seed, block.noise, torch.float64).resume(block.position)
+    return [runner.batch(runs, min(a + block.batch_size, block.stop) - a)
+            for a in range(block.start, block.stop, block.batch_size)]
 
 
 def headline(res: VerifyResult) -> tuple[str, str]:
@@ -274,7 +437,6 @@ def prepare_folder(out, force: bool) -> None:
     """Refuse to overwrite an earlier verification without `force`; create `out` (before the runs,
     so a folder that cannot be written fails fast)."""
     from .atomic import write_error
-    from .errors import StlsynthError
     files = [out / f for f in OUTPUTS]
     if not force and any(f.exists() for f in files):
         raise StlsynthError(f"{next(f for f in files if f.exists())} exists; pass --force to overwrite it")

@@ -124,6 +124,16 @@ class Semantics(StrEnum):
     logsumexp = "logsumexp"
 
 
+class Backend(StrEnum):  # stlsynth.backends.BACKENDS
+    local = "local"
+    ray = "ray"
+
+
+BACKEND_HELP = "local | ray: where the parallel work runs (ray: pip install 'stlsynth\\[ray]')."
+ADDRESS_HELP = ("The Ray cluster for --backend ray, HOST:PORT (default: RAY_ADDRESS, else a Ray instance "
+                "started for this call and stopped after it).")
+
+
 class ExportFormat(StrEnum):  # stlsynth.export.FORMATS
     onnx = "onnx"
     torchscript = "torchscript"

@@ -11,7 +11,7 @@ import typer
 
 from .. import jsonout
 from ..errors import StlsynthError
-from .base import EngineName, app, choice, torch_device, user_errors
+from .base import ADDRESS_HELP, BACKEND_HELP, Backend, EngineName, app, choice, torch_device, user_errors
 
 
 @app.command()
@@ -28,8 +28,12 @@ def verify(controller: Path = typer.Argument(..., metavar="CONTROLLER.pt", help=
            out: Path | None = typer.Option(None, "--out", help="Folder for verify.json/.md and robustness_hist.png "
                                               "(default: the checkpoint's folder)."),
            force: bool = typer.Option(False, "--force", help="Overwrite existing verification files."),
-           as_json: bool = typer.Option(False, "--json", help="Print the result as JSON.")) -> None:
+           as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
+           backend: Backend = choice(Backend, Backend.local, "--backend", BACKEND_HELP),
+           address: str | None = typer.Option(None, "--address", help=ADDRESS_HELP)) -> None:
     """Statistical verification: simulate M random initial states and bound the satisfaction probability."""
+    from ..backends import check_backend
+    check_backend(backend.value, address)
     if samples < 1:
         raise StlsynthError("--samples must be >= 1")
     if batch_size < 1:
@@ -44,13 +48,16 @@ def verify(controller: Path = typer.Argument(..., metavar="CONTROLLER.pt", help=
     import torch
 
     from ..artifacts import load_trained, make_engine
-    from ..verify import save, verify as run_verify
+    from ..backends import distributed
+    from ..verify import Source, save, verify as run_verify
     trained = load_trained(controller, torch.float64)
     dev = str(torch_device(device))
     eng = make_engine(trained.task, trained.controller, torch.float64, dev, engine.value)
-    with _progress(samples, quiet=as_json) as progress:
+    with _progress(samples, quiet=as_json) as progress, distributed(backend.value, address) as ex:
         res = run_verify(trained.task, eng, trained.theta, samples=samples, coverage=coverage, ell=level,
-                         seed=seed, noise=noise, batch_size=batch_size, progress=progress)
+                         seed=seed, noise=noise, batch_size=batch_size, progress=progress, executor=ex,
+                         source=None if ex is None else Source(trained.data, engine.value, dev),
+                         on_retry=lambda line: print(f"stlsynth: {line}", file=sys.stderr, flush=True))
     save(res, out, str(controller), trained.task)
     if as_json:
         print(jsonout.dumps(res.to_json()))
