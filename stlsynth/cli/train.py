@@ -10,7 +10,19 @@ import typer
 from .. import jsonout
 from ..errors import StlsynthError
 from ..train.request import TrainRequest
-from .base import Algorithm, EngineName, app, choice, parse_params, parse_sets, torch_device, user_errors
+from .base import (
+    ADDRESS_HELP,
+    BACKEND_HELP,
+    Algorithm,
+    Backend,
+    EngineName,
+    app,
+    choice,
+    parse_params,
+    parse_sets,
+    torch_device,
+    user_errors,
+)
 
 JSON_KEYS = ("robustness", "iterations", "runtime_s", "controller", "updates", "satisfied")
 
@@ -35,10 +47,17 @@ def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
           restarts: int = typer.Option(1, "--restarts", help="Independent attempts (seeds S, S+1, ...) in parallel; "
                                        "the first to satisfy the spec stops the others."),
           workers: int | None = typer.Option(None, "--workers", help="Worker processes for --restarts "
-                                                "(default: min(restarts, CPU cores))."),
+                                                "(default: min(restarts, CPU cores); on Ray: all at once)."),
           set_: list[str] | None = typer.Option(None, "--set", help="Override a task key, e.g. train.N1=60."),
-          param: list[str] | None = typer.Option(None, "--param", help="Override a spec param, e.g. K=500.")) -> None:
+          param: list[str] | None = typer.Option(None, "--param", help="Override a spec param, e.g. K=500."),
+          backend: Backend = choice(Backend, Backend.local, "--backend", "Where --restarts' attempts run: "
+                                    + BACKEND_HELP),
+          address: str | None = typer.Option(None, "--address", help=ADDRESS_HELP)) -> None:
     """Train a controller for a task (Algorithm 1 by default) and write checkpoint and reports."""
+    from ..backends import check_backend
+    check_backend(backend.value, address)
+    if backend != Backend.local and restarts < 2:
+        raise StlsynthError("--backend ray runs the attempts of --restarts R (R >= 2); a single run trains here")
     overrides = parse_sets(set_)
     if seed is not None:
         overrides.setdefault("train", {})["seed"] = seed
@@ -58,7 +77,7 @@ def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
     request = TrainRequest(task=task_file, out=out if out is not None else Path("runs") / task_file.resolve().parent.name,
                            params=parse_params(param), overrides=overrides, device=dev, engine=engine.value,
                            resume=resume, force=force, max_iterations=max_iterations, restarts=restarts,
-                           workers=workers)
+                           workers=workers, backend=backend.value, address=address)
     run = _portfolio if restarts > 1 else _single
     summary = run(request, quiet=quiet or as_json, report=not as_json)
     if as_json:
@@ -99,7 +118,8 @@ def _portfolio(request: TrainRequest, quiet: bool, report: bool) -> dict:
     try:
         cap = request.max_iterations or task.config.train.max_iterations
         with PortfolioProgress(request.restarts, cap, quiet) as prog:
-            summary = train_portfolio(request, seed=task.config.train.seed, on_event=prog.update)
+            summary = train_portfolio(request, seed=task.config.train.seed, on_event=prog.update,
+                                      on_notice=lambda line: print(f"stlsynth: {line}", file=sys.stderr))
     except KeyboardInterrupt:  # the attempts checkpoint themselves, like a single run
         print(f"stlsynth: interrupted; each attempt's checkpoint is in {out / 'attempts'}/N "
               f"(continue one with --resume --out {out / 'attempts'}/N)", file=sys.stderr)

@@ -26,9 +26,12 @@ class TrainRequest:
     restarts: int = 1                  # > 1: a portfolio of independently seeded attempts
     workers: int | None = None         # processes of a portfolio (None: min(restarts, CPU cores))
     checkpoint_every_s: float = CHECKPOINT_EVERY_S
+    backend: str = "local"             # where a portfolio's attempts run: local | ray (stlsynth.backends)
+    address: str | None = None         # the Ray cluster (None: RAY_ADDRESS, else one started for the call)
+    texts: dict | None = None          # path -> text of the task, model and spec: a worker with no shared disk
 
     def attempt(self, i: int, seed: int) -> TrainRequest:
         """Attempt i of a portfolio: a single run with `seed`, in out/attempts/i."""
         train = {**self.overrides.get("train", {}), "seed": seed}
         return replace(self, out=self.out / "attempts" / str(i), overrides={**self.overrides, "train": train},
-                       force=True, restarts=1, workers=None)
+                       force=True, restarts=1, workers=None, backend="local", address=None)

@@ -113,7 +113,8 @@ def _resolve(request: TrainRequest, data: dict | None) -> tuple[Task, dict, dict
     overrides = copy.deepcopy(dict(request.overrides or {}))  # never the caller's dicts
     if request.max_iterations is not None:
         overrides.setdefault("train", {})["max_iterations"] = request.max_iterations
-    task = load_task(Path(request.task).resolve(), dict(request.params) or None, overrides or None)
+    task = load_task(Path(request.task).resolve(), dict(request.params) or None, overrides or None,
+                     texts=request.texts)
     return task, dict(request.params or {}), overrides
 
 
