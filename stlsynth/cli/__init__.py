@@ -13,7 +13,7 @@ import typer
 from .base import INTERNAL_ERROR, app, internal_error, parse_params, parse_sets, user_errors
 
 # each module registers its command; --help lists them in this order
-from . import check, monitor, simulate, train, verify, export  # noqa: E402,F401  isort: skip
+from . import check, monitor, simulate, train, sweep, verify, export  # noqa: E402,F401  isort: skip
 
 __all__ = ["INTERNAL_ERROR", "app", "internal_error", "main", "parse_params", "parse_sets", "user_errors"]
 
