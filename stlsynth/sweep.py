@@ -29,7 +29,8 @@ from .atomic import atomic_text, atomic_write
 from .errors import StlsynthError
 from .train.request import TrainRequest
 
-COLUMNS = ("setting", "seed", "success", "iterations", "seconds", "robustness", "error")
+# validation: [train] validate's share of held-out initial states satisfied (--validate N; else empty)
+COLUMNS = ("setting", "seed", "success", "iterations", "seconds", "robustness", "validation", "error")
 TABLES = ("sweep.csv", "sweep.json")
 
 
@@ -121,23 +122,25 @@ def sweep_run(request: TrainRequest) -> dict:
         except StlsynthError as exc:
             return {"row": {"seed": seed, "success": False, "error": str(exc)}, "files": {}}
         files = {f: (out / f).read_bytes() for f in OUTPUTS if (out / f).exists()}
-    return {"row": {"seed": seed, "success": bool(s["satisfied"]), "iterations": int(s["iterations"]),
-                    "seconds": round(float(s["runtime_s"]), 3), "robustness": float(s["robustness"])},
-            "files": files}
+    row = {"seed": seed, "success": bool(s["satisfied"]), "iterations": int(s["iterations"]),
+           "seconds": round(float(s["runtime_s"]), 3), "robustness": float(s["robustness"])}
+    if s.get("validation_rate") is not None:
+        row["validation"] = float(s["validation_rate"])
+    return {"row": row, "files": files}
 
 
 # ------------------------------------------------------------------ the tables
 
 def summarize(rows: list[dict], settings: list[str]) -> list[dict]:
-    """Per setting: runs, successes, and the median and p90 of iterations, seconds and robustness
-    over the runs that trained (a run that hit the cap counts with what it used)."""
+    """Per setting: runs, successes, and the median and p90 of iterations, seconds, robustness (and
+    validation) over the runs that trained (a run that hit the cap counts with what it used)."""
     out = []
     for s in settings:
         mine = [r for r in rows if r["setting"] == s]
         ran = [r for r in mine if "iterations" in r]
         entry = {"setting": s, "runs": len(mine), "successes": sum(bool(r["success"]) for r in ran)}
-        for col in ("iterations", "seconds", "robustness"):
-            vals = np.array([r[col] for r in ran], dtype=float)
+        for col in ("iterations", "seconds", "robustness", "validation"):
+            vals = np.array([r[col] for r in ran if col in r], dtype=float)
             entry[f"median_{col}"] = float(np.median(vals)) if len(vals) else None
             entry[f"p90_{col}"] = float(np.percentile(vals, 90)) if len(vals) else None
         out.append(entry)

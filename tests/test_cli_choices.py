@@ -20,6 +20,10 @@ CHOICES = [
     (["train", TASK], "--algorithm", "dropout|standard"),
     (["train", TASK], "--engine", "auto|numba|torch"),
     (["verify", "c.pt"], "--engine", "auto|numba|torch"),
+    (["train", TASK], "--backend", "local|ray"),
+    (["verify", "c.pt"], "--backend", "local|ray"),
+    (["sweep", TASK, "--out", "x"], "--backend", "local|ray"),
+    (["sweep", TASK, "--out", "x"], "--engine", "auto|numba|torch"),
     (["export", "c.pt", "--out", "x"], "--format", "onnx|torchscript|json"),
     (["export", "c.pt", "--format", "json", "--out", "x"], "--dtype", "float32|float64"),
 ]

@@ -78,7 +78,7 @@ def _row(r: dict) -> None:
         what = f"ERR {r['error']}"
     else:
         what = (f"{'ok ' if r['success'] else 'DNF'} it {r['iterations']} {r['seconds']:.1f} s "
-                f"rho {r['robustness']:.4g}")
+                f"rho {r['robustness']:.4g}" + (f" validation {r['validation']:.3f}" if "validation" in r else ""))
     print(f"{r['setting']} seed {r['seed']}: {what}", file=sys.stderr, flush=True)
 
 
@@ -87,7 +87,9 @@ def _table(doc: dict, out: Path) -> None:
     from rich.console import Console
     from rich.markup import escape
     from rich.table import Table
+    validated = any(e["median_validation"] is not None for e in doc["summary"])
     t = Table("setting", "success", "median it", "p90 it", "median s", "p90 s", "median rho", "p90 rho",
+              *(["median validation"] if validated else []),
               title=f"sweep of {len(doc['seeds'])} seed(s) x {len(doc['settings'])} setting(s)")
 
     def f(x, fmt: str) -> str:
@@ -95,7 +97,8 @@ def _table(doc: dict, out: Path) -> None:
     for e in doc["summary"]:
         t.add_row(escape(e["setting"]), f"{e['successes']}/{e['runs']}", f(e["median_iterations"], ".0f"),
                   f(e["p90_iterations"], ".0f"), f(e["median_seconds"], ".1f"), f(e["p90_seconds"], ".1f"),
-                  f(e["median_robustness"], ".4g"), f(e["p90_robustness"], ".4g"))
+                  f(e["median_robustness"], ".4g"), f(e["p90_robustness"], ".4g"),
+                  *([f(e["median_validation"], ".3f")] if validated else []))
     con = Console(highlight=False)
     con.print(t)
     o = escape(str(out))

@@ -53,7 +53,7 @@ def verify(controller: Path = typer.Argument(..., metavar="CONTROLLER.pt", help=
     trained = load_trained(controller, torch.float64)
     dev = str(torch_device(device))
     eng = make_engine(trained.task, trained.controller, torch.float64, dev, engine.value)
-    with _progress(samples, quiet=as_json) as progress, distributed(backend.value, address) as ex:
+    with distributed(backend.value, address) as ex, _progress(samples, quiet=as_json) as progress:
         res = run_verify(trained.task, eng, trained.theta, samples=samples, coverage=coverage, ell=level,
                          seed=seed, noise=noise, batch_size=batch_size, progress=progress, executor=ex,
                          source=None if ex is None else Source(trained.data, engine.value, dev),

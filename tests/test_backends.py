@@ -1,0 +1,126 @@
+"""The backend options without Ray (refused clearly where they cannot apply), and `sweep` on the
+local process pool."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+from .cli_util import invoke
+
+ROOT = Path(__file__).resolve().parents[1]
+DUBINS10 = ROOT / "specs" / "dubins_10" / "task.toml"
+
+
+def test_address_needs_the_ray_backend(tmp_path):
+    r = invoke("verify", tmp_path / "missing.pt", "--address", "10.0.0.1:6379")
+    assert r.exit_code == 1
+    assert r.stderr.strip().splitlines() == [
+        "stlsynth: error: --address names a Ray cluster: use it with --backend ray"]
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is not None, reason="Ray is installed")
+@pytest.mark.parametrize("command", [["verify", "missing.pt"], ["train", DUBINS10, "--restarts", "2"],
+                                     ["sweep", DUBINS10, "--out", "x"]])
+def test_ray_backend_without_ray_names_the_extra(tmp_path, monkeypatch, command):
+    monkeypatch.chdir(tmp_path)
+    r = invoke(*command, "--backend", "ray")
+    assert r.exit_code == 1
+    assert "--backend ray needs Ray: pip install 'stlsynth[ray]'" in r.stderr
+    assert list(tmp_path.iterdir()) == []  # refused before anything was written
+
+
+def test_ray_backend_for_a_single_run_is_refused(tmp_path):
+    r = invoke("train", DUBINS10, "--out", tmp_path / "run", "--backend", "ray")
+    assert r.exit_code == 1
+    expected = ("--backend ray runs the attempts of --restarts R" if importlib.util.find_spec("ray")
+                else "pip install 'stlsynth[ray]'")
+    assert expected in r.stderr and not (tmp_path / "run").exists()
+
+
+def test_core_never_imports_ray():
+    import subprocess
+    import sys
+    code = ("import sys, stlsynth.cli, stlsynth.verify, stlsynth.train.portfolio, stlsynth.train.remote, "
+            "stlsynth.backends, stlsynth.backends.local, stlsynth.sweep; "
+            "assert 'ray' not in sys.modules, 'ray imported'")
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
+
+
+def test_sweep_grid_and_seeds():
+    from stlsynth.sweep import Setting, grid, merge, parse_seeds
+    assert parse_seeds("0-2,5,1") == [0, 1, 2, 5]
+    assert grid(["train.lr=1e-3,3e-3", "initial.low={x=1,y=2}"]) == [
+        ["train.lr=1e-3", "initial.low={x=1,y=2}"], ["train.lr=3e-3", "initial.low={x=1,y=2}"]]
+    assert grid(["train.lr=0.1,0.1"]) == [["train.lr=0.1"]]
+    assert grid(None) == [[]]
+    assert Setting.of([], {}).label == "default" and Setting.of(["a.b=[1, 2]"], {}).slug == "a.b=_1_2_"
+    base = {"train": {"validate": 5, "stall": {"iterations": 3}}}
+    assert merge(base, {"train": {"stall": {"enabled": True}}}) == {
+        "train": {"validate": 5, "stall": {"iterations": 3, "enabled": True}}}
+    assert base == {"train": {"validate": 5, "stall": {"iterations": 3}}}  # not changed
+
+
+@pytest.mark.parametrize("seeds", ["", "a-b", "3-x"])
+def test_bad_seeds_are_one_line(tmp_path, seeds):
+    r = invoke("sweep", DUBINS10, "--seeds", seeds, "--out", tmp_path)
+    assert r.exit_code == 1 and len(r.stderr.strip().splitlines()) == 1 and "--seeds" in r.stderr
+
+
+def test_sweep_tabulates_every_run(tmp_path):
+    r = invoke("sweep", DUBINS10, "--seeds", "5-6", "--set", "train.lr=0.01,1e-12", "--validate", "16",
+               "--max-iterations", "3", "--out", tmp_path, "--workers", "2", "--json")
+    assert r.exit_code == 0, r.stderr
+    doc = json.loads((tmp_path / "sweep.json").read_text())
+    assert [(row["setting"], row["seed"]) for row in doc["rows"]] == [
+        ("train.lr=0.01", 5), ("train.lr=0.01", 6), ("train.lr=1e-12", 5), ("train.lr=1e-12", 6)]
+    assert doc["backend"] == "local" and json.loads(r.stdout) == doc["summary"]
+    lines = (tmp_path / "sweep.csv").read_text().splitlines()
+    assert lines[0] == "setting,seed,success,iterations,seconds,robustness,validation,error" and len(lines) == 5
+    s = {e["setting"]: e for e in doc["summary"]}
+    tiny = [row for row in doc["rows"] if row["setting"] == "train.lr=1e-12"]
+    assert s["train.lr=1e-12"]["runs"] == 2 and s["train.lr=1e-12"]["successes"] == 0
+    assert s["train.lr=1e-12"]["median_iterations"] == 3  # lr 1e-12 cannot satisfy: runs to the cap
+    assert s["train.lr=1e-12"]["median_robustness"] == pytest.approx(
+        sum(row["robustness"] for row in tiny) / 2)
+    assert all(0 <= row["validation"] <= 1 for row in doc["rows"])  # --validate reached every run
+    run = tmp_path / "runs" / "train.lr=0.01" / "seed-5"
+    report = json.loads((run / "report.json").read_text())
+    assert report["validation_rate"] == doc["rows"][0]["validation"]
+    assert json.loads((run / "history.jsonl").read_text().splitlines()[0])["iteration"] >= 0
+    assert (run / "controller.pt").exists()
+    again = invoke("sweep", DUBINS10, "--seeds", "5", "--out", tmp_path)
+    assert again.exit_code == 1 and "--force" in again.stderr
+
+
+def test_sweep_refuses_a_bad_setting_before_any_run(tmp_path):
+    r = invoke("sweep", DUBINS10, "--seeds", "0", "--set", "train.lr=0.1,abc", "--out", tmp_path)
+    assert r.exit_code == 1 and len(r.stderr.strip().splitlines()) <= 3
+    assert not (tmp_path / "sweep.csv").exists() and not (tmp_path / "runs").exists()
+
+
+def _interrupt_after_first_row(monkeypatch):
+    """Ctrl-C right after the first finished run's tables are written."""
+    import stlsynth.sweep as S
+    original, calls = S.write_tables, []
+
+    def once(*args, **kwargs):
+        doc = original(*args, **kwargs)
+        calls.append(1)
+        if len(calls) == 1:
+            raise KeyboardInterrupt
+        return doc
+    monkeypatch.setattr(S, "write_tables", once)
+
+
+def test_sweep_ctrl_c_keeps_the_finished_rows(tmp_path, monkeypatch):
+    _interrupt_after_first_row(monkeypatch)
+    r = invoke("sweep", DUBINS10, "--seeds", "0-3", "--max-iterations", "2", "--out", tmp_path, "--workers", "1")
+    assert r.exit_code == 130
+    assert "interrupted; the finished runs are in" in r.stderr
+    doc = json.loads((tmp_path / "sweep.json").read_text())
+    assert doc["interrupted"] and len(doc["rows"]) == 1 and doc["backend"] == "local"
+    assert len((tmp_path / "sweep.csv").read_text().splitlines()) == 2

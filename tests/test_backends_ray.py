@@ -1,0 +1,230 @@
+"""`--backend ray`: verify's blocks, train's restarts and sweep's runs as Ray tasks.
+
+Results are those of the local run (verify: every figure of verify.json); a worker killed
+mid-job is reported in one line and its deterministic block rerun; no Ray process outlives
+the call.  Skipped where Ray is not installed (`pip install 'stlsynth[ray]'`)."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+ray = pytest.importorskip("ray")
+
+from .cli_util import invoke  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+TIMING = {"runtime_s", "simulate_s", "robustness_s"}
+
+
+def ray_processes() -> list[int]:
+    """Ray's own processes (raylet, gcs_server, workers) still alive on this machine."""
+    out = []
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ")
+        except OSError:
+            continue
+        if b"raylet" in cmd or b"gcs_server" in cmd or b"default_worker.py" in cmd:
+            out.append(int(pid))
+    return out
+
+
+@pytest.fixture(autouse=True)
+def no_leftover_ray(monkeypatch):
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    before = set(ray_processes())
+    yield
+    assert not ray.is_initialized()
+    import time
+    for _ in range(50):  # processes exit a moment after ray.shutdown returns
+        left = set(ray_processes()) - before
+        if not left:
+            break
+        time.sleep(0.2)
+    assert not left, f"Ray processes left running: {sorted(left)}"
+
+
+@pytest.fixture(scope="module")
+def noisy(tmp_path_factory) -> Path:
+    """A checkpoint of a noisy task from a box of initial states: the initial-state stream and
+    both noise streams are exercised."""
+    out = tmp_path_factory.mktemp("noisy")
+    r = invoke("train", ROOT / "specs" / "linear2d_noisy" / "task.toml", "--out", out, "--json",
+               "--max-iterations", "2", "--set", "initial.low={x=-1.2,y=-1.2}",
+               "--set", "initial.high={x=-0.8,y=-0.8}")
+    assert r.exit_code in (0, 2), r.stderr
+    return out / "controller.pt"
+
+
+def _verify(ckpt: Path, out: Path, *extra) -> dict:
+    r = invoke("verify", ckpt, "--samples", "3000", "--batch-size", "250", "--seed", "5",
+               "--out", out, "--json", *extra)
+    assert r.exit_code == 2, r.stderr  # an untrained controller: the guarantee does not hold
+    return json.loads((out / "verify.json").read_text())
+
+
+def test_verify_on_ray_is_the_local_run(noisy, tmp_path, monkeypatch):
+    """Every figure of verify.json, and the worst run's trajectory and the robustness values
+    behind the plots, as in the local run."""
+    import numpy as np
+    import torch
+
+    import stlsynth.verify as V
+    from stlsynth.artifacts import load_trained, make_engine
+    from stlsynth.backends import open_executor
+    monkeypatch.setattr(V, "BLOCK_RUNS", 500)  # 6 blocks of 2 batches, folded out of order
+    local = _verify(noisy, tmp_path / "local")
+    remote = _verify(noisy, tmp_path / "ray", "--backend", "ray")
+    assert {k: v for k, v in remote.items() if k not in TIMING} == \
+        {k: v for k, v in local.items() if k not in TIMING}
+    assert local["noise"] is True and local["worst_index"] > 0
+    trained = load_trained(noisy, torch.float64)
+    eng = make_engine(trained.task, trained.controller, torch.float64, "cpu")
+    args = dict(samples=1300, batch_size=200, seed=3)  # a last block and a last batch of other sizes
+    mine = V.verify(trained.task, eng, trained.theta, **args)
+    with open_executor("ray", workers=2) as ex:
+        theirs = V.verify(trained.task, eng, trained.theta, executor=ex, source=V.Source(trained.data), **args)
+    assert np.array_equal(mine.worst_trajectory, theirs.worst_trajectory)
+    assert np.array_equal(mine.robustness, theirs.robustness) and len(mine.robustness) == 1300
+    assert {k: v for k, v in mine.to_json().items() if k not in TIMING} == \
+        {k: v for k, v in theirs.to_json().items() if k not in TIMING}
+
+
+def test_a_killed_worker_reruns_its_block(noisy, tmp_path, monkeypatch):
+    import stlsynth.verify as V
+    monkeypatch.setattr(V, "BLOCK_RUNS", 500)
+    marker = tmp_path / "killed"
+    local = _verify(noisy, tmp_path / "local")
+    monkeypatch.setenv("STLSYNTH_TEST_KILL", f"verify:1000:{marker}")
+    r = invoke("verify", noisy, "--samples", "3000", "--batch-size", "250", "--seed", "5",
+               "--out", tmp_path / "ray", "--backend", "ray")
+    assert r.exit_code == 2, r.stderr
+    assert marker.exists()  # the worker did die
+    assert "block of runs 1000..1499 lost with its worker" in r.stderr
+    remote = json.loads((tmp_path / "ray" / "verify.json").read_text())
+    assert {k: v for k, v in remote.items() if k not in TIMING} == \
+        {k: v for k, v in local.items() if k not in TIMING}
+
+
+def test_an_unreachable_address_is_one_line(noisy, tmp_path):
+    r = invoke("verify", noisy, "--samples", "100", "--out", tmp_path, "--backend", "ray",
+               "--address", "127.0.0.1:1")
+    assert r.exit_code == 1
+    assert "cannot connect to the Ray cluster at 127.0.0.1:1" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+# ----------------------------------------------------------------------------- train --restarts
+
+DUBINS10 = ROOT / "specs" / "dubins_10" / "task.toml"
+
+
+def test_restarts_on_ray_bring_the_files_back(tmp_path):
+    from stlsynth.train.checkpoint import load_checkpoint
+    r = invoke("train", DUBINS10, "--out", tmp_path / "ray", "--json", "--restarts", "2", "--seed", "5",
+               "--backend", "ray")
+    assert r.exit_code == 0, r.stderr
+    s = json.loads(r.stdout)
+    data = load_checkpoint(tmp_path / "ray" / "controller.pt")
+    assert data["portfolio"]["backend"] == "ray"
+    assert data["portfolio"]["attempt"] == s["attempt"] and data["portfolio"]["seed"] == s["seed"] == 5 + s["attempt"]
+    folder = tmp_path / "ray" / "attempts" / str(s["attempt"])
+    assert (folder / "history.jsonl").exists() and (folder / "report.json").exists()
+    report = json.loads((tmp_path / "ray" / "report.json").read_text())
+    assert report["portfolio"]["backend"] == "ray" and len(report["portfolio"]["attempts"]) == 2
+    # the attempt is the same training as a local run with its seed
+    one = invoke("train", DUBINS10, "--out", tmp_path / "one", "--json", "--seed", str(s["seed"]))
+    assert one.exit_code == 0, one.stderr
+    assert torch_equal(load_checkpoint(tmp_path / "one" / "controller.pt")["theta"], data["theta"])
+
+
+def test_the_first_satisfying_attempt_stops_the_others(tmp_path):
+    """On one core the attempts run one after another: attempt 0 satisfies, so attempt 1 is skipped."""
+    r = invoke("train", DUBINS10, "--out", tmp_path / "ray", "--json", "--restarts", "2", "--seed", "5",
+               "--backend", "ray", "--workers", "1")
+    assert r.exit_code == 0, r.stderr
+    attempts = json.loads((tmp_path / "ray" / "report.json").read_text())["portfolio"]["attempts"]
+    assert attempts[0]["satisfied"] and attempts[1] == {"attempt": 1, "seed": 6, "skipped": True, "satisfied": False}
+    assert not (tmp_path / "ray" / "attempts" / "1").exists()
+
+
+def test_ctrl_c_during_restarts_keeps_the_attempts(tmp_path, monkeypatch):
+    """Ctrl-C on the driver once progress arrives: the attempts checkpoint and send their files
+    back, the call exits 130, and Ray is shut down (the fixture checks)."""
+    import stlsynth.train.remote as R
+    original, seen = R._Collector.events, []
+
+    def events(self):
+        got = []
+        self.on_event = lambda i, record: got.append(i)
+        original(self)
+        if got and not seen:  # the first progress record: training has started
+            seen.append(1)
+            raise KeyboardInterrupt
+    monkeypatch.setattr(R._Collector, "events", events)
+    r = invoke("train", DUBINS10, "--out", tmp_path / "ray", "--restarts", "2", "--seed", "5",
+               "--backend", "ray", "--quiet")
+    assert r.exit_code == 130, r.stderr
+    assert "interrupted; each attempt's checkpoint is in" in r.stderr
+    assert any((tmp_path / "ray" / "attempts" / str(i) / "controller.pt").exists() for i in (0, 1))
+
+
+def torch_equal(a, b) -> bool:
+    import torch
+    return bool(torch.equal(a, b))
+
+
+def test_a_killed_attempt_is_reported_and_the_rest_go_on(tmp_path, monkeypatch):
+    marker = tmp_path / "killed"
+    monkeypatch.setenv("STLSYNTH_TEST_KILL", f"train:0:{marker}")
+    r = invoke("train", DUBINS10, "--out", tmp_path / "ray", "--restarts", "2", "--seed", "5",
+               "--backend", "ray", "--quiet")
+    assert marker.exists()
+    assert "attempt 0 (seed 5) lost: its worker died" in r.stderr
+    assert r.exit_code in (0, 2), r.stderr
+    attempts = json.loads((tmp_path / "ray" / "report.json").read_text())["portfolio"]["attempts"]
+    assert "worker died" in attempts[0]["error"] and attempts[1]["seed"] == 6 and "robustness" in attempts[1]
+
+
+# ----------------------------------------------------------------------------- sweep
+
+def test_sweep_ctrl_c_keeps_the_finished_rows(tmp_path, monkeypatch):
+    from .test_backends import _interrupt_after_first_row
+    _interrupt_after_first_row(monkeypatch)
+    r = invoke("sweep", DUBINS10, "--seeds", "0-3", "--max-iterations", "2", "--out", tmp_path,
+               "--workers", "1", "--backend", "ray")
+    assert r.exit_code == 130
+    assert "interrupted; the finished runs are in" in r.stderr
+    doc = json.loads((tmp_path / "sweep.json").read_text())
+    assert doc["interrupted"] and len(doc["rows"]) == 1 and doc["backend"] == "ray"
+
+
+def test_sweep_on_ray_matches_local(tmp_path):
+    args = ("sweep", DUBINS10, "--seeds", "5-6", "--set", "train.lr=0.01", "--max-iterations", "3")
+    a = invoke(*args, "--out", tmp_path / "local", "--workers", "2")
+    b = invoke(*args, "--out", tmp_path / "ray", "--backend", "ray")
+    assert a.exit_code == b.exit_code == 0, a.stderr + b.stderr
+    rows = [json.loads((tmp_path / d / "sweep.json").read_text())["rows"] for d in ("local", "ray")]
+    strip = [[{k: v for k, v in r.items() if k != "seconds"} for r in rs] for rs in rows]
+    assert strip[0] == strip[1] and len(strip[0]) == 2
+    run = Path("runs") / "train.lr=0.01" / "seed-6" / "history.jsonl"
+    history = [[{k: v for k, v in json.loads(line).items() if not k.endswith("_s")}
+                for line in (tmp_path / d / run).read_text().splitlines()] for d in ("local", "ray")]
+    assert history[0] == history[1] and len(history[0]) == 3
+
+
+def test_a_killed_sweep_run_is_reported_and_the_rest_go_on(tmp_path, monkeypatch):
+    marker = tmp_path / "killed"
+    monkeypatch.setenv("STLSYNTH_TEST_KILL", f"sweep:5:{marker}")
+    r = invoke("sweep", DUBINS10, "--seeds", "5-6", "--max-iterations", "2", "--out", tmp_path / "s",
+               "--backend", "ray", "--json")
+    assert r.exit_code == 0, r.stderr
+    assert marker.exists() and "sweep: run default seed 5 lost: its worker died" in r.stderr
+    rows = json.loads((tmp_path / "s" / "sweep.json").read_text())["rows"]
+    assert "worker died" in rows[0]["error"] and rows[1]["seed"] == 6 and rows[1]["iterations"] == 2
