@@ -7,7 +7,7 @@ RAY_STAMP := $(VENV)/.installed-ray
 
 .PHONY: install install-ray test test-slow test-explore lint demo clean bench bench-quick bench-monitor bench-semantics \
 	bench-rollout bench-fast bench-verify bench-cases bench-faithful bench-reliability bench-tie \
-	bench-multi-dubins bench-ablation-dubins bench-ablation-quad bench-portfolio bench-noise
+	bench-multi-dubins bench-ablation-dubins bench-ablation-quad bench-portfolio bench-noise bench-scale
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -114,6 +114,9 @@ bench-portfolio: $(STAMP)
 	$(BENCH)/portfolio.py --markdown $(BENCH_OUT)/$@.md
 bench-noise: $(STAMP)
 	$(BENCH)/noise_robustness.py --markdown $(BENCH_OUT)/$@.md
+# local processes vs Ray on the same cores (verify M = 10^6, train --restarts 8, a 2 x 8 sweep)
+bench-scale: $(RAY_STAMP)
+	$(BENCH)/scale.py --markdown $(BENCH_OUT)/$@.md
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis .mypy_cache .ruff_cache demo-out

@@ -62,6 +62,11 @@ def atomic_text(path: str | Path, text: str) -> None:
     atomic_write(path, lambda p: p.write_text(text))
 
 
+def atomic_bytes(path: str | Path, data: bytes) -> None:
+    """A file that came back from a worker as bytes, written atomically."""
+    atomic_write(path, lambda p: p.write_bytes(data))
+
+
 def atomic_copy(src: str | Path, dst: str | Path) -> None:
     """Copy `src` onto `dst` atomically (the copy's mode follows the umask, like any output)."""
     import shutil

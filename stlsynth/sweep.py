@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from . import jsonout
-from .atomic import atomic_text, atomic_write
+from .atomic import atomic_bytes, atomic_text, write_error
 from .errors import StlsynthError
 from .train.request import TrainRequest
 
@@ -188,7 +188,6 @@ def run_sweep(task_path: Path, out: Path, seeds: list[int], settings: list[Setti
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        from .atomic import write_error
         raise write_error(out, exc) from None
     meta = {"task": str(path), "seeds": seeds, "settings": labels, "backend": backend,
             "max_iterations": max_iterations}
@@ -210,7 +209,8 @@ class _Grid:
                             {**self.meta, **extra, "wall_s": round(time.perf_counter() - self.t0, 3)})
 
     def run(self, jobs: list) -> dict:
-        pending, running = list(jobs), {}
+        running: dict = {}  # job -> (its setting, its seed)
+        pending = list(jobs)
         doc: dict = {}
         try:
             while pending or running:
@@ -237,7 +237,7 @@ class _Grid:
         row = {"setting": setting.label, **res["row"]}
         folder = self.out / "runs" / setting.slug / f"seed-{seed}"
         for name, data in res["files"].items():
-            atomic_write(folder / name, lambda tmp, data=data: tmp.write_bytes(data))
+            atomic_bytes(folder / name, data)
         self.rows.append(row)
         doc = self.tables()
         if self.on_row is not None:

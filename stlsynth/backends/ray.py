@@ -22,7 +22,7 @@ class RayExecutor:
         self.workers = workers
         self.owned = False  # whether this call started (and so must stop) the Ray instance
         self.slots = 1
-        self._remote = {}
+        self._remote: dict = {}  # function -> its ray.remote wrapper
 
     def __enter__(self):
         import ray

@@ -13,7 +13,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from ..atomic import atomic_write
+from ..atomic import atomic_bytes
 from ..errors import StlsynthError
 from .request import TrainRequest
 from .rundir import OUTPUTS, VERIFY_OUTPUTS
@@ -107,5 +107,6 @@ class _Collector:
                 if name not in files:
                     (folder / name).unlink(missing_ok=True)
             for name, data in files.items():
-                atomic_write(folder / name, lambda tmp, data=data: tmp.write_bytes(data))
+                atomic_bytes(folder / name, data)
         self.results[i] = r
+
