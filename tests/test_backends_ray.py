@@ -145,7 +145,7 @@ def test_restarts_on_ray_bring_the_files_back(tmp_path):
 
 
 def test_the_first_satisfying_attempt_stops_the_others(tmp_path):
-    """On one core the attempts run one after another: attempt 0 satisfies, so attempt 1 is skipped."""
+    """With --workers 1 the attempts run one after another: attempt 0 satisfies, so attempt 1 skips itself."""
     r = invoke("train", DUBINS10, "--out", tmp_path / "ray", "--json", "--restarts", "2", "--seed", "5",
                "--backend", "ray", "--workers", "1")
     assert r.exit_code == 0, r.stderr
@@ -206,17 +206,24 @@ def test_sweep_ctrl_c_keeps_the_finished_rows(tmp_path, monkeypatch):
 
 
 def test_sweep_on_ray_matches_local(tmp_path):
-    args = ("sweep", DUBINS10, "--seeds", "5-6", "--set", "train.lr=0.01", "--max-iterations", "3")
-    a = invoke(*args, "--out", tmp_path / "local", "--workers", "2")
-    b = invoke(*args, "--out", tmp_path / "ray", "--backend", "ray")
-    assert a.exit_code == b.exit_code == 0, a.stderr + b.stderr
-    rows = [json.loads((tmp_path / d / "sweep.json").read_text())["rows"] for d in ("local", "ray")]
-    strip = [[{k: v for k, v in r.items() if k != "seconds"} for r in rs] for rs in rows]
-    assert strip[0] == strip[1] and len(strip[0]) == 2
-    run = Path("runs") / "train.lr=0.01" / "seed-6" / "history.jsonl"
-    history = [[{k: v for k, v in json.loads(line).items() if not k.endswith("_s")}
-                for line in (tmp_path / d / run).read_text().splitlines()] for d in ("local", "ray")]
-    assert history[0] == history[1] and len(history[0]) == 3
+    """Each run of a sweep on Ray is the `train` run of its seed and setting: same row, same history."""
+    b = invoke("sweep", DUBINS10, "--seeds", "5-6", "--set", "train.lr=0.01", "--max-iterations", "3",
+               "--out", tmp_path / "ray", "--backend", "ray")
+    assert b.exit_code == 0, b.stderr
+    rows = json.loads((tmp_path / "ray" / "sweep.json").read_text())["rows"]
+    assert [r["seed"] for r in rows] == [5, 6]
+
+    def strip(path):
+        return [{k: v for k, v in json.loads(line).items() if not k.endswith("_s")}
+                for line in path.read_text().splitlines()]
+    for row in rows:
+        one = invoke("train", DUBINS10, "--out", tmp_path / str(row["seed"]), "--json", "--seed", row["seed"],
+                     "--set", "train.lr=0.01", "--max-iterations", "3")
+        s = json.loads(one.stdout)
+        assert (row["success"], row["iterations"], row["robustness"]) == (s["satisfied"], s["iterations"],
+                                                                          s["robustness"])
+        run = tmp_path / "ray" / "runs" / "train.lr=0.01" / f"seed-{row['seed']}"
+        assert strip(run / "history.jsonl") == strip(tmp_path / str(row["seed"]) / "history.jsonl")
 
 
 def test_a_killed_sweep_run_is_reported_and_the_rest_go_on(tmp_path, monkeypatch):

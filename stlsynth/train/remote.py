@@ -40,40 +40,46 @@ def ray_attempt(i: int, request: TrainRequest, board) -> dict:
 
 
 def run_attempts(request: TrainRequest, workers: int, seed: int, on_event, on_notice) -> list[dict]:
-    """Attempt i (seed + i) of `request` as a Ray task; its files land in out/attempts/i as it ends."""
+    """Attempt i (seed + i) of `request` as a Ray task, at most `workers` (and the cluster's cores)
+    at once; its files land in out/attempts/i as it ends."""
     from ..backends.ray import Board, RayExecutor
     texts = task_texts(request.task, request.params, request.overrides)
     with RayExecutor(request.address, workers) as ex:
         board = Board()
-        jobs = {ex.submit(ray_attempt, i, replace(request.attempt(i, seed + i), texts=texts), board): i
-                for i in range(request.restarts)}
+        pending = [(i, replace(request.attempt(i, seed + i), texts=texts)) for i in range(request.restarts)]
         results: dict[int, dict] = {}
-        collect = _Collector(ex, jobs, results, board, request.out, seed, on_event, on_notice)
+        collect = _Collector(ex, pending, results, board, request.out, seed, on_event, on_notice)
         try:
             collect()
         except KeyboardInterrupt:
             board.set()  # the running attempts checkpoint; their files still come back
+            pending.clear()
             deadline = time.monotonic() + STOP_GRACE_S
-            while jobs and time.monotonic() < deadline:
+            while collect.jobs and time.monotonic() < deadline:
                 try:
                     collect(once=True)
                 except KeyboardInterrupt:
                     break
-            for job in jobs:
+            for job in collect.jobs:
                 ex.cancel(job)
             raise
     return [results[i] for i in sorted(results)]
 
 
 class _Collector:
-    """The driver's side: progress records to `on_event`, finished attempts' files to disk."""
+    """The driver's side: attempts submitted as slots free up (one that starts after a winner skips
+    itself), progress records to `on_event`, finished attempts' files to disk."""
 
-    def __init__(self, ex, jobs: dict, results: dict, board, out: Path, seed: int, on_event, on_notice):
-        self.ex, self.jobs, self.results, self.board = ex, jobs, results, board
+    def __init__(self, ex, pending: list, results: dict, board, out: Path, seed: int, on_event, on_notice):
+        self.ex, self.pending, self.results, self.board = ex, pending, results, board
         self.out, self.seed, self.on_event, self.on_notice = out, seed, on_event, on_notice
+        self.jobs: dict = {}  # running job -> its attempt
 
     def __call__(self, once: bool = False) -> None:
-        while self.jobs:
+        while self.jobs or self.pending:
+            while self.pending and len(self.jobs) < self.ex.slots:
+                i, request = self.pending.pop(0)
+                self.jobs[self.ex.submit(ray_attempt, i, request, self.board)] = i
             done = self.ex.wait(list(self.jobs), timeout=0.2)
             self.events()
             for job in done:
