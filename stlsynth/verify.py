@@ -303,8 +303,9 @@ class _Block:
 
 def _distributed(executor, source: Source, runs: Runs, fold: _Fold, samples: int, batch_size: int,
                  progress, on_retry) -> None:
-    """Blocks of whole batches as executor jobs, at most 2 per worker slot in flight (so the driver
-    holds O(blocks in flight) values), folded in run order as their predecessors arrive.
+    """Blocks of whole batches as executor jobs, folded in run order as their predecessors arrive;
+    at most 2 per worker slot running or waiting for an earlier one, so the driver holds the values
+    of O(worker slots) blocks whatever M is.
 
     Each block gets the stream's position at its first run; the driver passes over its runs batch
     by batch, as the local loop draws them, without keeping the draws."""
@@ -318,7 +319,7 @@ def _distributed(executor, source: Source, runs: Runs, fold: _Fold, samples: int
     nxt = 0              # the next run to fold
     try:
         while True:
-            while len(running) < window:
+            while len(running) + len(ready) < window:
                 start = next(starts, None)
                 if start is None:
                     break

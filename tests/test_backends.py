@@ -124,3 +124,82 @@ def test_sweep_ctrl_c_keeps_the_finished_rows(tmp_path, monkeypatch):
     doc = json.loads((tmp_path / "sweep.json").read_text())
     assert doc["interrupted"] and len(doc["rows"]) == 1 and doc["backend"] == "local"
     assert len((tmp_path / "sweep.csv").read_text().splitlines()) == 2
+
+
+# ----------------------------------------------------------------------------- verify's blocks, no Ray
+
+class _ReversedExecutor:
+    """Runs each job in this process when asked for it, handing back the newest first (so blocks
+    arrive out of order); the first job of block `lose` raises WorkerLost, as a killed worker's."""
+
+    slots = 1
+
+    def __init__(self, lose: int | None = None):
+        self.jobs, self.submitted, self.lose, self.lost = {}, 0, lose, []
+
+    def share(self, obj):
+        return obj
+
+    def submit(self, fn, *args):
+        self.submitted += 1
+        self.jobs[self.submitted] = (fn, args)
+        return self.submitted
+
+    def wait(self, jobs, timeout=None):
+        return [max(jobs)]
+
+    def result(self, job):
+        from stlsynth.backends import WorkerLost
+        fn, args = self.jobs.pop(job)
+        if args[1].start == self.lose and not self.lost:
+            self.lost.append(job)
+            raise WorkerLost("killed")
+        return fn(*args)
+
+    def cancel(self, job):
+        self.jobs.pop(job, None)
+
+
+@pytest.fixture(scope="module")
+def noisy_checkpoint(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("noisy")
+    r = invoke("train", ROOT / "specs" / "linear2d_noisy" / "task.toml", "--out", out, "--json",
+               "--max-iterations", "1", "--set", "initial.low={x=-1.2,y=-1.2}", "--set", "initial.high={x=-0.8,y=-0.8}")
+    assert r.exit_code in (0, 2), r.stderr
+    return out / "controller.pt"
+
+
+def test_verify_blocks_folded_out_of_order_are_the_local_run(noisy_checkpoint, monkeypatch):
+    """The distributed path without Ray: blocks returned newest first, one lost and rerun; every
+    figure, the worst run and the robustness values are the local run's, and the driver never
+    holds more than 2 blocks per worker slot."""
+    import numpy as np
+    import torch
+
+    import stlsynth.backends as B
+    import stlsynth.verify as V
+    from stlsynth.artifacts import load_trained, make_engine
+    monkeypatch.setattr(B, "single_threaded", lambda: None)  # the jobs run in this process
+    monkeypatch.setattr(V, "BLOCK_RUNS", 400)
+    trained = load_trained(noisy_checkpoint, torch.float64)
+    eng = make_engine(trained.task, trained.controller, torch.float64, "cpu")
+    args = dict(samples=1900, batch_size=150, seed=4)  # blocks of 300 runs, a short last block and batch
+    local = V.verify(trained.task, eng, trained.theta, **args)
+    ex, retries = _ReversedExecutor(lose=600), []
+    submit, starts, folded, held = ex.submit, set(), [0], []
+
+    def counted(fn, *a):  # blocks submitted and not yet folded: running or waiting for an earlier one
+        starts.add(a[1].start)
+        held.append(sum(s >= folded[0] for s in starts))
+        return submit(fn, *a)
+    ex.submit = counted
+    far = V.verify(trained.task, eng, trained.theta, executor=ex, source=V.Source(trained.data),
+                   progress=lambda done, total: folded.__setitem__(0, done), on_retry=retries.append, **args)
+    assert ex.lost and retries == ["verify: block of runs 600..899 lost with its worker (killed); "
+                                   "rerunning it (try 2 of 3)"]
+    assert max(held) <= 2 and ex.submitted == 8  # 7 blocks, one twice
+    assert np.array_equal(local.worst_trajectory, far.worst_trajectory)
+    assert np.array_equal(local.robustness, far.robustness)
+    timing = {"runtime_s", "simulate_s", "robustness_s"}
+    assert {k: v for k, v in local.to_json().items() if k not in timing} == \
+        {k: v for k, v in far.to_json().items() if k not in timing}
