@@ -203,3 +203,14 @@ def test_verify_blocks_folded_out_of_order_are_the_local_run(noisy_checkpoint, m
     timing = {"runtime_s", "simulate_s", "robustness_s"}
     assert {k: v for k, v in local.to_json().items() if k not in timing} == \
         {k: v for k, v in far.to_json().items() if k not in timing}
+
+
+def test_a_killed_local_sweep_run_is_reported_and_the_rest_go_on(tmp_path, monkeypatch):
+    marker = tmp_path / "killed"
+    monkeypatch.setenv("STLSYNTH_TEST_KILL", f"sweep:5:{marker}")
+    r = invoke("sweep", DUBINS10, "--seeds", "5-6", "--max-iterations", "2", "--out", tmp_path / "s",
+               "--workers", "1", "--json")
+    assert r.exit_code == 0, r.stderr
+    assert marker.exists() and "sweep: run default seed 5 lost: its worker died" in r.stderr
+    rows = json.loads((tmp_path / "s" / "sweep.json").read_text())["rows"]
+    assert "worker died" in rows[0]["error"] and rows[1]["seed"] == 6 and rows[1]["iterations"] == 2

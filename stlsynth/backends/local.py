@@ -35,7 +35,13 @@ class LocalExecutor:
         return obj  # each job gets its own pickled copy
 
     def submit(self, fn, *args):
-        return self.pool.submit(fn, *args)
+        assert self.pool is not None, "submit inside `with`"
+        try:
+            return self.pool.submit(fn, *args)
+        except BrokenProcessPool:  # a worker died earlier (its jobs were reported): a fresh pool
+            self.pool.shutdown(wait=True, cancel_futures=True)
+            self.pool = ProcessPoolExecutor(max_workers=self.slots, mp_context=self.ctx)
+            return self.pool.submit(fn, *args)
 
     def wait(self, jobs, timeout: float | None = None) -> list:
         done, _ = wait(jobs, timeout=timeout, return_when=FIRST_COMPLETED)
