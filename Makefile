@@ -3,10 +3,11 @@ PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+RAY_STAMP := $(VENV)/.installed-ray
 
-.PHONY: install test test-slow test-explore lint demo clean bench bench-quick bench-monitor bench-semantics \
+.PHONY: install install-ray test test-slow test-explore lint demo clean bench bench-quick bench-monitor bench-semantics \
 	bench-rollout bench-fast bench-verify bench-cases bench-faithful bench-reliability bench-tie \
-	bench-multi-dubins bench-ablation-dubins bench-ablation-quad bench-portfolio bench-noise
+	bench-multi-dubins bench-ablation-dubins bench-ablation-quad bench-portfolio bench-noise bench-scale
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -20,6 +21,13 @@ $(STAMP): pyproject.toml | $(PY)
 	touch $(STAMP)
 
 install: $(STAMP)
+
+# the optional Ray backend (`--backend ray`); `make install` and `make test` work without it
+$(RAY_STAMP): $(STAMP)
+	$(PY) -m pip install --quiet -e '.[dev,ray]'
+	touch $(RAY_STAMP)
+
+install-ray: $(RAY_STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest
@@ -106,6 +114,9 @@ bench-portfolio: $(STAMP)
 	$(BENCH)/portfolio.py --markdown $(BENCH_OUT)/$@.md
 bench-noise: $(STAMP)
 	$(BENCH)/noise_robustness.py --markdown $(BENCH_OUT)/$@.md
+# local processes vs Ray on the same cores (verify M = 10^6, train --restarts 8, a 2 x 8 sweep)
+bench-scale: $(RAY_STAMP)
+	$(BENCH)/scale.py --markdown $(BENCH_OUT)/$@.md
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis .mypy_cache .ruff_cache demo-out
