@@ -190,6 +190,27 @@ def parse_sets(items: list[str] | None) -> dict:
     return out
 
 
+def reproducible_option():
+    """`--reproducible/--native`, shared by the commands that compile kernels (default:
+    STLSYNTH_REPRODUCIBLE, else stlsynth.reproducible.DEFAULT)."""
+    return typer.Option(None, "--reproducible/--native",
+                        help="--reproducible: portable CPU code (generic numba kernels, torch's DEFAULT "
+                             "kernels, MKL's and OpenBLAS's reproducible paths, one BLAS thread), so a seeded run "
+                             "gives the same numbers on another x86-64 machine with the same versions (README, "
+                             "\"Reproducibility across machines\"). Default: STLSYNTH_REPRODUCIBLE=1/0, else native.")
+
+
+def use_reproducible(flag: bool | None) -> bool:
+    """Resolve `--reproducible/--native` and, when on, pin this process's CPU code paths.
+
+    The first thing a command does: the pins only hold before torch, numpy or numba load."""
+    from .. import reproducible
+    on = reproducible.requested(flag)
+    if on:
+        reproducible.enable()
+    return on
+
+
 def torch_device(name: str):
     """`--device`: cpu, cuda or cuda:N, and CUDA only where it is available."""
     import torch

@@ -8,7 +8,17 @@ import typer
 
 from .. import jsonout
 from ..errors import StlsynthError
-from .base import DType, app, choice, parse_params, refuse_existing, torch_device, user_errors
+from .base import (
+    DType,
+    app,
+    choice,
+    parse_params,
+    refuse_existing,
+    reproducible_option,
+    torch_device,
+    use_reproducible,
+    user_errors,
+)
 
 
 @app.command()
@@ -27,8 +37,10 @@ def simulate(target: Path = typer.Argument(..., help="A task .toml (random initi
              weights: Path | None = typer.Option(None, "--weights", help="Controller weights JSON "
                                                     "(export format or the reference code's format)."),
              param: list[str] | None = typer.Option(None, "--param", help="Override a spec param."),
+             reproducible: bool | None = reproducible_option(),
              force: bool = typer.Option(False, "--force", help="Overwrite existing output files.")) -> None:
     """Roll the closed loop out and report the robustness per initial state."""
+    use_reproducible(reproducible)  # first: before torch loads
     from .. import simulate as sim
     if samples is not None and samples < 1:
         raise StlsynthError("--samples must be >= 1")

@@ -10,7 +10,18 @@ import typer
 from .. import jsonout
 from ..errors import StlsynthError
 from ..train.request import TrainRequest
-from .base import Algorithm, EngineName, app, choice, parse_params, parse_sets, torch_device, user_errors
+from .base import (
+    Algorithm,
+    EngineName,
+    app,
+    choice,
+    parse_params,
+    parse_sets,
+    reproducible_option,
+    torch_device,
+    use_reproducible,
+    user_errors,
+)
 
 JSON_KEYS = ("robustness", "iterations", "runtime_s", "controller", "updates", "satisfied")
 
@@ -36,9 +47,11 @@ def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
                                        "the first to satisfy the spec stops the others."),
           workers: int | None = typer.Option(None, "--workers", help="Worker processes for --restarts "
                                                 "(default: min(restarts, CPU cores))."),
+          reproducible: bool | None = reproducible_option(),
           set_: list[str] | None = typer.Option(None, "--set", help="Override a task key, e.g. train.N1=60."),
           param: list[str] | None = typer.Option(None, "--param", help="Override a spec param, e.g. K=500.")) -> None:
     """Train a controller for a task (Algorithm 1 by default) and write checkpoint and reports."""
+    portable = use_reproducible(reproducible)  # first: before torch loads
     overrides = parse_sets(set_)
     if seed is not None:
         overrides.setdefault("train", {})["seed"] = seed
@@ -58,7 +71,7 @@ def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
     request = TrainRequest(task=task_file, out=out if out is not None else Path("runs") / task_file.resolve().parent.name,
                            params=parse_params(param), overrides=overrides, device=dev, engine=engine.value,
                            resume=resume, force=force, max_iterations=max_iterations, restarts=restarts,
-                           workers=workers)
+                           workers=workers, reproducible=portable)
     run = _portfolio if restarts > 1 else _single
     summary = run(request, quiet=quiet or as_json, report=not as_json)
     if as_json:

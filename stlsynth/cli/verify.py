@@ -11,7 +11,7 @@ import typer
 
 from .. import jsonout
 from ..errors import StlsynthError
-from .base import EngineName, app, choice, torch_device, user_errors
+from .base import EngineName, app, choice, reproducible_option, torch_device, use_reproducible, user_errors
 
 
 @app.command()
@@ -28,8 +28,10 @@ def verify(controller: Path = typer.Argument(..., metavar="CONTROLLER.pt", help=
            out: Path | None = typer.Option(None, "--out", help="Folder for verify.json/.md and robustness_hist.png "
                                               "(default: the checkpoint's folder)."),
            force: bool = typer.Option(False, "--force", help="Overwrite existing verification files."),
+           reproducible: bool | None = reproducible_option(),
            as_json: bool = typer.Option(False, "--json", help="Print the result as JSON.")) -> None:
     """Statistical verification: simulate M random initial states and bound the satisfaction probability."""
+    use_reproducible(reproducible)  # first: before torch loads
     if samples < 1:
         raise StlsynthError("--samples must be >= 1")
     if batch_size < 1:

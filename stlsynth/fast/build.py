@@ -5,7 +5,9 @@ The module source is a header with the model's constants, its generated `rhs`/`r
 module).  It is written under stlsynth's private cache folder (stlsynth/cache.py: 0700, refused
 if someone else could write it) named by the hash of its text, of every source file the kernels
 depend on and of stlsynth's version, so numba's on-disk cache (`cache=True`) makes the second
-run of a model start fast and never serves stale machine code.
+run of a model start fast and never serves stale machine code.  Kernels compiled for a CPU other
+than the host's (NUMBA_CPU_NAME: reproducible mode's `generic`, see stlsynth/reproducible.py) get
+files of their own, named after that CPU, so the two never share a numba index.
 
 The source holds no user text: positional identifiers (codegen.py), integers and float literals.
 """
@@ -86,6 +88,25 @@ def load(dynamics, activation: int = 0):
     return load_source(source(dynamics, activation), "model")
 
 
+def cpu_target() -> tuple[str, str] | None:
+    """(NUMBA_CPU_NAME, NUMBA_CPU_FEATURES) that numba compiles for, or None for the host CPU."""
+    from numba.core import config
+    name, features = getattr(config, "CPU_NAME", None), getattr(config, "CPU_FEATURES", None)
+    if name is None:
+        return None
+    return str(name), "host" if features is None else str(features)
+
+
+def module_key(src: str, kind: str, target: tuple[str, str] | None) -> str:
+    """The cache file name (without .py) of generated `src` compiled for `target` (`cpu_target()`):
+    `kind_HASH` for the host CPU, `kind_CPU_HASH` for another, the target in the hash too."""
+    text = _depends_hash() + src
+    if target is None:
+        return kind + "_" + hashlib.sha256(text.encode()).hexdigest()[:16]
+    name = "".join(c for c in target[0].lower() if c.isalnum())[:24] or "cpu"
+    return f"{kind}_{name}_" + hashlib.sha256(f"{target[0]}\0{target[1]}\0{text}".encode()).hexdigest()[:16]
+
+
 def load_source(src: str, kind: str):
     """Import generated source `src` from the cache folder (numba caches its machine code there).
 
@@ -93,7 +114,7 @@ def load_source(src: str, kind: str):
     module it was built from; a cache that cannot be loaded (e.g. written by another numba) is
     discarded and rebuilt once.
     """
-    key = kind + "_" + hashlib.sha256((_depends_hash() + src).encode()).hexdigest()[:16]
+    key = module_key(src, kind, cpu_target())
     if key in _loaded:
         return _loaded[key]
     folder = cache_dir()

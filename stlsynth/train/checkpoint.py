@@ -174,6 +174,7 @@ class Checkpoint(_Model):
     params: dict[str, Finite]
     overrides: Annotated[str, AfterValidator(_json_object)] = "{}"
     training: Training | None = None
+    reproducible: bool = False  # trained in reproducible mode (absent in older checkpoints: no)
 
     @model_validator(mode="after")
     def _sizes(self):

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import torch
 
-from .. import __version__, jsonout
+from .. import __version__, jsonout, reproducible as repro
 from ..atomic import atomic_text
 from ..config import TrainConfig
 from ..task import Task
@@ -15,12 +15,15 @@ from .rundir import read_history
 
 
 def write_reports(out: Path, task: Task, trainer: Trainer, state: State, settings: TrainConfig,
-                  device: str, interrupted: bool) -> dict:
-    """Evaluate the reported weights on the training states; write and return the summary."""
+                  device: str, interrupted: bool, reproducible: bool = False) -> dict:
+    """Evaluate the reported weights on the training states; write and return the summary
+    (`reproducible`: the run was trained in reproducible mode)."""
     theta = state.theta if state.done or state.best_theta is None else state.best_theta
     states, _ = trainer.engine.simulate(theta, trainer.S0)
     rho = trainer.obj.exact(states).cpu()
     summary = _summary(out, task, trainer, state, settings, device, interrupted, rho)
+    summary["reproducible"] = reproducible
+    summary["cpu_code"] = repro.targets()  # the CPU code paths that computed this run
     # [train] validate: the fraction of the validation initial states the controller satisfies
     checked = trainer.validation(theta)
     summary["validation_rate"] = None if checked is None else checked[0]

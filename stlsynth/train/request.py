@@ -26,6 +26,7 @@ class TrainRequest:
     restarts: int = 1                  # > 1: a portfolio of independently seeded attempts
     workers: int | None = None         # processes of a portfolio (None: min(restarts, CPU cores))
     checkpoint_every_s: float = CHECKPOINT_EVERY_S
+    reproducible: bool = False         # portable CPU code paths (stlsynth/reproducible.py)
 
     def attempt(self, i: int, seed: int) -> TrainRequest:
         """Attempt i of a portfolio: a single run with `seed`, in out/attempts/i."""

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .. import jsonout
+from .. import jsonout, reproducible
 from ..artifacts import (
     build_controller_for,
     build_controller_for_checkpoint,
@@ -97,6 +97,7 @@ class Run:
             "params": {k: float(v) for k, v in self.params.items()},
             "overrides": json.dumps(self.overrides or {}),
             "training": {**state.to_dict(), "settings": json.dumps(self.settings.summary()), "final": final},
+            "reproducible": self.request.reproducible,
         }
 
 
@@ -122,6 +123,10 @@ def open_run(request: TrainRequest) -> Run:
     objectives, trainer and the training state (fresh, or the checkpoint's)."""
     device = request.device
     data = load_checkpoint(request.out / "controller.pt") if request.resume else None
+    if data is not None and bool(data.get("reproducible", False)) != request.reproducible:
+        was = "--reproducible" if data.get("reproducible", False) else "--native"
+        raise StlsynthError(f"--resume continues the run as it was: it was trained with {was}; "
+                            f"resume it with {was}")
     task, params, overrides = _resolve(request, data)
     seed = task.config.train.seed
     S0 = task.train_states(seed, DTYPE).to(device)
@@ -162,6 +167,8 @@ def train(request: TrainRequest, *, on_start=None, on_record=None) -> dict:
 
     `on_start(task, settings, state, description)` once before the first iteration,
     `on_record(record, state)` after each (a `history.Record`)."""
+    if request.reproducible:
+        reproducible.enable()  # before anything compiles (the CLI has done it before torch loaded)
     prepare_out(request.out, request.resume, request.force)
     run = open_run(request)
     if on_start is not None:
@@ -179,7 +186,8 @@ def train(request: TrainRequest, *, on_start=None, on_record=None) -> dict:
         raise StlsynthError(f"training diverged: the update of iteration {diverged} made the weights or "
                             f"their Adam moments non-finite; {ckpt_path} holds iteration {state.iteration}, "
                             f"the last finite one (try a smaller train.lr)")
-    summary = write_reports(request.out, run.task, run.trainer, state, run.settings, request.device, interrupted)
+    summary = write_reports(request.out, run.task, run.trainer, state, run.settings, request.device, interrupted,
+                            reproducible=request.reproducible)
     if interrupted:
         raise Interrupted(summary)
     return summary
