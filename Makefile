@@ -6,7 +6,8 @@ STAMP  := $(VENV)/.installed
 
 .PHONY: install test test-slow test-explore lint demo clean bench bench-quick bench-monitor bench-semantics \
 	bench-rollout bench-fast bench-verify bench-cases bench-faithful bench-reliability bench-tie \
-	bench-multi-dubins bench-ablation-dubins bench-ablation-quad bench-portfolio bench-noise
+	bench-multi-dubins bench-ablation-dubins bench-ablation-quad bench-portfolio bench-noise \
+	bench-reproducible
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -65,6 +66,7 @@ bench-quick: $(STAMP)
 	$(BENCH)/ablations.py --quick
 	$(BENCH)/portfolio.py --quick
 	$(BENCH)/noise_robustness.py --quick
+	$(BENCH)/reproducible.py --quick
 
 bench-monitor: $(STAMP)
 	$(BENCH)/monitor.py --markdown $(BENCH_OUT)/$@.md
@@ -106,6 +108,9 @@ bench-portfolio: $(STAMP)
 	$(BENCH)/portfolio.py --markdown $(BENCH_OUT)/$@.md
 bench-noise: $(STAMP)
 	$(BENCH)/noise_robustness.py --markdown $(BENCH_OUT)/$@.md
+# reproducible mode (--reproducible) vs native: cost per iteration and per kernel, histories (~10 min)
+bench-reproducible: $(STAMP)
+	$(BENCH)/reproducible.py --markdown $(BENCH_OUT)/$@.md
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis .mypy_cache .ruff_cache demo-out

@@ -16,7 +16,9 @@ hits both alike.  Named ratios:
                     iterations are not the same work, see "histories");
   kernel ratio    = reproducible / native time of the same work: one rollout and one full-horizon
                     VJP of the compiled engine from the task's first training state (best of 20,
-                    warm caches, in a fresh process per mode).
+                    warm caches, in a fresh process per mode);
+  batch ratio     = the same for one rollout of 2000 runs (best of 3): the batch-major SIMD
+                    kernel `verify` uses, where the generic target's narrower vectors show.
 
 "histories": whether the two modes give the same history.jsonl here (timing fields dropped), else
 the first iteration where they differ; every warm run must repeat its mode's cold run exactly.
@@ -81,7 +83,12 @@ for _ in range(20):
     live = torch.ones(1, K, dtype=torch.bool)
     eng.vjp(theta, s0[0], actions[0], live, torch.ones(1, K + 1, n, dtype=torch.float64))
     best = min(best, time.perf_counter() - t0)
-print(json.dumps({"kernel_s": best, "cpu": reproducible.targets()}))
+batch, S0 = float("inf"), s0.repeat(2000, 1)  # verify's path: the batch-major (SIMD) kernel
+for _ in range(3):
+    t0 = time.perf_counter()
+    eng.simulate(theta, S0)
+    batch = min(batch, time.perf_counter() - t0)
+print(json.dumps({"kernel_s": best, "batch_s": batch, "cpu": reproducible.targets()}))
 """
 
 
@@ -106,11 +113,11 @@ def per_iteration(run: bl.Run) -> float:
     return run.iter_s / max(run.it, 1)
 
 
-def kernel_time(task: str, env: dict, reproducible: bool) -> float:
+def kernel_time(task: str, env: dict, reproducible: bool) -> dict:
     env = dict(env, STLSYNTH_REPRODUCIBLE="1" if reproducible else "0")
     code = KERNEL_CODE.replace("sys.argv[1]", repr(str(bl.task_path(task))))
     _, out = bl.timed_python(code, env)
-    return float(json.loads(out.strip().splitlines()[-1])["kernel_s"])
+    return json.loads(out.strip().splitlines()[-1])
 
 
 def measure(task: str, seed: int, cap: int, repeats: int, threads: int, root: Path) -> dict:
@@ -142,15 +149,18 @@ def measure(task: str, seed: int, cap: int, repeats: int, threads: int, root: Pa
 def cost_table(results: dict, caption: list[str]) -> str:
     t = bl.Table(caption, ["task", "seed", "iterations native / reproducible", "ms per iteration native",
                            "ms per iteration reproducible", "iteration ratio", "kernel ms native",
-                           "kernel ms reproducible", "kernel ratio", "wall s cold native / reproducible",
+                           "kernel ms reproducible", "kernel ratio", "batch ratio",
+                           "wall s cold native / reproducible",
                            "histories native vs reproducible"])
     for (task, seed), res in results.items():
         runs, k = res["runs"], res["kernels"]
         warm = {m: statistics.median(per_iteration(r) for r in runs[m][1:]) for m in MODES}
         t.add(task, seed, f"{runs['native'][0].it} / {runs['reproducible'][0].it}",
               f"{warm['native'] * 1e3:.1f}", f"{warm['reproducible'] * 1e3:.1f}",
-              bl.ratio(warm["reproducible"], warm["native"]), f"{k['native'] * 1e3:.2f}",
-              f"{k['reproducible'] * 1e3:.2f}", bl.ratio(k["reproducible"], k["native"]),
+              bl.ratio(warm["reproducible"], warm["native"]), f"{k['native']['kernel_s'] * 1e3:.2f}",
+              f"{k['reproducible']['kernel_s'] * 1e3:.2f}",
+              bl.ratio(k["reproducible"]["kernel_s"], k["native"]["kernel_s"]),
+              bl.ratio(k["reproducible"]["batch_s"], k["native"]["batch_s"]),
               f"{bl.fmt_s(runs['native'][0].wall_s)} / {bl.fmt_s(runs['reproducible'][0].wall_s)}",
               first_difference(res["hists"]["native"][0], res["hists"]["reproducible"][0]))
     return t.show()
@@ -208,7 +218,8 @@ def main() -> None:
                f"{args.repeats} warm runs per mode after one cold run each, alternating; runs one at a time, "
                f"{args.threads} thread(s) each",
                "iteration ratio = reproducible / native ms per iteration (median of the warm runs); kernel ratio = "
-               "reproducible / native time of one rollout + one full-horizon VJP (same work, best of 20); "
+               "reproducible / native time of one rollout + one full-horizon VJP (same work, best of 20); batch ratio = "
+               "the same for one 2000-run rollout (verify's batch kernel, best of 3); "
                + bl.WALL_NOTE]
     head = bl.header("bench/reproducible.py", caption, args.threads)
     results = {}
