@@ -85,33 +85,45 @@ def active() -> bool:
 def enable() -> dict[str, str]:
     """Pin this process (and the processes it starts) to the portable code paths; returns
     `targets()`.  Raises NotReproducible where a library already runs native code."""
+    _refuse(_loaded_conflicts())  # before anything changes: a refused call leaves the process as it was
     os.environ.update(pins())
     numba = sys.modules.get("numba")
     if numba is not None and _numba_codegen() is None:
         numba.core.config.reload_config()  # numba reads its variables on import: read them again
     import torch
     torch.set_num_threads(1)
-    problems = conflicts()
-    if problems:
-        raise NotReproducible("reproducible mode must be set before native code runs in this process ("
-                              + "; ".join(problems) + f"): set {ENV}=1 before starting Python")
+    _refuse(conflicts())
     return targets()
 
 
-def conflicts() -> list[str]:
-    """What in this process runs other code than reproducible mode's (empty: none)."""
+def _refuse(problems: list[str]) -> None:
+    if problems:
+        raise NotReproducible("reproducible mode must be set before native code runs in this process ("
+                              + "; ".join(problems) + f"): set {ENV}=1 before starting Python")
+
+
+def _loaded_conflicts() -> list[str]:
+    """The conflicts that can be seen without fixing a library's choice (numba, OpenBLAS)."""
     out = []
-    t = targets()
-    if t["numba"] not in (f"{NUMBA_CPU} (no features)", "not started"):
-        out.append(f"numba already compiles for {t['numba']}")
-    if "torch" in sys.modules and t["torch"] != TORCH_CAPABILITY:
-        out.append(f"torch already runs its {t['torch']} kernels")
-    if t["mkl"] not in ("COMPATIBLE", "not loaded", "unknown"):
-        out.append(f"MKL already runs its {t['mkl']} branch")
+    numba = _numba_target()
+    if numba not in (f"{NUMBA_CPU} (no features)", "not started"):
+        out.append(f"numba already compiles for {numba}")
     core = OPENBLAS_CORE.get(platform.machine())
     if core is not None:
         out += [f"OpenBLAS ({lib}) already runs its {name} kernels"
                 for lib, name in _openblas_cores().items() if name.lower() != core.lower()]
+    return out
+
+
+def conflicts() -> list[str]:
+    """What in this process runs other code than reproducible mode's (empty: none).  Asking
+    torch and MKL fixes their choice (from the environment as it is now)."""
+    out = _loaded_conflicts()
+    t = targets()
+    if "torch" in sys.modules and t["torch"] != TORCH_CAPABILITY:
+        out.append(f"torch already runs its {t['torch']} kernels")
+    if t["mkl"] not in ("COMPATIBLE", "not loaded", "unknown"):
+        out.append(f"MKL already runs its {t['mkl']} branch")
     return out
 
 

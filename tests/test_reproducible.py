@@ -85,8 +85,12 @@ def test_generic_kernels_have_their_own_cache_file():
 
 def test_a_process_already_running_native_code_refuses_reproducible_mode(restored, tmp_path):
     build.load(load_task(DUBINS10).dynamics())  # this process compiles for its CPU
-    with pytest.raises(reproducible.NotReproducible, match="numba already compiles for .*torch already runs"):
+    torch.ones(3).sum()  # and has run torch's kernels
+    capability = torch.backends.cpu.get_cpu_capability()
+    with pytest.raises(reproducible.NotReproducible, match="numba already compiles for .*OpenBLAS .* already runs"):
         reproducible.enable()
+    assert os.environ.get("NUMBA_CPU_NAME") is None  # refused before it changed anything
+    assert torch.backends.cpu.get_cpu_capability() == capability
     r = invoke("train", DUBINS10, "--out", tmp_path / "run", "--reproducible", "--max-iterations", "1")
     assert r.exit_code == 1 and len(r.stderr.strip().splitlines()) == 1
     assert "reproducible mode must be set before native code runs" in r.stderr
@@ -131,7 +135,9 @@ def test_a_native_run_says_so_and_is_not_resumed_as_reproducible(tmp_path):
         run_mod.open_run(request)
 
 
-def test_simulate_runs_in_reproducible_mode():
-    r = cli("simulate", DUBINS10, "--json", "--reproducible")
-    assert r.returncode == 0, r.stderr
-    assert len(json.loads(r.stdout)["robustness"]) >= 1
+@pytest.mark.parametrize("command", [["simulate", DUBINS10], ["verify", "missing.pt"]])
+def test_simulate_and_verify_take_the_switch_first(restored, command):
+    """Their --reproducible pins the process before anything else (here, native already: refused)."""
+    build.load(load_task(DUBINS10).dynamics())
+    r = invoke(*command, "--reproducible")
+    assert r.exit_code == 1 and "reproducible mode must be set before native code runs" in r.stderr
