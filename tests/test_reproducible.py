@@ -141,3 +141,18 @@ def test_simulate_and_verify_take_the_switch_first(restored, command):
     build.load(load_task(DUBINS10).dynamics())
     r = invoke(*command, "--reproducible")
     assert r.exit_code == 1 and "reproducible mode must be set before native code runs" in r.stderr
+
+
+def test_on_by_default_only_a_process_that_cannot_be_pinned_runs_native_and_says_so(restored, monkeypatch,
+                                                                                     tmp_path):
+    """With DEFAULT flipped, a library caller that loaded numpy first still trains (natively, with
+    a note, recorded as such); asking for the mode explicitly stays an error."""
+    build.load(load_task(DUBINS10).dynamics())
+    monkeypatch.setattr(reproducible, "DEFAULT", True)
+    monkeypatch.delenv(reproducible.ENV, raising=False)
+    r = invoke("train", DUBINS10, "--out", tmp_path / "run", "--max-iterations", 1, *ARGS)
+    assert r.exit_code == 2 and "note: running native: reproducible mode must be set before" in r.stderr
+    assert json.loads((tmp_path / "run" / "report.json").read_text())["reproducible"] is False
+    monkeypatch.setenv(reproducible.ENV, "1")
+    r = invoke("train", DUBINS10, "--out", tmp_path / "again", "--max-iterations", 1, *ARGS)
+    assert r.exit_code == 1 and not (tmp_path / "again").exists()

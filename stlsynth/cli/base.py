@@ -203,11 +203,19 @@ def reproducible_option():
 def use_reproducible(flag: bool | None) -> bool:
     """Resolve `--reproducible/--native` and, when on, pin this process's CPU code paths.
 
-    The first thing a command does: the pins only hold before torch, numpy or numba load."""
+    The first thing a command does: the pins only hold before torch, numpy or numba load.  Asked
+    for (flag or STLSYNTH_REPRODUCIBLE), a process that cannot be pinned is an error; on only by
+    `reproducible.DEFAULT` (a library caller that loaded numpy first), it runs native and says so."""
     from .. import reproducible
     on = reproducible.requested(flag)
     if on:
-        reproducible.enable()
+        try:
+            reproducible.enable()
+        except reproducible.NotReproducible as exc:
+            if flag is not None or os.environ.get(reproducible.ENV, "").strip():
+                raise
+            print(f"stlsynth: note: running native: {exc.message}", file=sys.stderr)
+            return False
     return on
 
 
