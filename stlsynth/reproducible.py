@@ -1,17 +1,16 @@
 """Reproducible mode: a seeded run computes the same numbers on another x86-64 machine.
 
 On one machine a seed gives the same history run after run, but several libraries pick their code
-by the CPU they find, and training is chaotic enough to follow their rounding.  Measured on this
-project's machine by emulating other CPUs (bench/reproducible.py --emulate): quad_landing seed 0
-takes 47 iterations with numpy's OpenBLAS on its SkylakeX kernels and 32 on the Haswell/Zen ones
-(the 32 a 2-core AMD EPYC machine reported), 38 or 32 with MKL's AVX2 or SSE2 paths, 51 with
-torch's DEFAULT kernels instead of its AVX-512 ones, 40 with glibc's libm without its FMA code.
+by the CPU they find, and training is chaotic enough to follow their rounding: with this machine's
+OpenBLAS or MKL made to take another CPU's kernels, quad_landing's history changes from the first
+iteration (bench/reproducible.py --emulate; the README has the figures).
 
 Reproducible mode pins every one of these that a process can pin, before its first use:
 
 * numba compiles for `generic` (x86-64 baseline: SSE2, no FMA; the kernels use no fastmath, so
   LLVM contracts nothing), in a kernel cache slot of its own (fast/build.py);
-* torch runs its DEFAULT kernels (no AVX, no FMA contraction) on one thread;
+* torch runs its DEFAULT kernels (built for the baseline instruction set: no AVX, so no FMA) on
+  one thread;
 * MKL (torch's BLAS) takes its COMPATIBLE branch (Intel's conditional numerical reproducibility:
   the same results on every Intel and compatible CPU, for a fixed number of threads: one);
 * OpenBLAS (numpy's and scipy's BLAS) runs its Nehalem kernels (SSE2/SSE3, no FMA; numpy 2
