@@ -7,7 +7,8 @@ RAY_STAMP := $(VENV)/.installed-ray
 
 .PHONY: install install-ray test test-slow test-explore lint demo clean bench bench-quick bench-monitor bench-semantics \
 	bench-rollout bench-fast bench-verify bench-cases bench-faithful bench-reliability bench-tie \
-	bench-multi-dubins bench-ablation-dubins bench-ablation-quad bench-portfolio bench-noise bench-scale
+	bench-multi-dubins bench-ablation-dubins bench-ablation-quad bench-portfolio bench-noise bench-scale \
+	bench-reproducible
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -73,6 +74,7 @@ bench-quick: $(STAMP)
 	$(BENCH)/ablations.py --quick
 	$(BENCH)/portfolio.py --quick
 	$(BENCH)/noise_robustness.py --quick
+	$(BENCH)/reproducible.py --quick
 
 bench-monitor: $(STAMP)
 	$(BENCH)/monitor.py --markdown $(BENCH_OUT)/$@.md
@@ -117,6 +119,10 @@ bench-noise: $(STAMP)
 # local processes vs Ray on the same cores (verify M = 10^6, train --restarts 8, a 2 x 8 sweep)
 bench-scale: $(RAY_STAMP)
 	$(BENCH)/scale.py --markdown $(BENCH_OUT)/$@.md
+
+# reproducible mode (--reproducible) vs native: cost per iteration and per kernel, histories (~10 min)
+bench-reproducible: $(STAMP)
+	$(BENCH)/reproducible.py --markdown $(BENCH_OUT)/$@.md
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis .mypy_cache .ruff_cache demo-out

@@ -23,7 +23,9 @@ from .base import (
     choice,
     parse_params,
     parse_sets,
+    reproducible_option,
     torch_device,
+    use_reproducible,
     user_errors,
 )
 
@@ -59,12 +61,14 @@ def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
                                        "the first to satisfy the spec stops the others."),
           workers: int | None = typer.Option(None, "--workers", help="Worker processes for --restarts "
                                                 "(default: min(restarts, CPU cores); on Ray: all at once)."),
+          reproducible: bool | None = reproducible_option(),
           set_: list[str] | None = typer.Option(None, "--set", help="Override a task key, e.g. train.N1=60."),
           param: list[str] | None = typer.Option(None, "--param", help="Override a spec param, e.g. K=500."),
           backend: Backend = choice(Backend, Backend.local, "--backend", "Where --restarts' attempts run: "
                                     + BACKEND_HELP),
           address: str | None = typer.Option(None, "--address", help=ADDRESS_HELP)) -> None:
     """Train a controller for a task (Algorithm 1 by default) and write checkpoint and reports."""
+    portable = use_reproducible(reproducible)  # first: before torch loads
     from ..backends import check_backend
     check_backend(backend.value, address)
     if backend != Backend.local and restarts < 2:
@@ -96,7 +100,8 @@ def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
                            params=parse_params(param), overrides=overrides, device=dev, engine=engine.value,
                            resume=resume, force=force, max_iterations=max_iterations, restarts=restarts,
                            workers=workers, time_limit_s=time_limit, started=started,
-                           backend=backend.value, address=address)
+                           backend=backend.value, address=address,
+                           reproducible=portable)
     run = _portfolio if restarts > 1 else _single
     summary = run(request, quiet=quiet or as_json, report=not as_json)
     if as_json:

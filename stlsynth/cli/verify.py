@@ -11,7 +11,18 @@ import typer
 
 from .. import jsonout
 from ..errors import StlsynthError
-from .base import ADDRESS_HELP, BACKEND_HELP, Backend, EngineName, app, choice, torch_device, user_errors
+from .base import (
+    ADDRESS_HELP,
+    BACKEND_HELP,
+    Backend,
+    EngineName,
+    app,
+    choice,
+    reproducible_option,
+    torch_device,
+    use_reproducible,
+    user_errors,
+)
 
 
 @app.command()
@@ -28,10 +39,12 @@ def verify(controller: Path = typer.Argument(..., metavar="CONTROLLER.pt", help=
            out: Path | None = typer.Option(None, "--out", help="Folder for verify.json/.md and robustness_hist.png "
                                               "(default: the checkpoint's folder)."),
            force: bool = typer.Option(False, "--force", help="Overwrite existing verification files."),
+           reproducible: bool | None = reproducible_option(),
            as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
            backend: Backend = choice(Backend, Backend.local, "--backend", BACKEND_HELP),
            address: str | None = typer.Option(None, "--address", help=ADDRESS_HELP)) -> None:
     """Statistical verification: simulate M random initial states and bound the satisfaction probability."""
+    use_reproducible(reproducible)  # first: before torch loads
     from ..backends import check_backend
     check_backend(backend.value, address)
     if samples < 1:

@@ -27,6 +27,7 @@ class TrainRequest:
     restarts: int = 1                  # > 1: a portfolio of independently seeded attempts
     workers: int | None = None         # processes of a portfolio (None: min(restarts, CPU cores))
     checkpoint_every_s: float = CHECKPOINT_EVERY_S
+    reproducible: bool = False         # portable CPU code paths (stlsynth/reproducible.py)
     backend: str = "local"             # where a portfolio's attempts run: local | ray (stlsynth.backends)
     address: str | None = None         # the Ray cluster (None: RAY_ADDRESS, else one started for the call)
     texts: dict | None = None          # path -> text of the task, model and spec: a worker with no shared disk

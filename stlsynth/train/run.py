@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .. import jsonout
+from .. import jsonout, reproducible
 from ..artifacts import (
     build_controller_for,
     build_controller_for_checkpoint,
@@ -98,6 +98,7 @@ class Run:
             "params": {k: float(v) for k, v in self.params.items()},
             "overrides": json.dumps(self.overrides or {}),
             "training": {**state.to_dict(), "settings": json.dumps(self.settings.summary()), "final": final},
+            "reproducible": self.request.reproducible,
         }
 
 
@@ -124,6 +125,10 @@ def open_run(request: TrainRequest) -> Run:
     objectives, trainer and the training state (fresh, or the checkpoint's)."""
     device = request.device
     data = load_checkpoint(request.out / "controller.pt") if request.resume else None
+    if data is not None and bool(data.get("reproducible", False)) != request.reproducible:
+        was = "--reproducible" if data.get("reproducible", False) else "--native"
+        raise StlsynthError(f"--resume continues the run as it was: it was trained with {was}; "
+                            f"resume it with {was}")
     task, params, overrides = _resolve(request, data)
     seed = task.config.train.seed
     S0 = task.train_states(seed, DTYPE).to(device)
@@ -167,6 +172,8 @@ def train(request: TrainRequest, *, on_start=None, on_record=None) -> dict:
     `on_record(record, state)` after each (a `history.Record`).  Past the time limit (the
     request's, else the task's `[train.stop] time_limit`) the run stops after the iteration in
     progress, like at the iteration cap (`stop_reason` "time_limit")."""
+    if request.reproducible:
+        reproducible.enable()  # before anything compiles (the CLI has done it before torch loaded)
     started = request.started if request.started is not None else time.time()
     prepare_out(request.out, request.resume, request.force)
     run = open_run(request)
@@ -187,7 +194,7 @@ def train(request: TrainRequest, *, on_start=None, on_record=None) -> dict:
                             f"their Adam moments non-finite; {ckpt_path} holds iteration {state.iteration}, "
                             f"the last finite one (try a smaller train.lr)")
     summary = write_reports(request.out, run.task, run.trainer, state, run.settings, request.device,
-                            stopped, time_limit_s=limit)
+                            stopped, time_limit_s=limit, reproducible=request.reproducible)
     if stopped == "interrupted":
         raise Interrupted(summary)
     return summary
