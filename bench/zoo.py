@@ -1,14 +1,19 @@
 """The task zoo as a benchmark: does `stlsynth train` with its defaults solve tasks it was not tuned on?
 
     python bench/zoo.py [--tasks a,b] [--seeds 100-107] [--time-cap 300] [--mode default|faithful|both]
+        [--max-iterations N] [--set KEY=VALUE ...] [--label NAME]
         [--markdown FILE] [--raw FILE.json] [--workers 1] [--quick]
 
-For every task under specs/zoo/ (or those named) and every seed, runs
-`stlsynth train TASK --seed S --out TMP --json --quiet` (plus `--faithful` in the faithful mode)
+For every task under specs/zoo/ (or those named: a zoo name, or the path of any task file or
+its folder, e.g. specs/dubins_100) and every seed, runs
+`stlsynth train TASK --seed S --out TMP --json --quiet` (plus `--faithful` in the faithful mode,
+and `--max-iterations N` and every `--set KEY=VALUE` given, e.g. `--set controller.normalize=auto`)
 in a subprocess, timed from outside (wall clock: start-up and kernel compilation included), and
 stopped at the time cap (SIGTERM, then SIGKILL).  It reads report.json (or, for a run that was
 stopped, the last line of history.jsonl) for the iterations, the trainer's own runtime and
 whether the spec was satisfied.  A run that fails counts in the medians with what it used.
+On a loaded machine compare settings by iterations under an iteration cap (`--max-iterations`),
+not by seconds; `--label` names the runs of one setting in the tables and the --raw rows.
 
 Prints, and with --markdown writes, one table per mode: success count, median / p90 iterations,
 median / p90 wall seconds.  The default seeds 100-107 are meant to be disjoint from the seeds
@@ -51,14 +56,19 @@ def parse_seeds(text: str) -> list[int]:
 
 
 def zoo_tasks(selected: str | None) -> list[Path]:
+    """The zoo's task files, or those named (zoo names, or paths of task files or their folders)."""
     tasks = sorted(p.parent.name for p in ZOO.glob("*/task.toml"))
-    if selected:
-        names = [t.strip() for t in selected.split(",") if t.strip()]
-        unknown = [n for n in names if n not in tasks]
-        if unknown:
-            raise SystemExit(f"unknown zoo task(s) {', '.join(unknown)}; there are: {', '.join(tasks)}")
-        tasks = names
-    return [ZOO / t / "task.toml" for t in tasks]
+    if not selected:
+        return [ZOO / t / "task.toml" for t in tasks]
+    out = []
+    for name in (t.strip() for t in selected.split(",") if t.strip()):
+        path = Path(name) if "/" in name else ZOO / name
+        path = (path / "task.toml" if path.is_dir() else path).resolve()
+        if not path.is_file():
+            raise SystemExit(f"unknown task `{name}`: not a task file or folder, nor a zoo task "
+                             f"({', '.join(tasks)})")
+        out.append(path)
+    return out
 
 
 def horizon(task: Path) -> int | None:
@@ -79,12 +89,13 @@ def _last_history(out: Path) -> dict:
         return {}
 
 
-def run_one(task: Path, seed: int, mode: str, cap: float) -> dict:
-    """One training run in a subprocess, timed from outside and stopped at `cap` seconds."""
+def run_one(task: Path, seed: int, mode: str, cap: float, extra: list[str] = (), label: str | None = None) -> dict:
+    """One training run in a subprocess, timed from outside and stopped at `cap` seconds;
+    `extra`: more `stlsynth train` arguments."""
     with tempfile.TemporaryDirectory(prefix="zoo-") as tmp:
         out = Path(tmp) / "run"
         cmd = [sys.executable, "-m", "stlsynth.cli", "train", str(task), "--seed", str(seed),
-               "--out", str(out), "--json", "--quiet"] + (["--faithful"] if mode == "faithful" else [])
+               "--out", str(out), "--json", "--quiet"] + (["--faithful"] if mode == "faithful" else []) + list(extra)
         env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
         t0 = time.perf_counter()
         proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -101,7 +112,7 @@ def run_one(task: Path, seed: int, mode: str, cap: float) -> dict:
                 os.killpg(proc.pid, signal.SIGKILL)
                 stdout, stderr = proc.communicate()
         wall = time.perf_counter() - t0
-        row = {"task": task.parent.name, "seed": seed, "mode": mode, "wall_s": round(wall, 2),
+        row = {"task": task.parent.name, "seed": seed, "mode": label or mode, "wall_s": round(wall, 2),
                "exit": proc.returncode, "timed_out": timed_out}
         try:
             rep = json.loads((out / "report.json").read_text())
@@ -158,7 +169,13 @@ def main() -> None:
     ap.add_argument("--raw", type=Path, help="write every run's row as JSON here")
     ap.add_argument("--workers", type=int, default=1, help="runs at once (default 1: timings stay honest)")
     ap.add_argument("--quick", action="store_true", help="1 seed and a 60 s cap: check the script")
+    ap.add_argument("--max-iterations", type=int, help="passed to every run (an iteration cap)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="passed to every run as `--set KEY=VALUE` (repeatable)")
+    ap.add_argument("--label", help="the name of these runs in the tables and --raw (default: the mode)")
     args = ap.parse_args()
+    extra = ([] if args.max_iterations is None else ["--max-iterations", str(args.max_iterations)]) \
+        + [a for kv in args.set for a in ("--set", kv)]
     seeds = parse_seeds(args.seeds)
     cap = args.time_cap
     if args.quick:
@@ -168,11 +185,15 @@ def main() -> None:
     horizons = {t: horizon(t) for t in tasks}
     jobs = [(t, s, m) for m in modes for t in tasks for s in seeds]
     print(f"{len(jobs)} runs: {len(tasks)} tasks x {len(seeds)} seeds ({args.seeds if not args.quick else seeds[0]}) "
-          f"x {len(modes)} mode(s), cap {cap:g} s, {args.workers} at once", flush=True)
+          f"x {len(modes)} mode(s), cap {cap:g} s, {args.workers} at once"
+          + (f", arguments {' '.join(extra)}" if extra else ""), flush=True)
+
+    def name(mode: str) -> str:
+        return f"{args.label} ({mode})" if args.label and len(modes) > 1 else (args.label or mode)
     rows: list[dict] = []
 
     def job(j):
-        row = run_one(j[0], j[1], j[2], cap)
+        row = run_one(j[0], j[1], j[2], cap, extra, name(j[2]))
         status = "ok" if row["satisfied"] else ("TIMEOUT" if row["timed_out"] else "fail")
         print(f"  {row['task']:<20} seed {row['seed']:<4} {row['mode']:<8} {status:<7} "
               f"it {row['iterations']} rob {row['robustness']} wall {row['wall_s']} s"
@@ -183,7 +204,7 @@ def main() -> None:
         rows = list(pool.map(job, jobs))
     out = []
     for mode in modes:
-        out += table(rows, mode, tasks, horizons, cap) + [""]
+        out += table(rows, name(mode), tasks, horizons, cap) + [""]
     print("\n".join(out))
     if args.markdown:
         args.markdown.write_text(f"# Zoo benchmark (`python bench/zoo.py {' '.join(sys.argv[1:])}`)\n\n"

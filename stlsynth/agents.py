@@ -464,16 +464,17 @@ def _per_agent_point(point: dict, agents: Agents | None, where: _Where, loc: tup
 
 
 def expand_task(cfg, agents: Agents | None, path: str | Path, text: str):
-    """A TaskConfig with per-agent keys of [initial] low/high and [noise] expanded (else `cfg` itself)."""
+    """A TaskConfig with per-agent keys of [initial] low/high, [noise] and [controller]
+    input_center/input_scale expanded (else `cfg` itself)."""
     from pydantic import ValidationError
-    points = [("initial", "low"), ("initial", "high")]
+    points = [("initial", "low"), ("initial", "high"), ("controller", "input_center"), ("controller", "input_scale")]
     if cfg.noise is not None:
         points += [("noise", "process"), ("noise", "initial")]
     if not any(_ENTRY.fullmatch(k) for t, f in points for k in getattr(getattr(cfg, t), f)):
         return cfg
     where = _Where(Path(path), text)
     update: dict = {}
-    for table in ("initial", "noise"):
+    for table in ("initial", "noise", "controller"):
         obj = getattr(cfg, table)
         if obj is None:
             continue

@@ -46,8 +46,10 @@ def load_trained(path: Path, dtype=torch.float64) -> Trained:
 def build_controller_for(task: Task, seed: int, dtype=torch.float64):
     """A fresh controller for `task`: its `[controller] weights` file, else initial weights from `seed`."""
     from .dynamics import build_controller, load_weights_json
+    from .normalize import resolve
     cfg = task.config.controller
     n, m = len(task.model.states), len(task.model.actions)
+    normalization = resolve(task)
     if cfg.weights:
         path = (task.path.parent / cfg.weights).resolve()
         ctrl = load_weights_json(path, n, m, task.steps, dtype=dtype)
@@ -57,8 +59,20 @@ def build_controller_for(task: Task, seed: int, dtype=torch.float64):
             raise StlsynthError(f"the initial weights {cfg.weights} do not match [controller] "
                                 f"(hidden = {hidden}, time_input = {ctrl.time_input}, "
                                 f"activation = {ctrl.activation})", file=str(task.path))
+        if ctrl.normalization != normalization:  # the weights compute their function only with their map
+            raise StlsynthError(f"the initial weights {cfg.weights} do not match [controller]: their input "
+                                f"map is {_show_map(ctrl.normalization)}, the task's {_show_map(normalization)} "
+                                f"(set `normalize`, `input_center` and `input_scale` to the weights' map)",
+                                file=str(task.path))
         return ctrl
-    return build_controller(cfg, n, m, task.steps, seed, dtype)
+    return build_controller(cfg, n, m, task.steps, seed, dtype, normalization)
+
+
+def _show_map(normalization) -> str:
+    if normalization is None:
+        return "none (raw states)"
+    center, scale = normalization
+    return f"center {[float(f'{c:.6g}') for c in center]}, scale {[float(f'{d:.6g}') for d in scale]}"
 
 
 def controller_info(task: Task, ctrl) -> dict:
@@ -69,6 +83,8 @@ def controller_info(task: Task, ctrl) -> dict:
     if cfg.kind == "mlp":
         info.update(architecture=ctrl.architecture, hidden=list(cfg.hidden), time_input=ctrl.time_input,
                     activation=ctrl.activation)
+        if ctrl.normalization is not None:  # as resolved when training started: never recomputed
+            info.update(input_center=ctrl.normalization[0], input_scale=ctrl.normalization[1])
     return info
 
 
@@ -83,9 +99,10 @@ def build_controller_for_checkpoint(data: dict, task: Task, dtype):
                             "(states, actions or horizon)")
     if info["kind"] == "open_loop":
         return OpenLoopController(m, task.steps).to(dtype)
-    # checkpoints from before activations were configurable are tanh
+    # checkpoints from before activations were configurable are tanh; without an input map: raw states
+    normalization = (info["input_center"], info["input_scale"]) if info.get("input_center") is not None else None
     return MLPController(n, m, list(info["hidden"]), info["time_input"], task.steps,
-                         info.get("activation", "tanh")).to(dtype)
+                         info.get("activation", "tanh"), normalization).to(dtype)
 
 
 def controller_from_checkpoint(data: dict, task: Task, dtype=torch.float64, which: str = "theta"):

@@ -144,7 +144,23 @@ class ControllerConfig(_Frozen):
     # first rollout near where the plant starts).  Measured: 0.1 slowed the Dubins tasks (seed 0:
     # dubins_100 7 -> over 40 iterations, dubins_50 5 -> 11), so the default is the plain N(0, std^2)
     output_gain: float = Field(1.0, gt=0)
+    # a fixed affine map x = (s - center) / scale on the state inputs, before the first layer
+    # (stlsynth/normalize.py states the rule): "auto" derives it per state from the initial set
+    # and the spec's thresholds; `input_center` / `input_scale` set states explicitly (either mode)
+    normalize: Literal["none", "auto"] = "none"
+    input_center: AgentPoint = {}
+    input_scale: AgentPoint = {}
     weights: str | None = None  # optional initial weights (export JSON or reference JSON), relative path
+
+    _points = field_validator("input_center", "input_scale")(_flat_values)
+
+    @field_validator("input_scale")
+    @classmethod
+    def _positive(cls, v: dict) -> dict:
+        for k, x in v.items():
+            if any(y <= 0 for y in (x if isinstance(x, list) else [x])):
+                raise ValueError(f"input_scale.{k} must be > 0")
+        return v
 
     @field_validator("hidden")
     @classmethod
@@ -309,6 +325,10 @@ def _paper_values() -> dict:
             "gradient_backoff": False, "perturbation": 0.0}
 
 
+#: the [controller] keys beyond the paper, at the paper's values (`faithful` resets them)
+PAPER_CONTROLLER = {"output_gain": 1.0, "normalize": "none", "input_center": {}, "input_scale": {}}
+
+
 def _toml(v) -> str:
     return json.dumps(v) if not isinstance(v, float) else f"{v:g}"
 
@@ -340,13 +360,25 @@ class TaskConfig(_Frozen):
     plot: PlotConfig | None = None
 
     _notices: tuple[str, ...] = PrivateAttr(default=())
+    _ignored_controller: tuple[str, ...] = PrivateAttr(default=())
 
     @model_validator(mode="after")
     def _faithful_controller(self) -> "TaskConfig":
-        # the paper-era initialisation, so that a faithful run from random weights is unchanged
-        if self.train.faithful and self.controller.output_gain != 1.0:
-            object.__setattr__(self, "controller", self.controller.model_copy(update={"output_gain": 1.0}))
+        # the paper's controller: its initialisation and raw state inputs (the same rule as the
+        # [train] keys: those the task set are named in the faithful warning)
+        if self.train.faithful:
+            ctrl = self.controller
+            paper = PAPER_CONTROLLER
+            self._ignored_controller = tuple(f"{k} = {_toml(getattr(ctrl, k))}" for k in paper
+                                             if k in ctrl.model_fields_set and getattr(ctrl, k) != paper[k])
+            object.__setattr__(self, "controller", ctrl.model_copy(update=paper))
         return self
+
+    @property
+    def ignored_by_faithful(self) -> tuple[str, ...]:
+        """Every beyond-the-paper setting `faithful` overrode, with its table ("train.lr = 0.01")."""
+        return (tuple(f"train.{k}" for k in self.train.ignored_by_faithful)
+                + tuple(f"controller.{k}" for k in self._ignored_controller))
 
     @property
     def notices(self) -> tuple[str, ...]:
@@ -488,9 +520,9 @@ def load_task_config(path: str | Path, text: str | None = None,
     if notes:
         lines.append(f"{path}: warning: old [train] keys: {', '.join(notes)} (they still load; "
                      f"write the new names)")
-    if cfg.train.ignored_by_faithful:
+    if cfg.ignored_by_faithful:
         lines.append(f"{path}: warning: faithful runs the paper's Algorithm 1 and ignores "
-                     + ", ".join(f"train.{k}" for k in cfg.train.ignored_by_faithful))
+                     + ", ".join(cfg.ignored_by_faithful))
     cfg._notices = tuple(lines)
     return cfg, text
 

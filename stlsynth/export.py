@@ -3,7 +3,9 @@ and a plain JSON of the layers (any language).
 
 Every format computes the same function: `action = pi(state, k)`, the raw network output; the
 time feature (k, k/K, or none, per the checkpoint) is computed inside the exported graph from
-the integer step k, so a caller passes the step as is.  Hidden layers use the controller's
+the integer step k, so a caller passes the step as is; so is the controller's fixed input map
+x = (state - input_center) / input_scale where it has one (ONNX Sub and Div nodes; the JSON's
+"input_center" and "input_scale", one per input, absent for raw states).  Hidden layers use the controller's
 activation (tanh, relu or softplus: ONNX Tanh, Relu and Softplus nodes -- ONNX's Softplus has
 no linear threshold, so past 20 it differs from torch's by under 2e-9 -- and the JSON's per-layer
 "activation"); the output layer is linear.  `include_inputs` adds a second output,
@@ -41,6 +43,11 @@ class Policy(nn.Module):
                 dst.weight.copy_(src.weight)
                 dst.bias.copy_(src.bias)
         self.time_input = ctrl.time_input
+        norm = ctrl.normalization
+        self.normalized = norm is not None
+        dtype = ctrl.layers[0].weight.dtype
+        self.register_buffer("input_center", torch.tensor(norm[0] if norm else [], dtype=dtype))
+        self.register_buffer("input_scale", torch.tensor(norm[1] if norm else [], dtype=dtype))
         from .dynamics.controller import ACTIVATIONS
         self.activation, self._act = ctrl.activation, ACTIVATIONS[ctrl.activation]
         self.time_scale = 1.0 if ctrl.time_input == "raw" else 1.0 / ctrl.horizon
@@ -48,9 +55,9 @@ class Policy(nn.Module):
         self.input_names = [n for n, _ in dynamics.input_exprs] if dynamics is not None else []
 
     def forward(self, state: torch.Tensor, k: torch.Tensor):
-        x = state
+        x = (state - self.input_center) / self.input_scale if self.normalized else state
         if self.time_input != "none":
-            x = torch.cat([state, k.to(state.dtype) * self.time_scale], dim=1)
+            x = torch.cat([x, k.to(state.dtype) * self.time_scale], dim=1)
         last = len(self.layers) - 1
         for i, layer in enumerate(self.layers):
             x = layer(x)
@@ -64,13 +71,17 @@ class Policy(nn.Module):
 
 def to_json(ctrl, task) -> dict:
     layers = list(ctrl.layers)
-    return {
+    doc = {
         "format": "stlsynth-controller-json", "version": 1,
         "inputs": list(task.states), "time_input": ctrl.time_input, "horizon": task.steps,
         "outputs": list(task.model.actions),
-        "layers": [{"weight": l.weight.detach().double().tolist(), "bias": l.bias.detach().double().tolist(),
-                    "activation": ctrl.activation if i < len(layers) - 1 else "linear"} for i, l in enumerate(layers)],
     }
+    if ctrl.normalization is not None:  # x = (state - input_center) / input_scale enters the first layer
+        doc.update(input_center=ctrl.normalization[0], input_scale=ctrl.normalization[1])
+    doc["layers"] = [{"weight": l.weight.detach().double().tolist(), "bias": l.bias.detach().double().tolist(),
+                      "activation": ctrl.activation if i < len(layers) - 1 else "linear"}
+                     for i, l in enumerate(layers)]
+    return doc
 
 
 def export(ctrl, task, fmt: str, out: Path, dtype=torch.float32, include_inputs: bool = False) -> None:

@@ -179,6 +179,8 @@ def load_task(path: str | Path, params: dict[str, float] | None = None,
     if cfg.noise is not None:
         _check_names(path, text, ("noise", "process"), cfg.noise.process, states, "[noise] process")
         _check_names(path, text, ("noise", "initial"), cfg.noise.initial, states, "[noise] initial")
+    for key in ("input_center", "input_scale"):
+        _check_names(path, text, ("controller", key), getattr(cfg.controller, key), states, f"[controller] {key}")
     if cfg.plot is not None:
         _check_names(path, text, ("plot",), [cfg.plot.x, cfg.plot.y], states, "[plot]")
     wp = cfg.train.waypoints

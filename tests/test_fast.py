@@ -276,3 +276,89 @@ def test_tanh_source_differs_only_by_its_activation_code():
     dyn = load_task(ROOT / "specs" / "dubins_100" / "task.toml").dynamics()
     tanh, relu = build.source(dyn), build.source(dyn, build.ACTIVATIONS["relu"])
     assert "ACTIVATION = 0\n" in tanh and tanh.replace("ACTIVATION = 0\n", "ACTIVATION = 1\n") == relu
+
+
+# the input map (normalize = "auto"): two shipped paper models and a zoo model with RK4 and a box
+NORMALIZED = [("specs/dubins_100", {}), ("specs/quad_landing", {"weights": ""}),
+              ("specs/zoo/cartpole_balance", {})]
+
+
+@pytest.mark.parametrize("where,extra", NORMALIZED)
+def test_normalized_inputs_agree(where, extra):
+    """With the input map x = (s - c) / d, both rollout kernels and the sampled-trajectory VJP
+    (whose adjoint carries the state Jacobian through the controller, d pi / d s = d pi / d x
+    diag(1 / d)) match torch; the map is not the identity on any of these tasks."""
+    task = load_task(ROOT / where / "task.toml", overrides={"controller": {"normalize": "auto", **extra}})
+    steps = min(task.steps, 40)
+    ctrl = build_controller_for(task, seed=2)
+    center, scale = ctrl.normalization
+    assert any(c != 0 for c in center) or any(d != 1 for d in scale)
+    te, ne = engines(task, ctrl, steps)
+    theta = te.get_theta()
+    for B in (3, 70):  # the per-trajectory and the batch-major kernel
+        s0 = task.sample_initial(B, seed=B)
+        st_t, ac_t = te.simulate(theta, s0)
+        st_n, ac_n = ne.simulate(theta, s0)
+        assert float((st_t - st_n).abs().max()) <= 1e-9 * max(1.0, float(st_t.abs().max()))
+        assert float((ac_t - ac_n).abs().max()) <= 1e-9 * max(1.0, float(ac_t.abs().max()))
+    n = len(task.states)
+    G = torch.randn(3, steps + 1, n, dtype=F64, generator=torch.Generator().manual_seed(3))
+    live = torch.rand(3, steps, generator=torch.Generator().manual_seed(4)) > 0.5
+    g_n = ne.vjp(theta, s0[0], ac_n[0], live, G)
+    assert rel(g_n, te.vjp(theta, s0[0], ac_t[0], live, G)) <= 1e-6
+    full = torch.ones(1, steps, dtype=torch.bool)
+    assert rel(ne.vjp(theta, s0[0], ac_n[0], full, G[:1]), te.vjp(theta, s0[0], ac_t[0], full, G[:1])) <= 1e-6
+
+
+def test_controller_state_jacobian_carries_the_scale():
+    """d pi / d s through the input map, torch autograd against the kernels' adjoint: a cotangent
+    on s_3 only, so every gradient term of an earlier controller call reaches it through the
+    state Jacobians of the later calls (the scales 4 and 0.25 are far from 1: a missing 1 / d
+    fails this); and the map equals the raw network with the map folded into its first layer."""
+    model = ModelConfig(name="lin", dt=1.0, states=["x", "y"], actions=["u"],
+                        update={"x": "x + u", "y": "y + 0.5*u*x"})
+    dyn = Dynamics(model)
+    ctrl = MLPController(2, 1, [3], "none", 3, normalization=([1.0, -2.0], [4.0, 0.25])).to(F64)
+    with torch.no_grad():
+        for p in ctrl.parameters():
+            p.normal_(0, 0.7, generator=torch.Generator().manual_seed(p.numel()))
+    te, ne = TorchEngine(dyn, ctrl, 3), NumbaEngine(dyn, ctrl, 3)
+    theta = te.get_theta()
+    s0 = torch.tensor([[0.3, -0.4]], dtype=F64)
+    _, ac = ne.simulate(theta, s0)
+    G = torch.zeros(1, 4, 2, dtype=F64)
+    G[0, 3] = torch.tensor([1.0, -0.5], dtype=F64)
+    for live in (torch.tensor([[False, True, True]]), torch.ones(1, 3, dtype=torch.bool)):
+        g_t, g_n = te.vjp(theta, s0[0], ac[0], live, G), ne.vjp(theta, s0[0], ac[0], live, G)
+        assert rel(g_n, g_t) <= 1e-12 and float(g_t.abs().max()) > 0
+    # the raw-state network with the map folded into its first layer computes the same actions
+    raw = MLPController(2, 1, [3], "none", 3).to(F64)
+    with torch.no_grad():
+        for dst, src in zip(raw.parameters(), ctrl.parameters()):
+            dst.copy_(src)
+        d, c = torch.tensor([4.0, 0.25], dtype=F64), torch.tensor([1.0, -2.0], dtype=F64)
+        raw.layers[0].weight.div_(d)
+        raw.layers[0].bias.sub_(raw.layers[0].weight @ c)
+    s = torch.randn(5, 2, dtype=F64, generator=torch.Generator().manual_seed(9))
+    assert torch.allclose(raw(s, 0), ctrl(s, 0), rtol=1e-12, atol=1e-12)
+
+
+def test_identity_map_is_bit_identical_to_raw_inputs():
+    """Raw states enter the kernels as (s - 0) / 1, exactly s: a controller with the identity
+    map and one without compute the same bits (rollouts and gradients, torch and numba)."""
+    task = load_task(ROOT / "specs" / "dubins_100" / "task.toml")
+    steps = 30
+    plain = build_controller_for(task, seed=6)
+    ident = MLPController(2, 2, [20], "normalized", task.steps, normalization=([0.0, 0.0], [1.0, 1.0])).to(F64)
+    with torch.no_grad():
+        for dst, src in zip(ident.parameters(), plain.parameters()):
+            dst.copy_(src)
+    s0 = task.sample_initial(3, seed=0) * 10
+    G = torch.randn(2, steps + 1, 2, dtype=F64, generator=torch.Generator().manual_seed(1))
+    live = torch.rand(2, steps, generator=torch.Generator().manual_seed(2)) > 0.5
+    for make in (TorchEngine, NumbaEngine):
+        a, b = make(task.dynamics(), plain, steps), make(task.dynamics(), ident, steps)
+        theta = a.get_theta()
+        (sa, aa), (sb, ab) = a.simulate(theta, s0), b.simulate(theta, s0)
+        assert torch.equal(sa, sb) and torch.equal(aa, ab)
+        assert torch.equal(a.vjp(theta, s0[0], aa[0], live, G), b.vjp(theta, s0[0], ab[0], live, G))

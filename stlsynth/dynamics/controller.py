@@ -2,13 +2,16 @@
 
 The MLP is `[state (+ time), hidden..., actions]`, tanh (relu, softplus: `ACTIVATIONS`) on hidden
 layers, linear output (the plant applies its own saturations).  Its time input is the raw step k,
-k/K ("normalized") or nothing.  Parameters flatten layer by layer as weight (row-major) then
+k/K ("normalized") or nothing.  The state inputs pass through a fixed (not trained) affine map
+x = (s - input_center) / input_scale first, where the controller has one (stlsynth/normalize.py
+derives it; None: raw states).  Parameters flatten layer by layer as weight (row-major) then
 bias, the layout of the reference MATLAB code, so its saved weights load unchanged.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import torch
@@ -23,8 +26,11 @@ ACTIVATIONS = {"tanh": torch.tanh, "relu": torch.relu, "softplus": F.softplus}
 
 
 class MLPController(nn.Module):
+    input_center: torch.Tensor | None
+    input_scale: torch.Tensor | None
+
     def __init__(self, n_state: int, n_action: int, hidden: list[int], time_input: str, horizon: int,
-                 activation: str = "tanh"):
+                 activation: str = "tanh", normalization: tuple[list[float], list[float]] | None = None):
         super().__init__()
         self.n_state, self.n_action = n_state, n_action
         self.activation, self._act = activation, ACTIVATIONS[activation]
@@ -32,6 +38,21 @@ class MLPController(nn.Module):
         n_in = n_state + (0 if time_input == "none" else 1)
         widths = [n_in, *hidden, n_action]
         self.layers = nn.ModuleList(nn.Linear(i, o) for i, o in zip(widths[:-1], widths[1:]))
+        # buffers, not parameters: `.to()` converts them, theta never holds them
+        center, scale = normalization if normalization is not None else (None, None)
+        if center is not None and scale is not None and not (len(center) == len(scale) == n_state):
+            raise ValueError(f"the input map needs {n_state} centers and scales")
+        self.register_buffer("input_center", None if center is None else torch.tensor(center, dtype=torch.float64),
+                             persistent=False)
+        self.register_buffer("input_scale", None if scale is None else torch.tensor(scale, dtype=torch.float64),
+                             persistent=False)
+
+    @property
+    def normalization(self) -> tuple[list[float], list[float]] | None:
+        """(center, scale) of the input map, or None (raw state inputs)."""
+        if self.input_center is None or self.input_scale is None:
+            return None
+        return self.input_center.tolist(), self.input_scale.tolist()
 
     @property
     def architecture(self) -> list[int]:
@@ -41,6 +62,8 @@ class MLPController(nn.Module):
         return float(k) if self.time_input == "raw" else float(k) / self.horizon
 
     def forward(self, s: torch.Tensor, k: int) -> torch.Tensor:
+        if self.input_center is not None:
+            s = (s - self.input_center) / self.input_scale
         first = self.layers[0]
         if self.time_input == "none":
             h = first(s)
@@ -65,15 +88,17 @@ class OpenLoopController(nn.Module):
 
 
 def build_controller(cfg, n_state: int, n_action: int, horizon: int, seed: int = 0,
-                     dtype=torch.float64) -> nn.Module:
-    """A controller from a task's [controller] section, initialised from `seed` (N(0, init_std^2))."""
+                     dtype=torch.float64, normalization=None) -> nn.Module:
+    """A controller from a task's [controller] section, initialised from `seed` (N(0, init_std^2)),
+    with the input map `normalization` (center, scale) resolved from the task (normalize.py)."""
     gen = torch.Generator().manual_seed(seed)
     if cfg.kind == "open_loop":
         ctrl = OpenLoopController(n_action, horizon)
         with torch.no_grad():
             ctrl.actions.normal_(0.0, cfg.init_std, generator=gen)
         return ctrl.to(dtype)
-    ctrl = MLPController(n_state, n_action, list(cfg.hidden), cfg.time_input, horizon, cfg.activation)
+    ctrl = MLPController(n_state, n_action, list(cfg.hidden), cfg.time_input, horizon, cfg.activation,
+                         normalization)
     gain = getattr(cfg, "output_gain", 1.0)
     with torch.no_grad():
         for p in ctrl.parameters():
@@ -89,7 +114,8 @@ def load_weights_json(path: str | Path, n_state: int, n_action: int, horizon: in
     """An MLP from a weights JSON: stlsynth's export format or the reference code's format.
 
     Export: {"inputs", "time_input": raw|normalized|none, "outputs", "layers": [{"weight",
-    "bias", "activation"}]} (one of ACTIVATIONS on every hidden layer, "linear" on the last).
+    "bias", "activation"}]} (one of ACTIVATIONS on every hidden layer, "linear" on the last),
+    and where the controller normalises its inputs "input_center" and "input_scale" (one per state).
     Reference: {"architecture", "time_input": "raw step k", "layers": [{"weight", "bias"}]}
     (tanh hidden, linear output, raw k).
     """
@@ -121,7 +147,8 @@ def load_weights_json(path: str | Path, n_state: int, n_action: int, horizon: in
                             f"({n_state} states{'' if time_input == 'none' else ' + time'}) and {n_action} outputs",
                             file=str(path))
     hidden = [w.shape[0] for w in weights[:-1]]
-    ctrl = MLPController(n_state, n_action, hidden, time_input, horizon, activation).to(dtype)
+    ctrl = MLPController(n_state, n_action, hidden, time_input, horizon, activation,
+                         _input_map(data, n_state, path)).to(dtype)
     with torch.no_grad():
         for layer, w, b in zip(ctrl.layers, weights, biases):
             if layer.weight.shape != w.shape or layer.bias.shape != b.shape:
@@ -129,6 +156,20 @@ def load_weights_json(path: str | Path, n_state: int, n_action: int, horizon: in
             layer.weight.copy_(w)
             layer.bias.copy_(b)
     return ctrl
+
+
+def _input_map(data: dict, n_state: int, path: Path) -> tuple[list[float], list[float]] | None:
+    """A weights file's input map (center, scale), or None where it has none."""
+    if "input_center" not in data and "input_scale" not in data:
+        return None
+    center, scale = data.get("input_center"), data.get("input_scale")
+    ok = all(isinstance(v, list) and len(v) == n_state
+             and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)
+             for v in (center, scale))
+    if not ok or any(x <= 0 for x in scale):  # type: ignore[union-attr]
+        raise StlsynthError(f"`input_center` and `input_scale` must be lists of {n_state} finite numbers "
+                            f"(one per state), the scales > 0", file=str(path))
+    return [float(x) for x in center], [float(x) for x in scale]  # type: ignore[union-attr]
 
 
 def _hidden_activation(layers: list, default, path: Path) -> str:

@@ -56,6 +56,10 @@ class NumbaEngine:
             self.activation = 0  # unused by open-loop kernels
         else:
             raise Unsupported(f"no compiled kernels for {type(controller).__name__}")
+        # the input map; raw states are (s - 0) / 1, exactly s
+        norm = controller.normalization if isinstance(controller, MLPController) else None
+        self.center = np.array(norm[0] if norm else [0.0] * self.n, dtype=np.float64)
+        self.scale = np.array(norm[1] if norm else [1.0] * self.n, dtype=np.float64)
         self._theta0 = parameters_to_vector(controller.parameters()).detach().to(torch.float64).clone()
         self.work = build.make_work(self.n, self.m)
         self.work2 = build.make_work(self.n, self.m)  # the helper thread's
@@ -99,11 +103,13 @@ class NumbaEngine:
         K = min(2, self.steps)
         st, ac = np.zeros((1, K + 1, self.n)), np.zeros((1, K, self.m))
         nz = np.zeros((1, K, self.n))
-        self.k.rollout_kernel(theta, self.widths, self.kind, self.tmode, self.tscale, s0, K, nz, False, st, ac)
+        self.k.rollout_kernel(theta, self.widths, self.center, self.scale, self.kind, self.tmode, self.tscale,
+                              s0, K, nz, False, st, ac)
         S, Js, Ja = np.zeros((K + 1, self.n)), np.zeros((K, self.n, self.n)), np.zeros((K, self.n, self.m))
         self.k.replay_jacobians(s0[0], ac[0], K, nz[0], False, S, Js, Ja, build.make_work(self.n, self.m))
-        self.k.vjp_kernel(theta, self.widths, self.kind, self.tmode, self.tscale, S, Js, Ja,
-                          np.ones((1, K), dtype=np.bool_), np.zeros((1, K + 1, self.n)), K, np.zeros_like(theta))
+        self.k.vjp_kernel(theta, self.widths, self.center, self.scale, self.kind, self.tmode, self.tscale,
+                          S, Js, Ja, np.ones((1, K), dtype=np.bool_), np.zeros((1, K + 1, self.n)), K,
+                          np.zeros_like(theta))
 
     @staticmethod
     def _np(x: torch.Tensor | None) -> np.ndarray | None:
@@ -118,8 +124,8 @@ class NumbaEngine:
         nz = np.zeros((1, 1, self.n)) if nz is None else nz.reshape(B, K, self.n)
         # large batches: blocks of trajectories over threads, the controller batch-major (SIMD)
         kernel = self.k.rollout_batch_kernel if B >= PARALLEL_BATCH else self.k.rollout_kernel
-        kernel(self._np(theta), self.widths, self.kind, self.tmode, self.tscale, s0n, K,
-               nz, noise is not None, states, actions)
+        kernel(self._np(theta), self.widths, self.center, self.scale, self.kind, self.tmode, self.tscale,
+               s0n, K, nz, noise is not None, states, actions)
         return torch.from_numpy(states), torch.from_numpy(actions)
 
     # -- two candidates at once (Algorithm 1's critical and waypoint candidates are independent):
@@ -180,6 +186,6 @@ class NumbaEngine:
         self.k.replay_jacobians(self._np(s0).reshape(-1), acts, last, nz, has_noise, S, Js, Ja,
                                 self.work if work is None else work)
         lv = np.ascontiguousarray(live.detach().cpu().numpy(), dtype=np.bool_)
-        self.k.vjp_kernel(self._np(theta), self.widths, self.kind, self.tmode, self.tscale, S, Js, Ja,
-                          lv, cot, last, grad)
+        self.k.vjp_kernel(self._np(theta), self.widths, self.center, self.scale, self.kind, self.tmode,
+                          self.tscale, S, Js, Ja, lv, cot, last, grad)
         return torch.from_numpy(grad)

@@ -109,9 +109,17 @@ class ControllerInfo(_Model):
     time_input: Literal["raw", "normalized", "none"] | None = None
     architecture: list[int] | None = None
     activation: Literal["tanh", "relu", "softplus"] = "tanh"  # absent in older checkpoints: tanh
+    # the input map x = (s - center) / scale; absent: raw states (and in older checkpoints)
+    input_center: list[Finite] | None = None
+    input_scale: list[Annotated[Finite, Field(gt=0)]] | None = None
 
     @model_validator(mode="after")
     def _architecture(self):
+        if (self.input_center is None) != (self.input_scale is None):
+            raise ValueError("`input_center` and `input_scale` come together")
+        if self.input_center is not None and not (len(self.input_center) == len(self.input_scale or [])
+                                                  == len(self.states)):
+            raise ValueError(f"`input_center` and `input_scale` need one value per state ({len(self.states)})")
         if self.kind == "mlp":
             if self.hidden is None or self.time_input is None:
                 raise ValueError("an MLP controller needs `hidden` and `time_input`")

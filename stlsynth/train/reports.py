@@ -15,12 +15,14 @@ from .rundir import read_history
 
 
 def write_reports(out: Path, task: Task, trainer: Trainer, state: State, settings: TrainConfig,
-                  device: str, interrupted: bool) -> dict:
-    """Evaluate the reported weights on the training states; write and return the summary."""
+                  device: str, interrupted: bool, controller=None) -> dict:
+    """Evaluate the reported weights on the training states; write and return the summary
+    (`controller`: the network, whose input map the settings record)."""
     theta = state.theta if state.done or state.best_theta is None else state.best_theta
     states, _ = trainer.engine.simulate(theta, trainer.S0)
     rho = trainer.obj.exact(states).cpu()
     summary = _summary(out, task, trainer, state, settings, device, interrupted, rho)
+    summary["settings"]["input_normalization"] = _input_map(task, controller)
     # [train] validate: the fraction of the validation initial states the controller satisfies
     checked = trainer.validation(theta)
     summary["validation_rate"] = None if checked is None else checked[0]
@@ -56,6 +58,13 @@ def _summary(out: Path, task: Task, trainer: Trainer, state: State, settings: Tr
         "engine": trainer.engine.name,
         "versions": {"stlsynth": __version__, "torch": str(torch.__version__)},
     }
+
+
+def _input_map(task: Task, controller) -> dict | None:
+    """The controller's input map per state (None: raw states), as the checkpoint holds it."""
+    from ..normalize import describe
+    norm = getattr(controller, "normalization", None)  # an open-loop controller has none
+    return None if norm is None else describe(task.states, *norm)
 
 
 def _plots(out: Path, task: Task, settings: TrainConfig, states, rho, robustness: float) -> None:

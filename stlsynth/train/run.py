@@ -179,7 +179,8 @@ def train(request: TrainRequest, *, on_start=None, on_record=None) -> dict:
         raise StlsynthError(f"training diverged: the update of iteration {diverged} made the weights or "
                             f"their Adam moments non-finite; {ckpt_path} holds iteration {state.iteration}, "
                             f"the last finite one (try a smaller train.lr)")
-    summary = write_reports(request.out, run.task, run.trainer, state, run.settings, request.device, interrupted)
+    summary = write_reports(request.out, run.task, run.trainer, state, run.settings, request.device, interrupted,
+                            run.controller)
     if interrupted:
         raise Interrupted(summary)
     return summary
