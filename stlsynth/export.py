@@ -34,6 +34,9 @@ FORMATS = ("onnx", "torchscript", "json")
 class Policy(nn.Module):
     """pi(state [B, n], k [B, 1]) -> action [B, m] (and plant inputs [B, p] if `dynamics`)."""
 
+    input_center: torch.Tensor
+    input_scale: torch.Tensor
+
     def __init__(self, ctrl, dynamics=None):
         super().__init__()
         self.layers = nn.ModuleList(nn.Linear(l.in_features, l.out_features, dtype=l.weight.dtype)

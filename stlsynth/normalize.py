@@ -113,8 +113,8 @@ def resolve(task) -> tuple[list[float], list[float]] | None:
         center, scale = auto(low, high, [bounds[s] for s in states])
     else:
         center, scale = [0.0] * len(states), [1.0] * len(states)
-    center = [float(cfg.input_center.get(s, c)) for s, c in zip(states, center, strict=True)]  # type: ignore[arg-type]
-    scale = [float(cfg.input_scale.get(s, d)) for s, d in zip(states, scale, strict=True)]  # type: ignore[arg-type]
+    center = [float(cfg.input_center.get(s, c)) for s, c in zip(states, center, strict=True)]
+    scale = [float(cfg.input_scale.get(s, d)) for s, d in zip(states, scale, strict=True)]
     return center, scale
 
 

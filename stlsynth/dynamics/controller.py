@@ -62,7 +62,7 @@ class MLPController(nn.Module):
         return float(k) if self.time_input == "raw" else float(k) / self.horizon
 
     def forward(self, s: torch.Tensor, k: int) -> torch.Tensor:
-        if self.input_center is not None:
+        if self.input_center is not None and self.input_scale is not None:
             s = (s - self.input_center) / self.input_scale
         first = self.layers[0]
         if self.time_input == "none":
