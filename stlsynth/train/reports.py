@@ -18,15 +18,16 @@ STOP_REASONS = ("satisfied", "max_iterations", "time_limit", "interrupted")
 
 def write_reports(out: Path, task: Task, trainer: Trainer, state: State, settings: TrainConfig,
                   device: str, stopped: str, time_limit_s: float | None = None,
-                  reproducible: bool = False) -> dict:
+                  reproducible: bool = False, controller=None) -> dict:
     """Evaluate the reported weights on the training states; write and return the summary.
     `stopped` is why the run ended (one of STOP_REASONS); `reproducible`: the run was trained in
-    reproducible mode."""
+    reproducible mode; `controller`: the network, whose input map the settings record."""
     theta = state.theta if state.done or state.best_theta is None else state.best_theta
     states, _ = trainer.engine.simulate(theta, trainer.S0)
     rho = trainer.obj.exact(states).cpu()
     hist = read_history(out / "history.jsonl")
     summary = _summary(out, task, trainer, state, settings, device, stopped, rho, hist)
+    summary["settings"]["input_normalization"] = _input_map(task, controller)
     summary["time_limit_s"] = time_limit_s
     summary["reproducible"] = reproducible
     summary["cpu_code"] = repro.targets()  # the CPU code paths that computed this run
@@ -70,6 +71,13 @@ def _summary(out: Path, task: Task, trainer: Trainer, state: State, settings: Tr
         "engine": trainer.engine.name,
         "versions": {"stlsynth": __version__, "torch": str(torch.__version__)},
     }
+
+
+def _input_map(task: Task, controller) -> dict | None:
+    """The controller's input map per state (None: raw states), as the checkpoint holds it."""
+    from ..normalize import describe
+    norm = getattr(controller, "normalization", None)  # an open-loop controller has none
+    return None if norm is None else describe(task.states, *norm)
 
 
 def _checkpoint_iterate(state: State, robustness: float) -> dict:

@@ -194,7 +194,8 @@ def train(request: TrainRequest, *, on_start=None, on_record=None) -> dict:
                             f"their Adam moments non-finite; {ckpt_path} holds iteration {state.iteration}, "
                             f"the last finite one (try a smaller train.lr)")
     summary = write_reports(request.out, run.task, run.trainer, state, run.settings, request.device,
-                            stopped, time_limit_s=limit, reproducible=request.reproducible)
+                            stopped, time_limit_s=limit, reproducible=request.reproducible,
+                            controller=run.controller)
     if stopped == "interrupted":
         raise Interrupted(summary)
     return summary
