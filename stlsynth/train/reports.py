@@ -26,16 +26,15 @@ def write_reports(out: Path, task: Task, trainer: Trainer, state: State, setting
     states, _ = trainer.engine.simulate(theta, trainer.S0)
     rho = trainer.obj.exact(states).cpu()
     hist = read_history(out / "history.jsonl")
-    summary = _summary(out, task, trainer, state, settings, device, stopped, rho, hist)
+    # [train] validate: the fraction of the validation initial states the controller satisfies
+    checked = trainer.validation(theta)
+    validation_rate = None if checked is None else checked[0]
+    summary = _summary(out, task, trainer, state, settings, device, stopped, rho, hist, validation_rate)
     summary["settings"]["input_normalization"] = _input_map(task, controller)
     summary["time_limit_s"] = time_limit_s
     summary["reproducible"] = reproducible
     summary["cpu_code"] = repro.targets()  # the CPU code paths that computed this run
-    # [train] validate: the fraction of the validation initial states the controller satisfies
-    checked = trainer.validation(theta)
-    summary["validation_rate"] = None if checked is None else checked[0]
-    if checked is not None and checked[0] < 1.0:  # satisfied means the validation states too
-        summary["satisfied"] = False
+    summary["validation_rate"] = validation_rate
     atomic_text(out / "report.json", jsonout.dumps(summary, indent=2) + "\n")
     atomic_text(out / "report.md", markdown(summary, task))
     _plots(out, task, settings, states, rho, summary["robustness"], hist)
@@ -43,11 +42,13 @@ def write_reports(out: Path, task: Task, trainer: Trainer, state: State, setting
 
 
 def _summary(out: Path, task: Task, trainer: Trainer, state: State, settings: TrainConfig, device: str,
-             stopped: str, rho: torch.Tensor, hist: list[dict]) -> dict:
+             stopped: str, rho: torch.Tensor, hist: list[dict], validation_rate: float | None = None) -> dict:
     robustness = float(rho.min())
+    satisfied = state.done if settings.stop.rule == "success_rate" else robustness > settings.target
     return {
         "robustness": robustness,
-        "satisfied": state.done if settings.stop.rule == "success_rate" else robustness > settings.target,
+        # with [train] validate, satisfied means the validation states too
+        "satisfied": satisfied and (validation_rate is None or validation_rate >= 1.0),
         "stop": settings.stop.rule,
         "stop_reason": stopped,
         "success_rate": _last_success_rate(hist),
