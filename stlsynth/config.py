@@ -233,6 +233,10 @@ class Stall(_Frozen):
     # Measured (seeds 0-3, 2000-iteration cap): reinit = 1 solved narrow_passage 3/4 (4/4 without),
     # key_door 0/2 either way: not a default
     reinit: int = Field(0, ge=0)
+    # progress that resets the window: the robustness rising by more than this fraction of its
+    # distance |rho| since the window's last progress (0: any rise above the best by 1e-6, which
+    # a creep of 1e-4 per iteration passes for ever: bicycle_parking seed 2 at -2.36)
+    min_progress: float = Field(0.01, ge=0)
 
 
 class Soft(_Frozen):
@@ -247,6 +251,30 @@ class Soft(_Frozen):
     # robustness is far from 0 (in the user's units), the task's b as it nears 0
     # Measured (selection seed 0, 600 iterations): pendulum_swingup stays at -1.8131 either way
     anneal: bool = False
+
+
+class WarmStart(_Frozen):
+    """Plan one action sequence per training state, fit the controller to the plans, climb the
+    smooth objective in closed loop (train/warmstart.py); Algorithm 1 goes on from the result.
+    `when`: "stall" at the first stall (`[train.stall] iterations` without progress; the stall
+    window must be on), "start" before the first iteration from random weights (skipped when the
+    task gives `[controller] weights`), "never" (the paper).  MLP controllers only."""
+
+    when: Literal["stall", "start", "never"] = "stall"
+    plan_steps: int = Field(2000, ge=0)         # Adam steps on the plans (stops early at the margin)
+    imitate_steps: int = Field(1000, ge=0)      # Adam steps of the least-squares fit
+    climb_steps: int = Field(500, ge=0)         # closed-loop Adam steps (stops early when satisfied)
+    plan_lr: float = Field(0.05, gt=0)
+    lr: float = Field(0.01, gt=0)               # imitate and climb
+    plan_init_std: float = Field(0.1, gt=0)     # the plans start as small random actions
+    sharpness: float = Field(2.0, gt=0)         # b_0 * spread (then annealed to the task's b)
+    margin_fraction: float = Field(0.05, ge=0)  # the objective's cap, as a fraction of the spread
+    draws: int = Field(16, ge=0)                # fresh initial-box draws per climb step
+    clip: float = Field(10.0, gt=0)             # gradient norm cap of the climb
+    # the cost bound of long horizons: plan and climb take at most budget // K steps each (a step
+    # back-propagates through K plant steps in torch); 240000 binds from K = 121 (plan) and
+    # K = 481 (climb); below 500 plan steps (K > 480) the warm start is skipped
+    budget: int = Field(240_000, ge=0)
 
 
 class StopRule(_Frozen):
@@ -303,6 +331,7 @@ class TrainConfig(_Frozen):
     # accepts rho_c >= rho_cur, a fixed point where the critical gradient is zero)
     strict_progress: bool = True
     soft: Soft = Soft()
+    warm_start: WarmStart = WarmStart()
     # when the back-off along the critical candidate fails, back off along the critical gradient
     # at theta_j itself (an ascent direction there; the candidate's carries old Adam momentum)
     gradient_backoff: bool = False
@@ -354,7 +383,8 @@ class TrainConfig(_Frozen):
 def _paper_values() -> dict:
     """The beyond-the-paper keys at the paper's values."""
     return {"lr": PAPER_LR, "ties": Ties(), "guard": Guard(), "stall": Stall(iterations=0),
-            "strict_progress": False, "soft": Soft(enabled=False), "validate_n": 0,
+            "strict_progress": False, "soft": Soft(enabled=False), "warm_start": WarmStart(when="never"),
+            "validate_n": 0,
             "gradient_backoff": False, "perturbation": 0.0}
 
 

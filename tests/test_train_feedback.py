@@ -17,6 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DUBINS10 = ROOT / "specs" / "dubins_10" / "task.toml"
 DI = ROOT / "tests" / "data" / "double_integrator" / "task.toml"
 SLOW = ["--set", "train.lr=1e-9"]  # dubins_10 at this lr does not satisfy for many iterations
+NO_WARM = ["--set", "train.warm_start.when=never"]  # the stall actions themselves, not the first stall's warm start
 
 
 def _train(out, task=DUBINS10, *flags):
@@ -126,7 +127,7 @@ def test_stall_escapes_and_restarts_get_one_line_each(tmp_path):
     for action, says in (("escape", "soft smooth phase (b = "), ("restart", "back to the best iterate")):
         out = tmp_path / action
         r = _train(out, DUBINS10, "--quiet", "--max-iterations", "9", "--set", "train.stall.iterations=3",
-                   "--set", f"train.stall.action={action}", *SLOW)
+                   "--set", f"train.stall.action={action}", *SLOW, *NO_WARM)
         assert r.exit_code == 2, r.stderr
         events = [line for line in r.stderr.splitlines() if "stall:" in line]
         stalled = [h["iteration"] for h in history(out) if h.get("escape") or h.get("restart")]
@@ -138,7 +139,7 @@ def test_stall_escapes_and_restarts_get_one_line_each(tmp_path):
 def test_a_stall_reinit_gets_its_line_and_the_best_iterate_is_kept(tmp_path):
     out = tmp_path / "reinit"
     r = _train(out, DUBINS10, "--quiet", "--max-iterations", "9", "--set", "train.stall.iterations=3",
-               "--set", "train.stall.reinit=1", *SLOW)
+               "--set", "train.stall.reinit=1", *SLOW, *NO_WARM)
     assert r.exit_code == 2, r.stderr
     h = history(out)
     assert [x["iteration"] for x in h if x.get("escape")] == [4] and [x["iteration"] for x in h if x.get("reinit")] == [7]

@@ -49,7 +49,7 @@ def test_guarded_training_never_loses_robustness(tmp_path):
 def test_stall_restarts_from_the_best_iterate(tmp_path):
     r = invoke("train", ROOT / "specs" / "dubins_10" / "task.toml", "--out", tmp_path, "--json",
                "--max-iterations", "6", "--set", "train.lr=1e-12", "--set", "train.stall.iterations=2",
-               "--set", "train.stall.action=restart")
+               "--set", "train.stall.action=restart", "--set", "train.warm_start.when=never")
     assert r.exit_code == 2, r.stderr
     hist = history(tmp_path)
     assert any(h.get("restart") for h in hist)
@@ -77,7 +77,8 @@ def test_portfolio_runs_attempts_and_records_the_winner(tmp_path):
 
 def test_stall_escape_lets_one_smooth_phase_through(tmp_path):
     r = invoke("train", ROOT / "specs" / "dubins_10" / "task.toml", "--out", tmp_path, "--json",
-               "--max-iterations", "6", "--set", "train.lr=1e-12", "--set", "train.stall.iterations=2")
+               "--max-iterations", "6", "--set", "train.lr=1e-12", "--set", "train.stall.iterations=2",
+               "--set", "train.warm_start.when=never")
     assert r.exit_code == 2, r.stderr
     hist = history(tmp_path)
     escapes = [h for h in hist if h.get("escape")]

@@ -120,7 +120,8 @@ def _single(request: TrainRequest, quiet: bool, report: bool) -> dict:
     progress = Progress(quiet=quiet)
     try:
         with progress:
-            summary = run_train(request, on_start=progress.start, on_record=progress.update)
+            summary = run_train(request, on_start=progress.start, on_record=progress.update,
+                                on_event=progress.say)
     except Interrupted as exc:
         print(f"stlsynth: interrupted; checkpoint saved to {exc.summary['controller']} "
               f"(continue with --resume)", file=sys.stderr)

@@ -74,6 +74,22 @@ class MLPController(nn.Module):
             h = layer(self._act(h))
         return h
 
+    def forward_steps(self, s: torch.Tensor) -> torch.Tensor:
+        """pi(s[:, k], k) for every step k at once: s [B, T, n] -> [B, T, m] (one batched pass
+        instead of T calls: the warm start's imitation fit)."""
+        if self.input_center is not None and self.input_scale is not None:
+            s = (s - self.input_center) / self.input_scale
+        first = self.layers[0]
+        if self.time_input == "none":
+            h = first(s)
+        else:
+            w = first.weight
+            t = torch.tensor([self.time_feature(k) for k in range(s.shape[1])], dtype=s.dtype, device=s.device)
+            h = s @ w[:, :-1].T + (first.bias + t[:, None] * w[:, -1])
+        for layer in self.layers[1:]:
+            h = layer(self._act(h))
+        return h
+
 
 class OpenLoopController(nn.Module):
     """A learnable action per step, ignoring the state (the open-loop baseline)."""

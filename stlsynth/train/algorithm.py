@@ -72,20 +72,32 @@ class State:
     rejected_steps: int = 0                  # Adam steps skipped for a non-finite gradient
     rejected_smooth: int = 0                 # smooth phases refused by the guard
     restarts: int = 0                        # stall actions taken
-    since_best: int = 0                      # iterations since the best robustness improved
+    since_best: int = 0                      # iterations since the last progress (the stall window)
+    stall_anchor: float = -math.inf          # the robustness at the last progress
     stall_streak: int = 0                    # stall actions since the best robustness improved
     reinits: int = 0                         # fresh initial weights drawn (stall.reinit)
+    warm_start: dict | None = None           # what the warm start did (train/warmstart.py), if it ran
     done: bool = False                       # the target was reached
     elapsed_s: float = 0.0
     rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))
 
-    def observe(self, j: int, rho: float) -> None:
-        """Iteration j evaluated theta_j at min robustness `rho`: the counters and the best iterate."""
+    def observe(self, j: int, rho: float, min_progress: float = 0.0) -> None:
+        """Iteration j evaluated theta_j at min robustness `rho`: the counters and the best iterate.
+
+        Progress (which resets the stall window `since_best`): rho above the best by more than
+        PROGRESS_DELTA; with `min_progress` = f > 0, above the robustness of the window's last
+        progress (`stall_anchor`) by more than f * |anchor|, so that a creep of a fraction of a
+        percent per window is a stall too."""
         self.iteration, self.robustness = j, rho
         if self.initial_robustness is None:
             self.initial_robustness = rho
-        if rho > self.best_robustness + PROGRESS_DELTA or self.best_theta is None:
+        if min_progress > 0:
+            progress = rho > self.stall_anchor + max(PROGRESS_DELTA, min_progress * abs(self.stall_anchor))
+        else:
+            progress = rho > self.best_robustness + PROGRESS_DELTA
+        if progress or self.best_theta is None:
             self.since_best = self.stall_streak = 0
+            self.stall_anchor = rho
         else:
             self.since_best += 1
         if rho > self.best_robustness or self.best_theta is None:
@@ -114,7 +126,8 @@ class State:
             "initial_robustness": float(self.initial_robustness if self.initial_robustness is not None else math.nan),
             "updates": dict(self.updates), "rejected_steps": self.rejected_steps, "done": self.done,
             "rejected_smooth": self.rejected_smooth, "restarts": self.restarts, "since_best": self.since_best,
-            "stall_streak": self.stall_streak, "reinits": self.reinits,
+            "stall_streak": self.stall_streak, "reinits": self.reinits, "stall_anchor": float(self.stall_anchor),
+            "warm_start": json.dumps(self.warm_start) if self.warm_start is not None else "",
             "elapsed_s": self.elapsed_s, "rng": json.dumps(self.rng.bit_generator.state),
         }
 
@@ -134,7 +147,9 @@ class State:
                    elapsed_s=float(t["elapsed_s"]), rng=rng_from_state(t["rng"]),
                    rejected_smooth=int(t.get("rejected_smooth", 0)), restarts=int(t.get("restarts", 0)),
                    since_best=int(t.get("since_best", 0)), best_iteration=int(t.get("best_iteration", 0)),
-                   stall_streak=int(t.get("stall_streak", 0)), reinits=int(t.get("reinits", 0)))
+                   stall_streak=int(t.get("stall_streak", 0)), reinits=int(t.get("reinits", 0)),
+                   stall_anchor=float(t.get("stall_anchor", t["best_robustness"])),
+                   warm_start=json.loads(t["warm_start"]) if t.get("warm_start") else None)
 
 
 # --------------------------------------------------------------------------- one iteration's data
@@ -231,6 +246,8 @@ class Trainer:
         self.initial_sampler = initial_sampler  # rng -> s0 [n] (random initial states)
         self.noise_sampler = noise_sampler      # rng -> (s0 perturbation [n], process noise [K, n]) or None
         self.initializer = initializer          # k -> the k-th fresh initial theta (stall.reinit)
+        # state -> robustness: the warm start from state.theta, once, at the first stall (set by run.py)
+        self.warm_starter: Callable[[State], float] | None = None
         self.ties = TieMode.of(settings.ties)
         self.guard = Guard.of(settings.guard)
         self.stall = StallPolicy.of(settings.stall, initializer is not None)
@@ -292,7 +309,7 @@ class Trainer:
         rho_all = self.obj.exact(states_all)
         worst = int(torch.argmin(rho_all))
         rho = float(rho_all[worst])
-        state.observe(j, rho)
+        state.observe(j, rho, cfg.stall.min_progress if self.stall is not None else 0.0)
         rate = None
         if cfg.stop.rule == "success_rate":
             if (j - 1) % cfg.stop.every == 0:
@@ -312,12 +329,15 @@ class Trainer:
             return self._record(state, t0, Record(**head, method="done"))
 
         stalled = self.stall.act(state) if self.stall is not None else None
+        warm = None
+        if stalled is not None and self.warm_starter is not None and state.warm_start is None:
+            stalled, warm = "warm_start", self.warm_starter(state)  # the first stall's action
         if stalled == "reinit":
             assert self.initializer is not None  # StallPolicy reinitialises only with one
             state.theta = self.initializer(state.reinits).to(state.theta.device, state.theta.dtype)
             state.moments = Moments.zeros_like(state.theta)
             state.reinits += 1
-        if stalled in ("restart", "reinit"):
+        if stalled in ("restart", "reinit", "warm_start"):
             states_all, _ = self.engine.simulate(state.theta, self.S0)
             worst = int(torch.argmin(self.obj.exact(states_all)))
         it, tied = self._iteration(state, j, states_all, worst, escape=stalled == "escape", s0=start)
@@ -333,7 +353,8 @@ class Trainer:
                                                  "zero_gradient", "reachable", "soft_b")}
         return self._record(state, t0, Record(**head, escape=True if stalled == "escape" else None,
                                               restart=True if stalled == "restart" else None,
-                                              reinit=state.reinits if stalled == "reinit" else None, tied=tied,
+                                              reinit=state.reinits if stalled == "reinit" else None,
+                                              warm_start=warm, tied=tied,
                                               method=update.method, **notes))
 
     def _record(self, state: State, t0: float, record: Record) -> Record:

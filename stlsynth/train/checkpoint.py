@@ -163,6 +163,8 @@ class Training(_Model):
     since_best: NonNegative = 0
     stall_streak: NonNegative = 0
     reinits: NonNegative = 0
+    stall_anchor: NotNaN = -math.inf
+    warm_start: str = ""  # JSON of the warm start's summary ("" for none)
     done: bool
     elapsed_s: Annotated[Finite, Field(ge=0)]
     rng: Annotated[str, AfterValidator(_rng_text)]

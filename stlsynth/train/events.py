@@ -3,7 +3,7 @@ per iteration.
 
 The events are those a history record (train.history.Record) marks: a stall (`escape`: the
 soft smooth phase, or an unguarded one; `restart`: back to the best iterate; `reinit`: fresh
-random weights) and a vanished
+random weights; `warm_start`: the warm start, at the first stall) and a vanished
 critical gradient (`zero_gradient`: theta_c climbed the best reachable critical predicate,
 `reachable`, or none had a gradient and the soft smooth phase ran, `soft_b`).  A stall happens at
 most once per stall window; a vanished gradient may recur every iteration, so after its line the
@@ -31,7 +31,7 @@ class Events:
         """The lines for `record` (usually none); `best` is the best robustness so far, if known."""
         j = record.iteration
         out = []
-        if record.escape or record.restart or record.reinit:
+        if record.escape or record.restart or record.reinit or record.warm_start is not None:
             out.append(f"iteration {j}: {self._stall(best)} -> {self._stall_action(record, best)}")
         if record.zero_gradient:
             kind = "reachable" if record.reachable else "vanished"
@@ -47,6 +47,9 @@ class Events:
 
     @staticmethod
     def _stall_action(record, best: float | None) -> str:
+        if record.warm_start is not None:
+            return (f"warm start (plan, imitate, climb), Algorithm 1 goes on from robustness "
+                    f"{record.warm_start:.6g}")
         if record.restart:
             return "back to the best iterate with fresh Adam moments (stall restart)"
         if record.reinit:

@@ -19,6 +19,7 @@ class Record:
     escape: bool | None = None     # stall: this iteration's smooth phase bypassed the guard
     restart: bool | None = None    # stall: back to the best iterate, fresh moments
     reinit: int | None = None      # stall: fresh random initial weights (the how-many-th)
+    warm_start: float | None = None  # stall: the warm start ran; the robustness it handed over
     tied: int | None = None        # tie mode: training states tied with the worst
     rho_critical: float | None = None   # rho of the critical candidate theta_c
     rho_waypoint: float | None = None   # rho of the waypoint candidate theta_w

@@ -33,6 +33,10 @@ class Progress:
     def __enter__(self):
         return self
 
+    def say(self, line: str) -> None:
+        """A line of what happens before the first iteration (the warm start)."""
+        self._say(line)
+
     def _say(self, line: str) -> None:
         """An event line: above the live bar, or a plain log line."""
         if self._bar is not None:

@@ -62,7 +62,8 @@ def _summary(out: Path, task: Task, trainer: Trainer, state: State, settings: Tr
         "rejected_smooth": state.rejected_smooth,
         "restarts": state.restarts,
         "best_robustness": state.best_robustness,
-        "initial_robustness": state.initial_robustness,
+        "initial_robustness": state.initial_robustness,  # at iteration 1 (after the warm start, if any)
+        "warm_start": state.warm_start,
         "interrupted": stopped == "interrupted",
         "task": str(task.path),
         "train_samples": len(rho),
@@ -126,6 +127,15 @@ def _last_success_rate(hist: list[dict]) -> float | None:
     return rates[-1] if rates else None
 
 
+def warm_start_line(w: dict) -> str:
+    """report.md's line about the warm start (train/warmstart.py)."""
+    st = w["stages"]
+    parts = [f"{name} {st[name]['robustness']:.4g} ({st[name]['steps']} steps)" for name in ("plan", "imitate", "climb")
+             if name in st]
+    return (f"- warm start at iteration {w.get('iteration', 0)} ({w['seconds']:.1f} s, included in the runtime): "
+            f"robustness of the weights before it {w['initial_robustness']:.4g}; " + ", ".join(parts) + f"; handed to Algorithm 1: {w['robustness']:.4g}")
+
+
 def markdown(s: dict, task: Task) -> str:
     """report.md from the summary."""
     st = s["settings"]
@@ -143,6 +153,7 @@ def markdown(s: dict, task: Task) -> str:
         f"smooth {s['updates']['smooth']}; smooth phases refused by the guard: {s['rejected_smooth']}; "
         f"stall restarts: {s['restarts']}; rejected non-finite steps: {s['rejected_steps']}",
         f"- initial robustness: {s['initial_robustness']:.6g}" if s["initial_robustness"] is not None else "",
+        warm_start_line(s["warm_start"]) if s.get("warm_start") else "",
         "", "## Settings", "", "| key | value |", "|---|---|",
         *[f"| {k} | {v} |" for k, v in st.items()],
         "", "## Files", "",

@@ -43,6 +43,7 @@ from .objectives import Objectives
 from .reports import write_reports
 from .request import CHECKPOINT_EVERY_S, TrainRequest
 from .rundir import OUTPUTS, PARTIAL_HISTORY, VERIFY_OUTPUTS, History, prepare_out, truncate_history
+from .warmstart import affordable
 
 # the names callers (bench/, older scripts) import from here
 __all__ = ["CHECKPOINT_EVERY_S", "OUTPUTS", "PARTIAL_HISTORY", "VERIFY_OUTPUTS", "Interrupted", "Run",
@@ -163,13 +164,45 @@ def _describe(engine: Engine, objectives: Objectives, spec_s: float) -> str:
     return desc
 
 
+# ------------------------------------------------------------------ the warm start
+
+def warm_start_applies(run: Run) -> bool:
+    """`when = "start"`: a fresh run from random weights of an MLP (train/warmstart.py)."""
+    cfg = run.task.config
+    return (run.state.iteration == 0 and run.state.warm_start is None and cfg.train.warm_start.when == "start"
+            and cfg.controller.kind == "mlp" and not cfg.controller.weights
+            and affordable(cfg.train.warm_start, run.task.steps))
+
+
+def _warm_starter(run: Run, on_event, deadline: float | None):
+    """state -> the warm start from state.theta, applied to `state` (its seconds count as
+    training time); the trainer calls it (`when = "stall"`) or `train` does (`"start"`)."""
+    from torch.nn.utils import vector_to_parameters
+
+    from .warmstart import warm_start
+    settings = run.settings
+
+    def start(state: State) -> float:
+        ctrl = copy.deepcopy(run.controller)
+        vector_to_parameters(state.theta.detach().to(next(ctrl.parameters()).device), ctrl.parameters())
+        result = warm_start(run.task, ctrl, run.trainer.S0, settings.warm_start, settings.b,
+                            settings.seed + state.iteration, say=on_event, deadline=deadline)
+        state.theta = result.theta.to(state.theta.device, state.theta.dtype)
+        state.moments = Moments.zeros_like(state.theta)
+        state.warm_start = {"iteration": state.iteration, **result.to_dict()}
+        state.elapsed_s += result.seconds
+        return result.robustness
+    return start
+
+
 # ------------------------------------------------------------------ the loop
 
-def train(request: TrainRequest, *, on_start=None, on_record=None) -> dict:
+def train(request: TrainRequest, *, on_start=None, on_record=None, on_event=None) -> dict:
     """Train; returns the summary (also written to report.json).  Raises Interrupted on Ctrl-C.
 
     `on_start(task, settings, state, description)` once before the first iteration,
-    `on_record(record, state)` after each (a `history.Record`).  Past the time limit (the
+    `on_record(record, state)` after each (a `history.Record`), `on_event(line)` for what
+    happens before the first (the warm start's lines).  Past the time limit (the
     request's, else the task's `[train.stop] time_limit`) the run stops after the iteration in
     progress, like at the iteration cap (`stop_reason` "time_limit")."""
     if request.reproducible:
@@ -180,6 +213,12 @@ def train(request: TrainRequest, *, on_start=None, on_record=None) -> dict:
     limit = request.time_limit_s if request.time_limit_s is not None else run.settings.stop.time_limit
     if on_start is not None:
         on_start(run.task, run.settings, run.state, run.description)
+    starter = _warm_starter(run, on_event, None if limit is None else started + limit)
+    if warm_start_applies(run):
+        starter(run.state)
+    elif (run.settings.warm_start.when == "stall" and run.task.config.controller.kind == "mlp"
+          and run.state.warm_start is None and affordable(run.settings.warm_start, run.task.steps)):
+        run.trainer.warm_starter = starter
     ckpt_path = request.out / "controller.pt"
     history = History(request.out, request.resume)
     try:

@@ -1,0 +1,136 @@
+"""The warm start (train/warmstart.py): plan open loop, imitate, climb; then Algorithm 1."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+from torch.nn.utils import vector_to_parameters
+
+from .cli_util import history, invoke
+from stlsynth.artifacts import build_controller_for
+from stlsynth.dynamics.rollout import rollout
+from stlsynth.semantics import robustness
+from stlsynth.task import load_task
+from stlsynth.train.warmstart import warm_start
+
+ROOT = Path(__file__).resolve().parents[1]
+DI = ROOT / "tests" / "data" / "double_integrator" / "task.toml"
+KEY_DOOR = ROOT / "specs" / "zoo" / "key_door" / "task.toml"
+SHORT = ["--set", "train.warm_start.plan_steps=20", "--set", "train.warm_start.imitate_steps=20",
+         "--set", "train.warm_start.climb_steps=0"]
+
+
+def _report(out) -> dict:
+    return json.loads((Path(out) / "report.json").read_text())
+
+
+def _exact(task, ctrl, s0) -> float:
+    with torch.no_grad():
+        states, _ = rollout(task.dynamics(), ctrl, s0, task.steps)
+        return float(robustness(task.compiled_spec(), states, task.states).min())
+
+
+def test_the_handed_over_weights_have_the_reported_robustness_and_are_never_worse():
+    task = load_task(DI)
+    S0 = task.train_states(1)
+    for plan_steps in (0, 3, 200):  # no plan at all, a poor one, a good one
+        cfg = task.config.train.warm_start.model_copy(update={"plan_steps": plan_steps, "imitate_steps": 50,
+                                                               "climb_steps": 20})
+        ctrl = build_controller_for(task, 1)
+        before = _exact(task, ctrl, S0)
+        result = warm_start(task, ctrl, S0, cfg, task.config.train.b, 1)
+        assert _exact(task, ctrl, S0) == before  # the caller's controller is left alone
+        assert result.initial_robustness == before
+        assert result.robustness >= before
+        vector_to_parameters(result.theta, ctrl.parameters())
+        assert _exact(task, ctrl, S0) == result.robustness  # an independent rollout of the weights
+        assert set(result.stages) == {"plan", "imitate", "climb"}
+
+
+def test_key_door_leaves_its_saturated_local_optimum_at_the_first_stall(tmp_path):
+    # Regression: with Algorithm 1 alone, key_door seed 0 crept towards -3.0 with a saturated
+    # speed at the until's witness time (docs/results.md); at the first stall
+    # the warm start's plan finds the way round the door
+    r = invoke("train", KEY_DOOR, "--out", tmp_path / "kd", "--seed", "0", "--max-iterations", "300", "--json",
+               "--quiet", "--set", "train.stall.iterations=50")  # the default window is 200: same stall, sooner
+    assert r.exit_code == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["satisfied"]
+    w = _report(tmp_path / "kd")["warm_start"]
+    assert w["robustness"] > 0 > w["initial_robustness"] and w["iteration"] > 50
+    marked = [rec for rec in history(tmp_path / "kd") if "warm_start" in rec]
+    assert len(marked) == 1 and marked[0]["warm_start"] == w["robustness"]
+    assert f"iteration {marked[0]['iteration']}: stall" in r.stderr
+    assert w["seconds"] <= s["runtime_s"]  # the warm start counts as training time
+    for stage in ("plan", "imitate", "climb"):
+        assert f"warm start: {stage}" in r.stderr
+    assert "warm start" in (tmp_path / "kd" / "report.md").read_text()
+
+
+def test_once_per_run_at_the_first_stall_then_the_usual_stall_action(tmp_path):
+    still = [*SHORT, "--set", "train.warm_start.lr=1e-12", "--set", "train.lr=1e-12",
+             "--set", "train.stall.iterations=3"]  # nothing improves: a stall every 3 iterations
+    r = invoke("train", DI, "--out", tmp_path / "s", "--max-iterations", "12", "--quiet", *still)
+    assert r.exit_code == 2, r.stderr
+    h = history(tmp_path / "s")
+    marks = [(rec["iteration"], "warm_start" in rec, bool(rec.get("escape"))) for rec in h
+             if "warm_start" in rec or rec.get("escape")]
+    assert marks[0][1] and not marks[0][2] and len(marks) >= 2
+    assert all(escape and not warm for _, warm, escape in marks[1:])
+    assert r.stderr.count("warm start: plan") == 1
+
+
+def test_off_in_faithful_mode_with_given_weights_and_when_disabled(tmp_path):
+    cases = {"faithful": ["--faithful", "--set", "train.warm_start.when=start"],
+             "off": ["--set", "train.warm_start.when=never"]}
+    for name, flags in cases.items():
+        r = invoke("train", DI, "--out", tmp_path / name, "--max-iterations", "2", "--quiet", *flags)
+        assert r.exit_code in (0, 2), r.stderr
+        assert _report(tmp_path / name)["warm_start"] is None, name
+        assert "warm start" not in r.stderr
+    dubins = ROOT / "specs" / "dubins_10" / "task.toml"  # ships with [controller] weights
+    r = invoke("train", dubins, "--out", tmp_path / "weights", "--max-iterations", "1", "--quiet",
+               "--set", "train.warm_start.when=start")
+    assert r.exit_code in (0, 2), r.stderr
+    assert _report(tmp_path / "weights")["warm_start"] is None
+
+
+def test_resume_continues_after_the_warm_start_without_repeating_it(tmp_path):
+    off = ["--set", "train.warm_start.when=start", *SHORT, "--set", "train.lr=1e-9"]
+    assert invoke("train", DI, "--out", tmp_path / "straight", "--max-iterations", "4", "--quiet", "--seed", "1",
+                  *off).exit_code == 2
+    assert invoke("train", DI, "--out", tmp_path / "split", "--max-iterations", "2", "--quiet", "--seed", "1",
+                  *off).exit_code == 2
+    first = _report(tmp_path / "split")["warm_start"]
+    r = invoke("train", DI, "--out", tmp_path / "split", "--resume", "--max-iterations", "4", "--quiet")
+    assert r.exit_code == 2, r.stderr
+    assert "warm start" not in r.stderr
+    assert _report(tmp_path / "split")["warm_start"] == first
+
+    def strip(h):
+        return [{k: v for k, v in rec.items() if k != "elapsed_s"} for rec in h]
+    assert strip(history(tmp_path / "straight")) == strip(history(tmp_path / "split"))
+
+
+def test_the_time_limit_cuts_the_warm_start_short(tmp_path):
+    long = ["--set", "train.warm_start.when=start", "--set", "train.warm_start.plan_steps=100000", "--set", "train.warm_start.imitate_steps=10000000",
+            "--set", "train.warm_start.lr=1e-12", "--set", "train.lr=1e-12"]  # nothing satisfies
+    r = invoke("train", DI, "--out", tmp_path / "t", "--time-limit", "2", "--json", "--quiet", *long)
+    assert r.exit_code == 2, r.stderr
+    s = json.loads(r.stdout)
+    assert s["stop_reason"] == "time_limit" and s["iterations"] == 1
+    w = _report(tmp_path / "t")["warm_start"]
+    assert w["stages"]["imitate"]["steps"] < 10000000 and w["seconds"] < 30
+
+
+def test_forward_steps_is_the_controller_at_every_step():
+    from stlsynth.config import ControllerConfig
+    from stlsynth.dynamics import build_controller
+    X = torch.randn(3, 7, 4, dtype=torch.float64)
+    for time_input in ("normalized", "raw", "none"):
+        cfg = ControllerConfig(hidden=[5, 6], time_input=time_input)
+        ctrl = build_controller(cfg, 4, 2, 7, 3, torch.float64, ([1.0, 0, 0, 2], [2.0, 1, 1, 3]))
+        each = torch.stack([ctrl(X[:, k], k) for k in range(7)], 1)
+        assert torch.allclose(ctrl.forward_steps(X), each, rtol=1e-12, atol=1e-12), time_input
