@@ -273,7 +273,7 @@ class WarmStart(_Frozen):
     clip: float = Field(10.0, gt=0)             # gradient norm cap of the climb
     # the cost bound of long horizons: plan and climb take at most budget // K steps each (a step
     # back-propagates through K plant steps in torch); 240000 binds from K = 121 (plan) and
-    # K = 481 (climb); below 500 plan steps (K > 480) the warm start is skipped
+    # K = 481 (climb); below 400 plan steps (K > 600) the warm start is skipped
     budget: int = Field(240_000, ge=0)
 
 

@@ -134,3 +134,11 @@ def test_forward_steps_is_the_controller_at_every_step():
         ctrl = build_controller(cfg, 4, 2, 7, 3, torch.float64, ([1.0, 0, 0, 2], [2.0, 1, 1, 3]))
         each = torch.stack([ctrl(X[:, k], k) for k in range(7)], 1)
         assert torch.allclose(ctrl.forward_steps(X), each, rtol=1e-12, atol=1e-12), time_input
+
+
+def test_long_horizons_skip_it_within_the_budget():
+    from stlsynth.config import WarmStart
+    from stlsynth.train.warmstart import affordable
+    cfg = WarmStart()
+    assert affordable(cfg, 600) and not affordable(cfg, 601)
+    assert affordable(cfg.model_copy(update={"budget": 1_000_000}), 1500)  # the quads, with a larger budget

@@ -47,12 +47,12 @@ from ..task import Task
 
 CHECK_EVERY = 10  # steps between exact evaluations (the early stop and the best iterate)
 PLAN_PATIENCE = 100  # plan steps without a better plan after which satisfying plans are final
-MIN_PLAN_STEPS = 500  # a budget that allows fewer plan steps than this skips the warm start
+MIN_PLAN_STEPS = 400  # a budget that allows fewer plan steps than this skips the warm start
 
 
 def affordable(settings, steps: int) -> bool:
     """Whether `[train.warm_start]`'s budget allows MIN_PLAN_STEPS plan steps at horizon `steps`
-    (with budget 240000: K <= 480; longer horizons cost minutes per stage in eager torch)."""
+    (with budget 240000: K <= 600; longer horizons cost minutes per stage in eager torch)."""
     return settings.budget // max(1, steps) >= MIN_PLAN_STEPS
 
 
