@@ -63,7 +63,10 @@ def test_key_door_leaves_its_saturated_local_optimum_at_the_first_stall(tmp_path
     marked = [rec for rec in history(tmp_path / "kd") if "warm_start" in rec]
     assert len(marked) == 1 and marked[0]["warm_start"] == w["robustness"]
     assert f"iteration {marked[0]['iteration']}: stall" in r.stderr
-    assert w["seconds"] <= s["runtime_s"]  # the warm start counts as training time
+    assert w["seconds"] <= s["runtime_s"]  # the warm start counts as training time, once
+    h = history(tmp_path / "kd")
+    at = next(i for i, rec in enumerate(h) if "warm_start" in rec)
+    assert h[at]["elapsed_s"] - h[at - 1]["elapsed_s"] < 1.5 * w["seconds"] + 0.5  # (not twice)
     for stage in ("plan", "imitate", "climb"):
         assert f"warm start: {stage}" in r.stderr
     assert "warm start" in (tmp_path / "kd" / "report.md").read_text()

@@ -182,7 +182,7 @@ def _warm_starter(run: Run, on_event, deadline: float | None):
     from .warmstart import warm_start
     settings = run.settings
 
-    def start(state: State) -> float:
+    def start(state: State, inside_step: bool = True) -> float:
         ctrl = copy.deepcopy(run.controller)
         vector_to_parameters(state.theta.detach().to(next(ctrl.parameters()).device), ctrl.parameters())
         result = warm_start(run.task, ctrl, run.trainer.S0, settings.warm_start, settings.b,
@@ -190,7 +190,8 @@ def _warm_starter(run: Run, on_event, deadline: float | None):
         state.theta = result.theta.to(state.theta.device, state.theta.dtype)
         state.moments = Moments.zeros_like(state.theta)
         state.warm_start = {"iteration": state.iteration, **result.to_dict()}
-        state.elapsed_s += result.seconds
+        if not inside_step:  # the trainer's step times itself, the warm start in it included
+            state.elapsed_s += result.seconds
         return result.robustness
     return start
 
@@ -215,7 +216,7 @@ def train(request: TrainRequest, *, on_start=None, on_record=None, on_event=None
         on_start(run.task, run.settings, run.state, run.description)
     starter = _warm_starter(run, on_event, None if limit is None else started + limit)
     if warm_start_applies(run):
-        starter(run.state)
+        starter(run.state, inside_step=False)
     elif (run.settings.warm_start.when == "stall" and run.task.config.controller.kind == "mlp"
           and run.state.warm_start is None and affordable(run.settings.warm_start, run.task.steps)):
         run.trainer.warm_starter = starter
