@@ -59,18 +59,16 @@ def header(script: str, what: list[str], threads: int | None = None) -> list[str
 
 
 def parse_seeds(text: str) -> list[int]:
-    """`100-107`, `0,3,5` or `100-103,200` -> the seed list (a bare `8` is seed 8, not 8 seeds)."""
-    out: list[int] = []
-    for part in text.split(","):
-        part = part.strip()
-        lo, sep, hi = part.partition("-")
-        try:
-            out += list(range(int(lo), int(hi) + 1)) if sep else [int(part)]
-        except ValueError:
-            raise SystemExit(f"--seeds: expected e.g. 100-107 or 0,3,5, got {text!r}") from None
-    if not out:
-        raise SystemExit(f"--seeds: no seeds in {text!r}")
-    return out
+    """`100-107`, `0,3,5` or `100-103,200` -> the sorted seed list (a bare `8` is seed 8, not 8
+    seeds): `stlsynth sweep --seeds`' rule, with its error as the script's exit message."""
+    if str(ROOT) not in sys.path:
+        sys.path.insert(0, str(ROOT))
+    from stlsynth.errors import StlsynthError
+    from stlsynth.sweep import parse_seeds as parse
+    try:
+        return parse(text)
+    except StlsynthError as exc:
+        raise SystemExit(str(exc)) from None
 
 
 def seeds_text(seeds: list[int]) -> str:

@@ -37,22 +37,12 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import benchlib as bl  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 ZOO = ROOT / "specs" / "zoo"
-
-
-def parse_seeds(text: str) -> list[int]:
-    """`100-107`, `1,5,9`, or a mix (`0-3,10`)."""
-    seeds: list[int] = []
-    for part in text.split(","):
-        lo, sep, hi = part.strip().partition("-")
-        if sep:
-            seeds.extend(range(int(lo), int(hi) + 1))
-        elif part.strip():
-            seeds.append(int(part))
-    if not seeds:
-        raise SystemExit(f"--seeds {text!r}: no seeds")
-    return seeds
 
 
 def zoo_tasks(selected: str | None) -> list[Path]:
@@ -176,7 +166,7 @@ def main() -> None:
     args = ap.parse_args()
     extra = ([] if args.max_iterations is None else ["--max-iterations", str(args.max_iterations)]) \
         + [a for kv in args.set for a in ("--set", kv)]
-    seeds = parse_seeds(args.seeds)
+    seeds = bl.parse_seeds(args.seeds)
     cap = args.time_cap
     if args.quick:
         seeds, cap = seeds[:1], min(cap, 60.0)
