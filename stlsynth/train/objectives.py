@@ -142,14 +142,19 @@ class Objectives:
 
     # -- scale
     def spread(self, states: torch.Tensor) -> float:
-        """The standard deviation of every predicate's value over every step of one trajectory
-        [1, K+1, n]: the scale, in the user's units, on which the smooth max/min must see more
-        than its extremum (0 for a spec without predicates)."""
-        traj = states.reshape(-1, states.shape[-1]).detach()
-        env = {n: traj[:, i] for i, n in enumerate(self.names)}
-        values = [self.cs.predicate_value(p, env).reshape(-1) for p in range(len(self.cs.predicates))]
-        if not values:
-            return 0.0
-        v = torch.cat(values)
-        v = v[torch.isfinite(v)]
-        return float(v.std()) if v.numel() > 1 else 0.0
+        """`predicate_spread` of one trajectory [1, K+1, n]."""
+        return predicate_spread(self.cs, self.names, states)
+
+
+def predicate_spread(cs, names, states: torch.Tensor) -> float:
+    """The standard deviation of every predicate's value over every step of `states` [B, K+1, n]:
+    the scale, in the user's units, on which the smooth max/min must see more than its extremum
+    (0 for a spec without predicates)."""
+    traj = states.reshape(-1, states.shape[-1]).detach()
+    env = {n: traj[:, i] for i, n in enumerate(names)}
+    values = [cs.predicate_value(p, env).reshape(-1) for p in range(len(cs.predicates))]
+    if not values:
+        return 0.0
+    v = torch.cat(values)
+    v = v[torch.isfinite(v)]
+    return float(v.std()) if v.numel() > 1 else 0.0

@@ -44,6 +44,7 @@ from ..dynamics.controller import MLPController
 from ..dynamics.rollout import rollout
 from ..semantics import CompiledSpec, robustness
 from ..task import Task
+from .objectives import predicate_spread
 
 CHECK_EVERY = 10  # steps between exact evaluations (the early stop and the best iterate)
 PLAN_PATIENCE = 100  # plan steps without a better plan after which satisfying plans are final
@@ -80,18 +81,6 @@ class _Plans(torch.nn.Module):
 
     def forward(self, s: torch.Tensor, k: int) -> torch.Tensor:
         return self.actions[:, k]
-
-
-def _spread(cs, names, states: torch.Tensor) -> float:
-    """Standard deviation of every predicate's value over every step of `states` [B, K+1, n]."""
-    traj = states.reshape(-1, states.shape[-1]).detach()
-    env = {n: traj[:, i] for i, n in enumerate(names)}
-    values = [cs.predicate_value(p, env).reshape(-1) for p in range(len(cs.predicates))]
-    if not values:
-        return 0.0
-    v = torch.cat(values)
-    v = v[torch.isfinite(v)]
-    return float(v.std()) if v.numel() > 1 else 0.0
 
 
 def _anneal(b0: float, b1: float, i: int, n: int) -> float:
@@ -154,7 +143,7 @@ def plan(p: _Problem, gen: torch.Generator) -> tuple[torch.Tensor, dict]:
     plans = _Plans(init.to(p.S0.device))
     with torch.no_grad():
         first, _ = rollout(p.dyn, plans, p.S0, p.K)
-    spread = _spread(p.cs, p.task.states, first)
+    spread = predicate_spread(p.cs, p.task.states, first)
     p.b0 = min(p.b, p.cfg.sharpness / spread) if spread > 0 else p.b
     p.margin = p.cfg.margin_fraction * spread if spread > 0 else 0.0
     opt = torch.optim.Adam(plans.parameters(), lr=p.cfg.plan_lr)
