@@ -9,11 +9,11 @@ import torch
 from torch.nn.utils import vector_to_parameters
 
 from .cli_util import history, invoke
-from stlsynth.artifacts import build_controller_for
+from stlsynth.artifacts import build_controller_for, make_engine
 from stlsynth.dynamics.rollout import rollout
 from stlsynth.semantics import robustness
 from stlsynth.task import load_task
-from stlsynth.train.warmstart import warm_start
+from stlsynth.train.warmstart import plan_engine, warm_start
 
 ROOT = Path(__file__).resolve().parents[1]
 DI = ROOT / "tests" / "data" / "double_integrator" / "task.toml"
@@ -35,17 +35,19 @@ def _exact(task, ctrl, s0) -> float:
 def test_the_handed_over_weights_have_the_reported_robustness_and_are_never_worse():
     task = load_task(DI)
     S0 = task.train_states(1)
-    for plan_steps in (0, 3, 200):  # no plan at all, a poor one, a good one
+    for plan_steps, engine in ((0, "auto"), (3, "torch"), (200, "auto")):  # no plan, a poor one, a good one
         cfg = task.config.train.warm_start.model_copy(update={"plan_steps": plan_steps, "imitate_steps": 50,
                                                                "climb_steps": 20})
         ctrl = build_controller_for(task, 1)
         before = _exact(task, ctrl, S0)
-        result = warm_start(task, ctrl, S0, cfg, task.config.train.b, 1)
+        closed = make_engine(task, build_controller_for(task, 1), torch.float64, "cpu", engine)
+        result = warm_start(task, ctrl, S0, cfg, task.config.train.b, 1, closed,
+                            plan_engine(task, torch.float64, "cpu", engine))
         assert _exact(task, ctrl, S0) == before  # the caller's controller is left alone
         assert result.initial_robustness == before
         assert result.robustness >= before
         vector_to_parameters(result.theta, ctrl.parameters())
-        assert _exact(task, ctrl, S0) == result.robustness  # an independent rollout of the weights
+        assert abs(_exact(task, ctrl, S0) - result.robustness) < 1e-9  # a torch rollout of the weights
         assert set(result.stages) == {"plan", "imitate", "climb"}
 
 
@@ -145,3 +147,20 @@ def test_long_horizons_skip_it_within_the_budget():
     cfg = WarmStart()
     assert affordable(cfg, 600) and not affordable(cfg, 601)
     assert affordable(cfg.model_copy(update={"budget": 1_000_000}), 1500)  # the quads, with a larger budget
+
+
+def test_the_plan_gradient_is_the_same_on_both_engines():
+    # the compiled kernels and torch's autograd pull the same cotangent back to the plans
+    task = load_task(KEY_DOOR)
+    S0 = task.train_states(0)
+    P = 0.3 * torch.randn(task.steps * len(task.model.actions), generator=torch.Generator().manual_seed(2),
+                          dtype=torch.float64)
+    cot = torch.randn(task.steps + 1, len(task.states), generator=torch.Generator().manual_seed(3),
+                      dtype=torch.float64)
+    live = torch.ones(1, task.steps, dtype=torch.bool)
+    grads = []
+    for name in ("numba", "torch"):
+        engine = plan_engine(task, torch.float64, "cpu", name)
+        _, actions = engine.simulate(P, S0[:1])
+        grads.append(engine.vjp(P, S0[0], actions[0], live, cot[None]))
+    assert torch.allclose(grads[0], grads[1], rtol=1e-8, atol=1e-10)

@@ -179,14 +179,18 @@ def _warm_starter(run: Run, on_event, deadline: float | None):
     training time); the trainer calls it (`when = "stall"`) or `train` does (`"start"`)."""
     from torch.nn.utils import vector_to_parameters
 
-    from .warmstart import warm_start
+    from .warmstart import plan_engine, warm_start
     settings = run.settings
+    plans: list[Engine] = []  # built on first use: a run that never stalls never compiles it
 
     def start(state: State, inside_step: bool = True) -> float:
         ctrl = copy.deepcopy(run.controller)
         vector_to_parameters(state.theta.detach().to(next(ctrl.parameters()).device), ctrl.parameters())
+        if not plans:
+            plans.append(plan_engine(run.task, DTYPE, run.request.device, run.request.engine))
         result = warm_start(run.task, ctrl, run.trainer.S0, settings.warm_start, settings.b,
-                            settings.seed + state.iteration, say=on_event, deadline=deadline)
+                            settings.seed + state.iteration, run.engine, plans[0], say=on_event,
+                            deadline=deadline)
         state.theta = result.theta.to(state.theta.device, state.theta.dtype)
         state.moments = Moments.zeros_like(state.theta)
         state.warm_start = {"iteration": state.iteration, **result.to_dict()}

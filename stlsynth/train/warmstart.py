@@ -24,8 +24,10 @@ Three named steps on one smooth objective::
 b_0 = sharpness / spread and margin = margin_fraction * spread, where spread is the standard
 deviation of the predicates' values along the first plan's rollout: both in the user's units.
 The result is the best weights seen by the exact robustness (min over the training states),
-the random initial weights included, so a warm start never hands Algorithm 1 worse weights than
-it had.  Pure torch (any device); the compiled engine is Algorithm 1's.
+the weights it started from included, so a warm start never hands Algorithm 1 worse weights than
+it had.  The plant runs on the run's engines (the compiled kernels where they apply: a plan
+step of an RK4 pendulum, K = 120, went from 0.1 s in eager torch to a few ms), the spec's
+LB4TL in torch.
 """
 
 from __future__ import annotations
@@ -40,10 +42,10 @@ import torch
 from torch.nn.utils import parameters_to_vector
 
 from ..config import WarmStart
-from ..dynamics.controller import MLPController
-from ..dynamics.rollout import rollout
+from ..dynamics.controller import MLPController, OpenLoopController
 from ..semantics import CompiledSpec, robustness
 from ..task import Task
+from .engine import Engine
 from .objectives import predicate_spread
 
 CHECK_EVERY = 10  # steps between exact evaluations (the early stop and the best iterate)
@@ -72,17 +74,6 @@ class WarmStartResult:
                 "seconds": round(self.seconds, 3), "stages": self.stages}
 
 
-class _Plans(torch.nn.Module):
-    """One free action sequence per initial state: row i of the batch reads sequence i."""
-
-    def __init__(self, actions: torch.Tensor):
-        super().__init__()
-        self.actions = torch.nn.Parameter(actions)
-
-    def forward(self, s: torch.Tensor, k: int) -> torch.Tensor:
-        return self.actions[:, k]
-
-
 def _anneal(b0: float, b1: float, i: int, n: int) -> float:
     """Geometric from b0 (i = 0) to b1 (i = n - 1)."""
     if n <= 1 or b0 >= b1:
@@ -98,11 +89,16 @@ class _Best:
 
 @dataclass
 class _Problem:
-    """What the three steps share: the task's pieces, the objective's scales, the clock."""
+    """What the three steps share: the task's pieces, the two engines, the objective's scales,
+    the clock.  `plans` is an engine of an open-loop controller (one action sequence as its
+    parameters), `closed` the trainer's engine of the MLP: both simulate without gradients and
+    pull state cotangents back to their parameters (`Engine.vjp`), so the compiled kernels do
+    the plant's part and torch only the spec's."""
 
     task: Task
     cs: CompiledSpec
-    dyn: object
+    plans: Engine
+    closed: Engine
     S0: torch.Tensor
     cfg: WarmStart
     b: float
@@ -115,16 +111,24 @@ class _Problem:
     def K(self) -> int:
         return self.task.steps
 
-    def exact(self, ctrl, s0=None) -> float:
-        """Exact min robustness over the training states (or `s0`)."""
-        with torch.no_grad():
-            states, _ = rollout(self.dyn, ctrl, self.S0 if s0 is None else s0, self.K)
-            return float(robustness(self.cs, states, self.task.states).min())
+    def robustness(self, states: torch.Tensor) -> float:
+        """Exact min robustness of `states` [B, K+1, n]."""
+        return float(robustness(self.cs, states, self.task.states).min())
 
-    def objective(self, states, b: float) -> torch.Tensor:
-        """-J_b of the rollouts `states`."""
-        rob = robustness(self.cs, states, self.task.states, semantics="lb4tl", b=b)
-        return -torch.clamp(rob, max=self.margin).mean()
+    def cotangent(self, states: torch.Tensor, b: float) -> torch.Tensor:
+        """d(-J_b)/d states [B, K+1, n]."""
+        x = states.detach().clone().requires_grad_(True)
+        rob = robustness(self.cs, x, self.task.states, semantics="lb4tl", b=b)
+        loss = -torch.clamp(rob, max=self.margin).mean()
+        if not loss.requires_grad:
+            return torch.zeros_like(x)
+        (g,) = torch.autograd.grad(loss, x)
+        return g
+
+    def pull(self, engine: Engine, theta, s0, actions, cot) -> torch.Tensor:
+        """The parameter gradient of one trajectory's state cotangent [K+1, n]."""
+        live = torch.ones(1, self.K, dtype=torch.bool, device=s0.device)
+        return engine.vjp(theta, s0, actions, live, cot[None])
 
     def steps(self, wanted: int) -> int:
         """`wanted` steps, within the budget of simulated plant steps."""
@@ -134,44 +138,84 @@ class _Problem:
         return self.deadline is not None and time.time() > self.deadline
 
 
-def plan(p: _Problem, gen: torch.Generator) -> tuple[torch.Tensor, dict]:
-    """Step 1: the best action sequences [N, K, m] found (exact robustness), and the stage record.
-    Also sets the objective's scales from the first plans' rollout."""
+def _rollouts(engine: Engine, thetas: torch.Tensor, S0: torch.Tensor):
+    """Trajectory i under parameters thetas[i] from S0[i]: states [N, K+1, n], actions [N, K, m]."""
+    sims = [engine.simulate(thetas[i], S0[i:i + 1]) for i in range(len(S0))]
+    return torch.cat([st for st, _ in sims]), torch.cat([a for _, a in sims])
+
+
+def plan(p: _Problem, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict]:
+    """Step 1: the best plans (parameters [N, K m]) found by exact robustness, their states and
+    actions, and the stage record.
+
+    The objective's scale is not known in advance, so the plans are tried at two: the spread of
+    the predicates' values along the first (small, random) actions' rollout, and the distance to
+    satisfaction |rho| where that is larger, as where small actions barely move the plant (a
+    pendulum: spread 0.002, rho -1.9).  Measured on seed 0/1 plans: two_doors reached -0.47 / -0.50
+    at the spread's scale and -3.5 at |rho|'s; pendulum_swingup -1.88 and -0.13 / -0.12.  The
+    second try runs only when the first did not reach its margin; the scales set the objective's
+    b_0 and margin for the climb too (those of the better plan)."""
     t = time.perf_counter()
     m = len(p.task.model.actions)
-    init = p.cfg.plan_init_std * torch.randn(len(p.S0), p.K, m, generator=gen, dtype=p.S0.dtype)
-    plans = _Plans(init.to(p.S0.device))
-    with torch.no_grad():
-        first, _ = rollout(p.dyn, plans, p.S0, p.K)
-    spread = predicate_spread(p.cs, p.task.states, first)
-    p.b0 = min(p.b, p.cfg.sharpness / spread) if spread > 0 else p.b
-    p.margin = p.cfg.margin_fraction * spread if spread > 0 else 0.0
-    opt = torch.optim.Adam(plans.parameters(), lr=p.cfg.plan_lr)
-    best_rho, best, steps, n = -math.inf, plans.actions.detach().clone(), 0, p.steps(p.cfg.plan_steps)
+    init = p.cfg.plan_init_std * torch.randn(len(p.S0), p.K * m, generator=gen, dtype=p.S0.dtype)
+    states, _ = _rollouts(p.plans, init.to(p.S0.device), p.S0)
+    spread = predicate_spread(p.cs, p.task.states, states)
+    scales = [spread]
+    far = abs(p.robustness(states))
+    if far > 2 * spread:
+        scales.append(far)
+    best: tuple | None = None
+    steps = 0
+    for scale in scales:
+        b0 = min(p.b, p.cfg.sharpness / scale) if scale > 0 else p.b
+        margin = p.cfg.margin_fraction * scale
+        P = (init if best is None else p.cfg.plan_init_std * torch.randn(init.shape, generator=gen,
+                                                                          dtype=init.dtype)).to(p.S0.device)
+        found = _plan_at(p, P, b0, margin)
+        steps += found[3]
+        if best is None or found[0] > best[0]:
+            best, p.b0, p.margin = found, b0, margin
+        if best[0] >= margin or p.late():
+            break
+    assert best is not None
+    rho, plans, (states, actions), _ = best
+    return plans, states, actions, {"steps": steps, "robustness": rho, "scales": len(scales),
+                                    "seconds": round(time.perf_counter() - t, 3)}
+
+
+def _plan_at(p: _Problem, init: torch.Tensor, b0: float, margin: float):
+    """Adam on the plans from `init` at sharpness b0 -> b and cap `margin`: (best exact
+    robustness, its plans, (states, actions), steps taken)."""
+    P = init.clone().requires_grad_(True)
+    states, actions = _rollouts(p.plans, P.detach(), p.S0)
+    opt = torch.optim.Adam([P], lr=p.cfg.plan_lr)
+    best_rho, steps, n = -math.inf, 0, p.steps(p.cfg.plan_steps)
+    best = (P.detach().clone(), (states, actions))
     since = 0  # steps since the best plans improved
+    saved = p.margin
+    p.margin = margin  # the cap of `cotangent`
     for i in range(n + 1):
         if i % CHECK_EVERY == 0 or i == n:
-            r = p.exact(plans)
+            r = p.robustness(states)
             since = 0 if r > best_rho else since + CHECK_EVERY
             if r > best_rho:
-                best_rho, best = r, plans.actions.detach().clone()
+                best_rho, best = r, (P.detach().clone(), (states, actions))
             # done at the margin, or satisfied and no longer improving (the margin may be out of reach)
-            if best_rho >= p.margin or (best_rho > 0 and since >= PLAN_PATIENCE) or i == n or p.late():
+            if best_rho >= margin or (best_rho > 0 and since >= PLAN_PATIENCE) or i == n or p.late():
                 break
-        states, _ = rollout(p.dyn, plans, p.S0, p.K)
-        loss = p.objective(states, _anneal(p.b0, p.b, i, n))
-        opt.zero_grad()
-        loss.backward()
+        cot = p.cotangent(states, _anneal(b0, p.b, i, n))
+        P.grad = torch.stack([p.pull(p.plans, P.detach()[j], p.S0[j], actions[j], cot[j])
+                              for j in range(len(p.S0))])
         opt.step()
         steps = i + 1
-    return best, {"steps": steps, "robustness": best_rho, "seconds": round(time.perf_counter() - t, 3)}
+        states, actions = _rollouts(p.plans, P.detach(), p.S0)
+    p.margin = saved
+    return best_rho, best[0], best[1], steps
 
 
-def imitate(p: _Problem, ctrl: torch.nn.Module, plans: torch.Tensor) -> dict:
+def imitate(p: _Problem, ctrl: torch.nn.Module, planned: torch.Tensor, actions: torch.Tensor) -> dict:
     """Step 2: fit `ctrl` (in place) to the plans' actions at the plans' states and times."""
     t = time.perf_counter()
-    with torch.no_grad():
-        planned, actions = rollout(p.dyn, _Plans(plans), p.S0, p.K)
     X = planned[:, :p.K]
     opt = torch.optim.Adam(ctrl.parameters(), lr=p.cfg.lr)
     steps = 0
@@ -185,20 +229,23 @@ def imitate(p: _Problem, ctrl: torch.nn.Module, plans: torch.Tensor) -> dict:
         loss.backward()
         opt.step()
         steps = i + 1
-    return {"steps": steps, "robustness": p.exact(ctrl), "seconds": round(time.perf_counter() - t, 3)}
+    theta = parameters_to_vector(ctrl.parameters()).detach()
+    rho = p.robustness(p.closed.simulate(theta, p.S0)[0])
+    return {"steps": steps, "robustness": rho, "seconds": round(time.perf_counter() - t, 3)}
 
 
-def climb(p: _Problem, ctrl: torch.nn.Module, keep: Callable[[torch.nn.Module, float], None]) -> dict:
-    """Step 3: Adam on J_b through the closed loop at the task's b (in place); `keep(ctrl, rho)` at every check.
-    Stops once the training states satisfy."""
+def climb(p: _Problem, theta: torch.Tensor, keep: Callable[[torch.Tensor, float], None]) -> dict:
+    """Step 3: Adam on J_b through the closed loop at the task's b, from `theta`; `keep(theta, rho)`
+    at every check.  Stops once the training states satisfy."""
     t = time.perf_counter()
-    opt = torch.optim.Adam(ctrl.parameters(), lr=p.cfg.lr)
+    th = theta.detach().clone().requires_grad_(True)
+    opt = torch.optim.Adam([th], lr=p.cfg.lr)
     box = len(p.S0) > 1 and p.cfg.draws > 0
     steps, best, n = 0, -math.inf, p.steps(p.cfg.climb_steps)
     for i in range(n + 1):
         if i % CHECK_EVERY == 0 or i == n:
-            r = p.exact(ctrl)
-            keep(ctrl, r)
+            r = p.robustness(p.closed.simulate(th.detach(), p.S0)[0])
+            keep(th.detach(), r)
             best = max(best, r)
             if r > 0.0 or i == n or p.late():
                 break
@@ -206,46 +253,57 @@ def climb(p: _Problem, ctrl: torch.nn.Module, keep: Callable[[torch.nn.Module, f
         if box:
             draws = p.task.sample_initial(p.cfg.draws, p.seed * 100003 + i, p.S0.dtype)
             s0 = torch.cat([p.S0, draws.to(p.S0.device)])
-        states, _ = rollout(p.dyn, ctrl, s0, p.K)
-        loss = p.objective(states, p.b)
-        opt.zero_grad()
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(ctrl.parameters(), p.cfg.clip)
+        states, actions = p.closed.simulate(th.detach(), s0)
+        cot = p.cotangent(states, p.b)
+        g = sum(p.pull(p.closed, th.detach(), s0[j], actions[j], cot[j]) for j in range(len(s0)))
+        assert isinstance(g, torch.Tensor)
+        norm = float(g.norm())
+        th.grad = g * (p.cfg.clip / norm) if norm > p.cfg.clip else g  # the gradient norm cap
         opt.step()
         steps = i + 1
     return {"steps": steps, "robustness": best, "seconds": round(time.perf_counter() - t, 3)}
 
 
 def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b: float, seed: int,
-               say: Callable[[str], None] | None = None, deadline: float | None = None) -> WarmStartResult:
+               closed: Engine, plans: Engine, say: Callable[[str], None] | None = None,
+               deadline: float | None = None) -> WarmStartResult:
     """Run the three steps from `controller`'s weights (left unchanged); `settings` is
-    `[train.warm_start]`, `b` the task's LB4TL sharpness; past `deadline` (time.time()) each
+    `[train.warm_start]`, `b` the task's LB4TL sharpness, `closed` an engine of the controller,
+    `plans` one of an open-loop controller (`plan_engine`); past `deadline` (time.time()) each
     step stops where it is (the time limit of the run)."""
     t_start = time.perf_counter()
-    p = _Problem(task, task.compiled_spec(), task.dynamics(), S0, settings, b, seed, deadline)
+    p = _Problem(task, task.compiled_spec(), plans, closed, S0, settings, b, seed, deadline)
     ctrl = copy.deepcopy(controller)
     theta0 = parameters_to_vector(ctrl.parameters()).detach().clone()
-    rho0 = p.exact(ctrl)
+    rho0 = p.robustness(closed.simulate(theta0, S0)[0])
     best = _Best(rho0, theta0)
 
-    def keep(c: torch.nn.Module, rho: float) -> None:
+    def keep(theta: torch.Tensor, rho: float) -> None:
         if rho > best.rho:
-            best.rho, best.theta = rho, parameters_to_vector(c.parameters()).detach().clone()
+            best.rho, best.theta = rho, theta.detach().clone()
 
     def tell(line: str) -> None:
         if say is not None:
             say(line)
 
     stages: dict = {}
-    plans, stages["plan"] = plan(p, torch.Generator().manual_seed(seed))
+    _, planned, actions, stages["plan"] = plan(p, torch.Generator().manual_seed(seed))
     tell(f"warm start: plan (one action sequence per training state) reached robustness "
          f"{stages['plan']['robustness']:.4g} in {stages['plan']['steps']} steps")
-    stages["imitate"] = imitate(p, ctrl, plans)
-    keep(ctrl, stages["imitate"]["robustness"])
+    stages["imitate"] = imitate(p, ctrl, planned, actions)
+    fitted = parameters_to_vector(ctrl.parameters()).detach()
+    keep(fitted, stages["imitate"]["robustness"])
     tell(f"warm start: imitate (the controller fitted to the plans) gives robustness "
          f"{stages['imitate']['robustness']:.4g} in closed loop")
-    stages["climb"] = climb(p, ctrl, keep)
+    stages["climb"] = climb(p, fitted, keep)
     tell(f"warm start: climb (closed loop) reached robustness {stages['climb']['robustness']:.4g} in "
          f"{stages['climb']['steps']} steps; Algorithm 1 goes on from the best weights, robustness "
          f"{best.rho:.4g} (the weights before the warm start: {rho0:.4g})")
     return WarmStartResult(best.theta.clone(), best.rho, rho0, stages, time.perf_counter() - t_start)
+
+
+def plan_engine(task: Task, dtype, device, name: str) -> Engine:
+    """An engine of an open-loop controller over the task's horizon (the plans' parameters)."""
+    from ..artifacts import make_engine
+    ctrl = OpenLoopController(len(task.model.actions), task.steps).to(dtype=dtype, device=device)
+    return make_engine(task, ctrl, dtype, device, name)
