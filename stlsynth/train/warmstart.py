@@ -151,8 +151,9 @@ def plan(p: _Problem, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor,
     The objective's scale is not known in advance, so the plans are tried at two: the spread of
     the predicates' values along the first (small, random) actions' rollout, and the distance to
     satisfaction |rho| where that is larger, as where small actions barely move the plant (a
-    pendulum: spread 0.002, rho -1.9).  Measured on seed 0/1 plans: two_doors reached -0.47 / -0.50
-    at the spread's scale and -3.5 at |rho|'s; pendulum_swingup -1.88 and -0.13 / -0.12.  The
+    pendulum: spread 0.002, rho -1.9).  Measured (plans of seeds 0 / 1, selection seeds): two_doors
+    reached -0.47 / -0.50 at the spread's scale and -3.5 / -3.5 at |rho|'s; pendulum_swingup
+    -1.88 / -0.74 at the spread's and -0.13 / -0.12 at |rho|'s.  The
     second try runs only when the first did not reach its margin; the scales set the objective's
     b_0 and margin for the climb too (those of the better plan)."""
     t = time.perf_counter()
