@@ -30,8 +30,9 @@ class Simulation:
 
 
 def controller(target: Path, params: dict, weights: Path | None, seed: int, dtype) -> tuple[Task, torch.nn.Module]:
-    """(task, controller) of `target`: a checkpoint's own, or for a task .toml the `weights` JSON
-    or fresh weights from `seed`."""
+    """(task, controller) of `target`: a checkpoint's own, or for a task .toml the `weights` JSON,
+    else what `train` starts from (the task's `[controller] weights`, or fresh weights from
+    `seed`, with the task's input map either way)."""
     if target.suffix == ".pt":
         from .artifacts import load_trained
         if params:
@@ -41,13 +42,14 @@ def controller(target: Path, params: dict, weights: Path | None, seed: int, dtyp
         if weights is not None:
             raise StlsynthError("--weights is for a task .toml; a checkpoint has its own weights")
         return trained.task, trained.controller
-    from .dynamics import build_controller, load_weights_json
+    from .artifacts import build_controller_for
+    from .dynamics import load_weights_json
     from .task import load_task
     task = load_task(target, params)
     n, m = len(task.model.states), len(task.model.actions)
     if weights is not None:
         return task, load_weights_json(weights, n, m, task.steps, dtype=dtype)
-    return task, build_controller(task.config.controller, n, m, task.steps, seed, dtype)
+    return task, build_controller_for(task, seed, dtype)
 
 
 def start_states(task: Task, samples: int | None, seed: int, dtype) -> tuple[torch.Tensor, torch.Tensor | None]:
