@@ -166,12 +166,17 @@ def _describe(engine: Engine, objectives: Objectives, spec_s: float) -> str:
 
 # ------------------------------------------------------------------ the warm start
 
-def warm_start_applies(run: Run) -> bool:
-    """`when = "start"`: a fresh run from random weights of an MLP (train/warmstart.py)."""
+def warm_start_mode(run: Run) -> str | None:
+    """When this run's warm start is due (train/warmstart.py): "start" (a fresh run from random
+    weights), "stall" (at the first stall), or None (off, done already, not an MLP, too long)."""
     cfg = run.task.config
-    return (run.state.iteration == 0 and run.state.warm_start is None and cfg.train.warm_start.when == "start"
-            and cfg.controller.kind == "mlp" and not cfg.controller.weights
-            and affordable(cfg.train.warm_start, run.task.steps))
+    when = cfg.train.warm_start.when
+    if (when == "never" or run.state.warm_start is not None or cfg.controller.kind != "mlp"
+            or not affordable(cfg.train.warm_start, run.task.steps)):
+        return None
+    if when == "start":
+        return "start" if run.state.iteration == 0 and not cfg.controller.weights else None
+    return "stall"
 
 
 def _warm_starter(run: Run, on_event, deadline: float | None):
@@ -219,10 +224,10 @@ def train(request: TrainRequest, *, on_start=None, on_record=None, on_event=None
     if on_start is not None:
         on_start(run.task, run.settings, run.state, run.description)
     starter = _warm_starter(run, on_event, None if limit is None else started + limit)
-    if warm_start_applies(run):
+    mode = warm_start_mode(run)
+    if mode == "start":
         starter(run.state, inside_step=False)
-    elif (run.settings.warm_start.when == "stall" and run.task.config.controller.kind == "mlp"
-          and run.state.warm_start is None and affordable(run.settings.warm_start, run.task.steps)):
+    elif mode == "stall":
         run.trainer.warm_starter = starter
     ckpt_path = request.out / "controller.pt"
     history = History(request.out, request.resume)

@@ -115,11 +115,11 @@ class _Problem:
         """Exact min robustness of `states` [B, K+1, n]."""
         return float(robustness(self.cs, states, self.task.states).min())
 
-    def cotangent(self, states: torch.Tensor, b: float) -> torch.Tensor:
-        """d(-J_b)/d states [B, K+1, n]."""
+    def cotangent(self, states: torch.Tensor, b: float, margin: float | None = None) -> torch.Tensor:
+        """d(-J_b)/d states [B, K+1, n], with the cap `margin` (default: the problem's)."""
         x = states.detach().clone().requires_grad_(True)
         rob = robustness(self.cs, x, self.task.states, semantics="lb4tl", b=b)
-        loss = -torch.clamp(rob, max=self.margin).mean()
+        loss = -torch.clamp(rob, max=self.margin if margin is None else margin).mean()
         if not loss.requires_grad:
             return torch.zeros_like(x)
         (g,) = torch.autograd.grad(loss, x)
@@ -193,8 +193,6 @@ def _plan_at(p: _Problem, init: torch.Tensor, b0: float, margin: float):
     best_rho, steps, n = -math.inf, 0, p.steps(p.cfg.plan_steps)
     best = (P.detach().clone(), (states, actions))
     since = 0  # steps since the best plans improved
-    saved = p.margin
-    p.margin = margin  # the cap of `cotangent`
     for i in range(n + 1):
         if i % CHECK_EVERY == 0 or i == n:
             r = p.robustness(states)
@@ -204,17 +202,16 @@ def _plan_at(p: _Problem, init: torch.Tensor, b0: float, margin: float):
             # done at the margin, or satisfied and no longer improving (the margin may be out of reach)
             if best_rho >= margin or (best_rho > 0 and since >= PLAN_PATIENCE) or i == n or p.late():
                 break
-        cot = p.cotangent(states, _anneal(b0, p.b, i, n))
+        cot = p.cotangent(states, _anneal(b0, p.b, i, n), margin)
         P.grad = torch.stack([p.pull(p.plans, P.detach()[j], p.S0[j], actions[j], cot[j])
                               for j in range(len(p.S0))])
         opt.step()
         steps = i + 1
         states, actions = _rollouts(p.plans, P.detach(), p.S0)
-    p.margin = saved
     return best_rho, best[0], best[1], steps
 
 
-def imitate(p: _Problem, ctrl: torch.nn.Module, planned: torch.Tensor, actions: torch.Tensor) -> dict:
+def imitate(p: _Problem, ctrl: MLPController, planned: torch.Tensor, actions: torch.Tensor) -> dict:
     """Step 2: fit `ctrl` (in place) to the plans' actions at the plans' states and times."""
     t = time.perf_counter()
     X = planned[:, :p.K]
@@ -223,9 +220,7 @@ def imitate(p: _Problem, ctrl: torch.nn.Module, planned: torch.Tensor, actions: 
     for i in range(p.cfg.imitate_steps):
         if i % CHECK_EVERY == 0 and p.late():
             break
-        pred = (ctrl.forward_steps(X) if isinstance(ctrl, MLPController)
-                else torch.stack([ctrl(X[:, k], k) for k in range(p.K)], 1))
-        loss = ((pred - actions) ** 2).mean()
+        loss = ((ctrl.forward_steps(X) - actions) ** 2).mean()
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -275,6 +270,8 @@ def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b:
     t_start = time.perf_counter()
     p = _Problem(task, task.compiled_spec(), plans, closed, S0, settings, b, seed, deadline)
     ctrl = copy.deepcopy(controller)
+    if not isinstance(ctrl, MLPController):
+        raise TypeError("the warm start fits MLP controllers")
     theta0 = parameters_to_vector(ctrl.parameters()).detach().clone()
     rho0 = p.robustness(closed.simulate(theta0, S0)[0])
     best = _Best(rho0, theta0)
