@@ -164,6 +164,22 @@ def _describe(engine: Engine, objectives: Objectives, spec_s: float) -> str:
     return desc
 
 
+def _check_satisfiable(run: Run) -> str | None:
+    """train/ceiling.py on the training states: an error if no controller can satisfy the spec
+    from one of them (a warning with noise).  Rolls out only when some state is beyond the
+    actions' reach (its trajectory is then read); otherwise step 0 is all the bound reads."""
+    from .ceiling import check_satisfiable, influenced_states
+    task, S0 = run.task, run.trainer.S0
+    free = influenced_states(task.dynamics())
+    if free >= set(task.states):
+        trajectories = S0[:, None, :].expand(-1, task.steps + 1, -1)
+    else:
+        trajectories, _ = run.engine.simulate(run.state.theta, S0)
+    noisy = (training_noise(task, DTYPE, "cpu") is not None
+             or task.config.train.initial_state == "random")
+    return check_satisfiable(task, run.objectives.cs, free, trajectories.detach().cpu(), noisy)
+
+
 # ------------------------------------------------------------------ the warm start
 
 def warm_start_mode(run: Run) -> str | None:
@@ -220,6 +236,10 @@ def train(request: TrainRequest, *, on_start=None, on_record=None, on_event=None
     started = request.started if request.started is not None else time.time()
     prepare_out(request.out, request.resume, request.force)
     run = open_run(request)
+    if not request.resume:
+        warning = _check_satisfiable(run)
+        if warning is not None and on_event is not None:
+            on_event("warning: " + warning)
     limit = request.time_limit_s if request.time_limit_s is not None else run.settings.stop.time_limit
     if on_start is not None:
         on_start(run.task, run.settings, run.state, run.description)
