@@ -2,7 +2,7 @@
 
     python bench/zoo.py [--tasks a,b] [--seeds 100-107] [--time-cap 300] [--mode default|faithful|both]
         [--max-iterations N] [--set KEY=VALUE ...] [--label NAME]
-        [--markdown FILE] [--raw FILE.json] [--workers 1] [--quick]
+        [--verify M] [--markdown FILE] [--raw FILE.json] [--workers 1] [--quick]
 
 For every task under specs/zoo/ (or those named: a zoo name, or the path of any task file or
 its folder, e.g. specs/dubins_100) and every seed, runs
@@ -12,6 +12,10 @@ in a subprocess, timed from outside (wall clock: start-up and kernel compilation
 stopped at the time cap (SIGTERM, then SIGKILL).  It reads report.json (or, for a run that was
 stopped, the last line of history.jsonl) for the iterations, the trainer's own runtime and
 whether the spec was satisfied.  A run that fails counts in the medians with what it used.
+With `--verify M`, a satisfied run is then checked on M fresh initial states from the task's
+initial set (`stlsynth verify CONTROLLER --samples M --seed 7`, never the training or validation
+draws): the tables add the median and the worst fraction that satisfy (generalisation over the
+initial set; 1 for a task whose initial set is a point).
 On a loaded machine compare settings by iterations under an iteration cap (`--max-iterations`),
 not by seconds; `--label` names the runs of one setting in the tables and the --raw rows.
 
@@ -31,6 +35,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -79,9 +84,14 @@ def _last_history(out: Path) -> dict:
         return {}
 
 
-def run_one(task: Path, seed: int, mode: str, cap: float, extra: list[str] = (), label: str | None = None) -> dict:
+VERIFY_SEED = 7  # the seed of --verify's initial states (stlsynth verify --seed)
+
+
+def run_one(task: Path, seed: int, mode: str, cap: float, extra: list[str] = (), label: str | None = None,
+            verify: int = 0) -> dict:
     """One training run in a subprocess, timed from outside and stopped at `cap` seconds;
-    `extra`: more `stlsynth train` arguments."""
+    `extra`: more `stlsynth train` arguments; `verify`: samples of the check on fresh initial
+    states (0: none)."""
     with tempfile.TemporaryDirectory(prefix="zoo-") as tmp:
         out = Path(tmp) / "run"
         cmd = [sys.executable, "-m", "stlsynth.cli", "train", str(task), "--seed", str(seed),
@@ -115,7 +125,20 @@ def run_one(task: Path, seed: int, mode: str, cap: float, extra: list[str] = (),
         row["satisfied"] = bool(rep.get("satisfied", False)) and not timed_out and proc.returncode == 0
         if proc.returncode not in (0, 2) and not timed_out:
             row["error"] = (stderr or stdout or "").strip().splitlines()[-1:] or ["(no output)"]
+        if verify and row["satisfied"]:
+            row["verify_rate"] = _verify(out / "controller.pt", verify, env)
         return row
+
+
+def _verify(ckpt: Path, samples: int, env: dict) -> float | None:
+    """The fraction of `samples` fresh initial states the controller satisfies (None on failure)."""
+    cmd = [sys.executable, "-m", "stlsynth.cli", "verify", str(ckpt), "--samples", str(samples),
+           "--seed", str(VERIFY_SEED), "--json"]
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
+    try:
+        return float(json.loads(proc.stdout)["empirical_satisfaction"])
+    except (ValueError, KeyError, TypeError):
+        return None
 
 
 def _pct(values: list[float], q: float) -> float | None:
@@ -127,10 +150,11 @@ def _fmt(v: float | None, digits: int = 0) -> str:
     return "-" if v is None else f"{v:.{digits}f}"
 
 
-def table(rows: list[dict], mode: str, tasks: list[Path], horizons: dict, cap: float) -> list[str]:
+def table(rows: list[dict], mode: str, tasks: list[Path], horizons: dict, cap: float, verify: int = 0) -> list[str]:
+    gen = (f" | fresh states satisfied (median, worst of {verify})", "|---:") if verify else ("", "")
     lines = [f"mode `{mode}`, time cap {cap:g} s per run (wall clock, start-up included)", "",
-             "| task | K | success | median it | p90 it | median wall s | p90 wall s | median train s |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|"]
+             "| task | K | success | median it | p90 it | median wall s | p90 wall s | median train s" + gen[0] + " |",
+             "|---|---:|---:|---:|---:|---:|---:|---:" + gen[1] + "|"]
     total, ok = 0, 0
     for task in tasks:
         rs = [r for r in rows if r["task"] == task.parent.name and r["mode"] == mode]
@@ -141,9 +165,13 @@ def table(rows: list[dict], mode: str, tasks: list[Path], horizons: dict, cap: f
         its = [r["iterations"] for r in rs]
         walls = [r["wall_s"] for r in rs]
         train_s = [r["runtime_s"] for r in rs]
+        cell = ""
+        if verify:
+            rates = [r["verify_rate"] for r in rs if r.get("verify_rate") is not None]
+            cell = f" | {_fmt(_pct(rates, 50), 3)}, {_fmt(min(rates) if rates else None, 3)}"
         lines.append(f"| {task.parent.name} | {horizons.get(task, '?')} | {n_ok}/{len(rs)} | "
                      f"{_fmt(_pct(its, 50))} | {_fmt(_pct(its, 90))} | {_fmt(_pct(walls, 50), 1)} | "
-                     f"{_fmt(_pct(walls, 90), 1)} | {_fmt(_pct(train_s, 50), 1)} |")
+                     f"{_fmt(_pct(walls, 90), 1)} | {_fmt(_pct(train_s, 50), 1)}{cell} |")
     if total:
         lines += ["", f"all runs: {ok}/{total} satisfied ({100.0 * ok / total:.0f} %)"]
     return lines
@@ -158,6 +186,8 @@ def main() -> None:
     ap.add_argument("--markdown", type=Path, help="also write the tables to this file")
     ap.add_argument("--raw", type=Path, help="write every run's row as JSON here")
     ap.add_argument("--workers", type=int, default=1, help="runs at once (default 1: timings stay honest)")
+    ap.add_argument("--verify", type=int, default=0, metavar="M",
+                    help="check each satisfied run on M fresh initial states (stlsynth verify)")
     ap.add_argument("--quick", action="store_true", help="1 seed and a 60 s cap: check the script")
     ap.add_argument("--max-iterations", type=int, help="passed to every run (an iteration cap)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -183,18 +213,24 @@ def main() -> None:
     rows: list[dict] = []
 
     def job(j):
-        row = run_one(j[0], j[1], j[2], cap, extra, name(j[2]))
+        row = run_one(j[0], j[1], j[2], cap, extra, name(j[2]), args.verify)
         status = "ok" if row["satisfied"] else ("TIMEOUT" if row["timed_out"] else "fail")
         print(f"  {row['task']:<20} seed {row['seed']:<4} {row['mode']:<8} {status:<7} "
               f"it {row['iterations']} rob {row['robustness']} wall {row['wall_s']} s"
+              + (f" fresh {row['verify_rate']}" if row.get("verify_rate") is not None else "")
               + (f"  error: {row['error'][0]}" if "error" in row else ""), flush=True)
+        with lock:  # --raw keeps every finished row, so an interrupted benchmark loses nothing
+            done.append(row)
+            if args.raw:
+                args.raw.write_text(json.dumps(done, indent=1) + "\n")
         return row
 
+    lock, done = threading.Lock(), []
     with ThreadPoolExecutor(max_workers=max(1, args.workers)) as pool:
         rows = list(pool.map(job, jobs))
     out = []
     for mode in modes:
-        out += table(rows, name(mode), tasks, horizons, cap) + [""]
+        out += table(rows, name(mode), tasks, horizons, cap, args.verify) + [""]
     print("\n".join(out))
     if args.markdown:
         args.markdown.write_text(f"# Zoo benchmark (`python bench/zoo.py {' '.join(sys.argv[1:])}`)\n\n"
