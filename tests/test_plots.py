@@ -279,3 +279,19 @@ def test_a_long_run_plots_fast():
         fig.savefig(io.BytesIO(), format="png", dpi=110)
         _close(fig)
     assert (time.process_time() - t0) / 2 < 1.5
+
+
+@pytest.mark.parametrize("draw", ["signals", "simulation"])
+def test_long_legends_stay_beside_their_own_panel(draw):
+    """Regression: two_doors' 20-entry legends ran over the next panel's legend."""
+    task = load_task(ROOT / "specs" / "zoo" / "two_doors" / "task.toml")
+    states, crit = _rollout(task)
+    fig = (draw_signals(states, task.states, task.spec, "", crit.value.numpy(), crit) if draw == "signals"
+           else draw_simulation(task, states, crit.value.numpy(), crit))
+    fig.canvas.draw()
+    panels = fig.axes[-2:]  # the x and y panels (after the plane, when there is one)
+    assert [ax.get_ylabel() for ax in panels] == ["x", "y"] and len(_legend(panels[1])) > 10
+    boxes = [ax.get_legend().get_window_extent() for ax in panels]
+    upper, lower = sorted(boxes, key=lambda b: -b.y0)
+    assert upper.y0 >= lower.y1, (upper, lower)  # no overlap
+    _close(fig)

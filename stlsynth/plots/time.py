@@ -23,6 +23,7 @@ MAX_LINES = 40   # trajectories drawn per panel (the worst always among them)
 MAX_POINTS = 1000  # per line; longer runs are drawn at a stride
 STRIP = 0.12     # depth of the satisfying-side shading, a fraction of the panel's height
 ROLE_COLOR = {"reach": "tab:green", "avoid": "tab:red"}
+LEGEND_ROWS = 10  # legend entries per column beside one panel
 
 
 @dataclass
@@ -45,6 +46,7 @@ class SignalPlot:
     critical: tuple[int, int] | None = None  # (predicate id, step) of the worst trajectory
     critical_text: str = ""
     lines: list[int] = field(default_factory=list)
+
 
 
 def _critical(cs, states: np.ndarray, names: list[str]):
@@ -173,7 +175,11 @@ def _draw_panel(ax, p: Panel, sp: SignalPlot, stride: int, legend: bool) -> None
     if legend:
         handles, labels = ax.get_legend_handles_labels()
         uniq = dict(zip(labels, handles))
-        ax.legend(uniq.values(), uniq.keys(), fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
+        # a panel is ~1.9 in tall, room for ~LEGEND_ROWS entries at fontsize 7: more go in
+        # columns, so one panel's legend never runs over the next panel's
+        ncol = max(1, -(-len(uniq) // LEGEND_ROWS))
+        ax.legend(uniq.values(), uniq.keys(), fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5),
+                  ncol=ncol, columnspacing=1.0)
 
 
 def draw_panels(axes, sp: SignalPlot) -> None:
