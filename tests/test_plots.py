@@ -215,7 +215,7 @@ def test_regions_reading_other_states_say_where_those_are_held(tmp_path):
     states, crit = _rollout(task)
     fig = draw_simulation(task, states, crit.value.numpy(), crit)
     plane = fig.axes[0]
-    assert any("theta = 0.5 (the initial set's centre)" in t for t in _legend(plane))
+    assert any("theta = 0.5 (the initial set's centre)" in t.replace("\n", " ") for t in _legend(plane))
     assert len(_gids(plane, "region:")) == 1
     assert len(fig.axes) == 2 and fig.axes[1].get_ylabel() == "x + cos(theta)"
     _close(fig)
@@ -294,4 +294,21 @@ def test_long_legends_stay_beside_their_own_panel(draw):
     boxes = [ax.get_legend().get_window_extent() for ax in panels]
     upper, lower = sorted(boxes, key=lambda b: -b.y0)
     assert upper.y0 >= lower.y1, (upper, lower)  # no overlap
+    _close(fig)
+
+
+def test_many_held_states_keep_the_layout(tmp_path):
+    """Regression: multi_dubins10's plane legend named all 19 other states on one line, wider
+    than the figure: constrained layout collapsed every axes (a UserWarning, an unreadable PNG)."""
+    import warnings
+    task = load_task(ROOT / "specs" / "multi_dubins10" / "task.toml")
+    states, crit = _rollout(task)
+    fig = draw_simulation(task, states, crit.value.numpy(), crit)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fig.savefig(tmp_path / "sim.png", dpi=60)
+    for ax in fig.axes:
+        assert ax.get_position().width > 0.05, ax.get_ylabel()
+    note = [t for t in _legend(fig.axes[0]) if t.startswith("regions with")]
+    assert note and "more" in note[0] and max(len(line) for line in note[0].splitlines()) <= 44
     _close(fig)

@@ -13,6 +13,8 @@ Artists carry gids: `region:<label>`, `trajectory`, `start`, `end`.
 
 from __future__ import annotations
 
+import textwrap
+
 from pathlib import Path
 
 import numpy as np
@@ -144,6 +146,18 @@ def draw_regions(ax, regions: list[Region], view, x: str, y: str, fixed: dict[st
     return drawn
 
 
+HELD_SHOWN = 6  # states named in the legend's "regions with ..." note; more are counted
+
+
+def _held_note(others: list[str], fixed: dict[str, float], what: str) -> str:
+    """"regions with z = 1, ... (the initial set's centre)", wrapped, so that a task with many
+    states (multi_dubins10: 19 others) does not get a legend wider than its figure."""
+    items = [f"{s} = {fixed.get(s, 0.0):.3g}" for s in others]
+    if len(items) > HELD_SHOWN:
+        items = items[:HELD_SHOWN] + [f"and {len(others) - HELD_SHOWN} more"]
+    return textwrap.fill("regions with " + ", ".join(items) + f" ({what})", width=44)
+
+
 def draw_plane(ax, states, state_names: list[str], spec, x: str, y: str, robustness=None,
                centre: dict[str, float] | None = None) -> list:
     """Regions and trajectories [B, T, n] in ax; returns the regions drawn as (label, role)."""
@@ -167,8 +181,7 @@ def draw_plane(ax, states, state_names: list[str], spec, x: str, y: str, robustn
     handles = [h for _, _, h in drawn]
     others = sorted({s for r in regions for s in r.others})
     if others and drawn:
-        handles.append(Line2D([], [], ls="none", label="regions with " + ", ".join(
-            f"{s} = {fixed.get(s, 0.0):.3g}" for s in others) + f" ({what})"))
+        handles.append(Line2D([], [], ls="none", label=_held_note(others, fixed, what)))
     if handles:
         ax.legend(handles=handles, loc="best", fontsize=8)
     data_out_of_layout(ax)
