@@ -14,7 +14,6 @@ Artists carry gids: `region:<label>`, `trajectory`, `start`, `end`.
 from __future__ import annotations
 
 import textwrap
-
 from pathlib import Path
 
 import numpy as np
