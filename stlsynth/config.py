@@ -123,6 +123,17 @@ class InitialSet(_Frozen):
             raise ValueError("[initial] train_samples must be >= 1")
         return self
 
+    @property
+    def has_extent(self) -> bool:
+        """Whether the box is more than a point (some state has low < high)."""
+        for k in self.low:
+            lo, hi = self.low[k], self.high[k]
+            n = max(len(v) if isinstance(v, list) else 1 for v in (lo, hi))
+            los, his = (v if isinstance(v, list) else [v] * n for v in (lo, hi))
+            if any(a != b for a, b in zip(los, his, strict=True)):
+                return True
+        return False
+
 
 class Noise(_Frozen):
     """Gaussian noise: `process` std per state added after every step, `initial` std per state."""
@@ -205,6 +216,7 @@ class Waypoints(_Frozen):
 
 DEFAULT_LR = 3e-3   # beyond the paper's 1e-3 (docs/results.md)
 PAPER_LR = 1e-3     # MATLAB adamupdate's default, which the reference implementation uses
+AUTO_VALIDATE = 100  # validation states of `[train] validate = "auto"` for a box initial set
 
 
 class Ties(_Frozen):
@@ -320,8 +332,9 @@ class TrainConfig(_Frozen):
     waypoints: Waypoints = Waypoints()
     faithful: bool = False                  # exactly the paper's Algorithm 1: the keys below are reset
     # stop only when N more initial states drawn from the initial box (a fixed, seeded set, not
-    # the training states) satisfy too; until then iterations work from the worst of them
-    validate_n: int = Field(0, ge=0, alias="validate")  # the key is `validate` (a pydantic method name)
+    # the training states) satisfy too; until then iterations work from the worst of them.
+    # "auto" (resolved with the task): AUTO_VALIDATE for a box with extent, 0 for a point
+    validate_n: int | Literal["auto"] = Field("auto", alias="validate")  # the key is `validate` (a pydantic method name)
     # beyond the paper
     lr: float = Field(DEFAULT_LR, gt=0)
     ties: Ties = Ties()
@@ -366,6 +379,13 @@ class TrainConfig(_Frozen):
     def ignored_by_faithful(self) -> tuple[str, ...]:
         """The beyond-the-paper settings `faithful` overrode ("ties.tolerance = 0.1", ...)."""
         return self._ignored
+
+    @field_validator("validate_n")
+    @classmethod
+    def _validate_count(cls, v):
+        if isinstance(v, int) and v < 0:
+            raise ValueError("must be >= 0 (or \"auto\")")
+        return v
 
     @property
     def uses_waypoints(self) -> bool:
@@ -424,6 +444,16 @@ class TaskConfig(_Frozen):
 
     _notices: tuple[str, ...] = PrivateAttr(default=())
     _ignored_controller: tuple[str, ...] = PrivateAttr(default=())
+
+    @model_validator(mode="after")
+    def _resolve_validate(self) -> "TaskConfig":
+        # `validate = "auto"`: a box with extent is validated on AUTO_VALIDATE fresh draws (measured
+        # on the zoo's box tasks, docs/results.md: without, runs that satisfied their training
+        # states satisfied as few as 62 % of 1000 fresh states; with 100, every one >= 99.9 %)
+        if self.train.validate_n == "auto":
+            n = AUTO_VALIDATE if self.initial.has_extent else 0
+            object.__setattr__(self, "train", self.train.model_copy(update={"validate_n": n}))
+        return self
 
     @model_validator(mode="after")
     def _faithful_controller(self) -> "TaskConfig":

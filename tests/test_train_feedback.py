@@ -106,12 +106,35 @@ def test_validate_flag_reaches_the_report_and_json(tmp_path):
     assert r.exit_code == 1 and "--validate must be >= 0" in r.stderr
 
 
+def test_validate_auto_checks_a_box_and_not_a_point():
+    """`[train] validate = "auto"` (the default): 100 states for a box, none for a point, none
+    under --faithful; an explicit value wins."""
+    from stlsynth.config import AUTO_VALIDATE
+    from stlsynth.task import load_task
+    box, point = ROOT / "specs" / "zoo" / "corridor" / "task.toml", ROOT / "specs" / "zoo" / "key_door" / "task.toml"
+    assert load_task(box).config.train.validate_n == AUTO_VALIDATE == 100
+    assert load_task(point).config.train.validate_n == 0
+    assert load_task(box, overrides={"train": {"faithful": True}}).config.train.validate_n == 0
+    assert load_task(box, overrides={"train": {"validate": 0}}).config.train.validate_n == 0
+    assert load_task(point, overrides={"train": {"validate": 7}}).config.train.validate_n == 7
+    per_agent = load_task(ROOT / "specs" / "zoo" / "two_agent_swap" / "task.toml")
+    assert per_agent.config.initial.has_extent is False
+
+
+def test_a_box_task_with_the_defaults_reports_its_validation(tmp_path):
+    task = ROOT / "specs" / "zoo" / "either_or" / "task.toml"
+    s = json.loads(_train(tmp_path / "run", task, "--json", "--max-iterations", "60").stdout)
+    assert _report(tmp_path / "run")["settings"]["validate"] == 100
+    assert s["validation_rate"] is not None and (s["validation_rate"] == 1.0) == s["satisfied"]
+
+
 def test_validation_states_keep_training_going(tmp_path):
-    """Trained from the centre of its box alone, short_reach_box satisfies at iteration 6; with
-    --validate the run goes on from the worst validation state, says how many satisfy, and at the
+    """Trained from the centre of its box alone (and --validate 0), short_reach_box satisfies at
+    iteration 6; with --validate the run goes on from the worst validation state, says how many satisfy, and at the
     cap does not call the training states' success a stop (the validation states fail)."""
     task, centre = ROOT / "specs" / "zoo" / "short_reach_box" / "task.toml", ["--set", "initial.train_samples=center"]
-    plain = json.loads(_train(tmp_path / "plain", task, "--json", "--max-iterations", "8", *centre).stdout)
+    plain = json.loads(_train(tmp_path / "plain", task, "--json", "--max-iterations", "8", "--validate", "0",
+                              *centre).stdout)
     assert plain["satisfied"] and plain["iterations"] < 8 and plain["stop_reason"] == "satisfied"
     s = json.loads(_train(tmp_path / "val", task, "--json", "--validate", "20", "--max-iterations", "8",
                           *centre).stdout)

@@ -254,10 +254,12 @@ class Trainer:
         self.perturbation = Perturbation.of(settings.perturbation)
         self.gradient_backoff = GradientBackoff() if settings.gradient_backoff else None
         self.soft = SoftObjective.of(settings.soft)
-        if validation_states is None and settings.validate_n and hasattr(task, "sample_initial"):
-            validation_states = task.sample_initial(settings.validate_n, settings.seed + VALIDATION_SEED,
+        # "auto" is resolved with the task (TaskConfig); settings without one have no box to draw from
+        n_validate = settings.validate_n if isinstance(settings.validate_n, int) else 0
+        if validation_states is None and n_validate and hasattr(task, "sample_initial"):
+            validation_states = task.sample_initial(n_validate, settings.seed + VALIDATION_SEED,
                                                     train_states.dtype).to(train_states.device)
-        self.V = validation_states if settings.validate_n else None
+        self.V = validation_states if n_validate else None
 
     # ------------------------------------------------------------------ evaluation
     def evaluate(self, theta) -> torch.Tensor:
