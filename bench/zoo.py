@@ -123,6 +123,8 @@ def run_one(task: Path, seed: int, mode: str, cap: float, extra: list[str] = (),
         row["runtime_s"] = rep.get("runtime_s", last.get("elapsed_s"))
         row["robustness"] = rep.get("robustness", last.get("robustness"))
         row["satisfied"] = bool(rep.get("satisfied", False)) and not timed_out and proc.returncode == 0
+        if rep.get("warm_start"):
+            row["warm_start"] = rep["warm_start"]  # what each of its steps reached (the --raw rows)
         if proc.returncode not in (0, 2) and not timed_out:
             row["error"] = (stderr or stdout or "").strip().splitlines()[-1:] or ["(no output)"]
         if verify and row["satisfied"]:

@@ -84,12 +84,15 @@ def check_satisfiable(task, cs: CompiledSpec, free: set[str], trajectories: torc
     i = bad[0]
     pred, k = int(cap.pred[i]), int(cap.time[i])
     start = ", ".join(f"{n} = {float(trajectories[i, 0, j]):.6g}" for j, n in enumerate(names))
-    what = f"`{cs.predicate_text(pred)}` at step {k}" if pred >= 0 else "the spec"
-    fixed = "the initial state" if k == 0 else "states that no action changes"
     others = f" (and {len(bad) - 1} more of the {len(cap.value)})" if len(bad) > 1 else ""
-    message = (f"no controller can satisfy the spec from training state {i}{others} ({start}): {what} "
-               f"reads only {fixed} and caps the robustness at {float(cap.value[i]):.6g}, while "
-               f"satisfying needs robustness > 0; change the initial set or the predicate")
+    head = f"no controller can satisfy the spec from training state {i}{others} ({start}): "
+    if pred < 0:  # no predicate caps it: the formula itself is constant
+        message = head + "the spec simplifies to `false` whatever the trajectory (robustness -inf)"
+    else:
+        fixed = "the initial state" if k == 0 else "states that no action changes"
+        message = (head + f"`{cs.predicate_text(pred)}` at step {k} reads only {fixed} and caps the "
+                   f"robustness at {float(cap.value[i]):.6g}, while satisfying needs robustness > 0; "
+                   f"change the initial set or the predicate")
     if noisy:
         return message
     span = cs.predicates[pred].span if pred >= 0 else None
