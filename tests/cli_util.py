@@ -40,3 +40,18 @@ def time_limit(seconds: int):
     finally:
         signal.alarm(0)
         signal.signal(signal.SIGALRM, old)
+
+
+def dubins10_with_paper_weights(dest: Path) -> Path:
+    """dubins_10 as a task file in `dest` that starts from the paper's initial guess (its
+    theta0.json, raw step k as time input): the shipped task starts from random weights."""
+    root = Path(__file__).resolve().parents[1]
+    text = (root / "specs" / "dubins_10" / "task.toml").read_text()
+    text = text.replace('"../../models/dubins.toml"', json.dumps(str(root / "models" / "dubins.toml")))
+    text = text.replace('"../dubins/spec.stl"', json.dumps(str(root / "specs" / "dubins" / "spec.stl")))
+    weights = json.dumps(str(root / "specs" / "dubins_10" / "theta0.json"))
+    text = text.replace("hidden = [20]\n", f'hidden = [20]\nweights = {weights}\ntime_input = "raw"\n', 1)
+    assert "theta0.json" in text
+    dest.mkdir(parents=True, exist_ok=True)
+    (dest / "task.toml").write_text(text)
+    return dest / "task.toml"

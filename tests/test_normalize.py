@@ -176,8 +176,8 @@ def test_exports_apply_the_map(trained_auto, tmp_path):
     ctrl = load_weights_json(tmp_path / "json", 2, 2, 10)
     with torch.no_grad():
         assert torch.equal(torch.cat([ctrl(s[i:i + 1], int(k[i])) for i in range(11)]), acts)
-    assert doc["time_input"] == "raw"  # dubins_10's: the step k as is
-    x = np.concatenate([(s.numpy() - center) / scale, k.numpy()[:, None].astype(float)], axis=1)
+    assert doc["time_input"] == "normalized" and doc["horizon"] == 10  # dubins_10's: k / K
+    x = np.concatenate([(s.numpy() - center) / scale, k.numpy()[:, None].astype(float) / 10], axis=1)
     for layer in doc["layers"]:
         x = x @ np.array(layer["weight"]).T + np.array(layer["bias"])
         x = np.tanh(x) if layer["activation"] == "tanh" else x

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from .cli_util import history, invoke
+from .cli_util import dubins10_with_paper_weights, history, invoke
 from stlsynth.train.events import Events
 from stlsynth.train.history import Record
 
@@ -214,7 +214,8 @@ def test_summary_says_the_checkpoint_holds_the_best_iterate(tmp_path):
     """Algorithm 2 at a large lr: the robustness falls after iteration 2, so the checkpoint (the
     best iterate) is not the last iteration's, and the summary says so."""
     out = tmp_path / "std"
-    r = _train(out, DUBINS10, "--max-iterations", "6", "--algorithm", "standard", "--set", "train.lr=0.05")
+    task = dubins10_with_paper_weights(tmp_path / "task")  # from the paper's initial guess
+    r = _train(out, task, "--max-iterations", "6", "--algorithm", "standard", "--set", "train.lr=0.05")
     assert r.exit_code == 2, r.stderr
     hist = [h["robustness"] for h in history(out)]
     best = max(range(len(hist)), key=hist.__getitem__) + 1

@@ -307,7 +307,8 @@ def test_exports_compute_the_controller_with_its_activation(other_activation, tm
     assert ctrl.activation == act
     with torch.no_grad():
         assert torch.equal(torch.cat([ctrl(s[i:i + 1], int(k[i])) for i in range(13)]), acts)
-    x = np.concatenate([s.numpy(), k.numpy()[:, None].astype(float)], axis=1)
+    assert doc["time_input"] == "normalized" and doc["horizon"] == 10  # dubins_10's: k / K
+    x = np.concatenate([s.numpy(), k.numpy()[:, None].astype(float) / 10], axis=1)
     fn = {"relu": lambda v: np.maximum(v, 0.0), "softplus": lambda v: np.where(v > 20, v, np.log1p(np.exp(v)))}[act]
     for l in doc["layers"]:
         x = x @ np.array(l["weight"]).T + np.array(l["bias"])

@@ -26,7 +26,11 @@ def copy_dubins10(dest: Path) -> Path:
     shutil.copytree(ROOT / "specs" / "dubins_10", dest / "specs" / "dubins_10")
     shutil.copytree(ROOT / "specs" / "dubins", dest / "specs" / "dubins")
     shutil.copytree(ROOT / "models", dest / "models")
-    return dest / "specs" / "dubins_10" / "task.toml"
+    task = dest / "specs" / "dubins_10" / "task.toml"  # given the paper's initial guess, a weights file
+    task.write_text(task.read_text().replace("hidden = [20]\n", 'hidden = [20]\nweights = "theta0.json"\n'
+                                                                 'time_input = "raw"\n', 1))
+    assert "theta0.json\"" in task.read_text()
+    return task
 
 
 @pytest.fixture(scope="module")

@@ -116,7 +116,8 @@ def test_weights_json_option(tmp_path, value):
 def test_weights_json_in_the_task(tmp_path):
     task_dir = tmp_path / "specs" / "dubins_10"
     task_dir.mkdir(parents=True)
-    shutil.copy(ROOT / "specs" / "dubins_10" / "task.toml", task_dir)
+    text = (ROOT / "specs" / "dubins_10" / "task.toml").read_text()  # given a weights file:
+    (task_dir / "task.toml").write_text(text.replace("hidden = [20]\n", 'hidden = [20]\nweights = "theta0.json"\n', 1))
     shutil.copytree(ROOT / "specs" / "dubins", tmp_path / "specs" / "dubins")
     shutil.copytree(ROOT / "models", tmp_path / "models")
     shutil.move(_weights_with(tmp_path, float("nan")), task_dir / "theta0.json")
