@@ -312,3 +312,21 @@ def test_many_held_states_keep_the_layout(tmp_path):
     note = [t for t in _legend(fig.axes[0]) if t.startswith("regions with")]
     assert note and "more" in note[0] and max(len(line) for line in note[0].splitlines()) <= 44
     _close(fig)
+
+
+@pytest.mark.parametrize("draw", ["signals", "simulation"])
+def test_the_caption_fits_inside_the_image(tmp_path, draw):
+    """Regression: the signals plot's caption (one 130-character line under the title) was wider
+    than the 9-inch figure and cut at both edges; it now wraps to the figure's width."""
+    title = "a long user task name " * 4
+    path = _task(tmp_path, "zoo/pendulum.toml", "eventually[0, 10] cos(theta) <= -0.9\n",
+                 "low = { theta = 0, omega = 0 }\nhigh = { theta = 0, omega = 0 }", f'name = "{title}"')
+    task = load_task(path)  # no [plot]: the signals alone, 9 inches wide
+    states, crit = _rollout(task)
+    fig = (draw_signals(states, task.states, task.spec, title, crit.value.numpy(), crit)
+           if draw == "signals" else draw_simulation(task, states, crit.value.numpy(), crit))
+    fig.canvas.draw()
+    box = fig._suptitle.get_window_extent()
+    assert box.x0 >= 0 and box.x1 <= fig.bbox.width, (box, fig.bbox)
+    assert "critical" in fig.get_suptitle() and "\n" in fig.get_suptitle()
+    _close(fig)

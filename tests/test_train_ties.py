@@ -150,7 +150,10 @@ def test_tie_mode_trains_several_states_and_never_loses_robustness(tmp_path, bac
     r = invoke("train", ROOT / "specs" / "dubins_10" / "task.toml", "--out", tmp_path, "--json",
                "--max-iterations", "40", "--set", "initial.high.x=0.05", "--set", "initial.high.y=0.05",
                "--set", "train.ties.tolerance=100", "--set", "train.guard.enabled=true",
-               "--set", f"train.gradient_backoff={backoff}", "--set", "train.lr=0.01")
+               "--set", f"train.gradient_backoff={backoff}", "--set", "train.lr=0.01",
+               # no validation states: once the training states satisfy, an iteration climbs the
+               # worst validation state, which may cost the training states robustness
+               "--set", "train.validate=0")
     assert r.exit_code in (0, 2), r.stderr
     hist = history(tmp_path)
     assert max(h.get("tied", 0) for h in hist) == 5  # the box's 4 corners and centre

@@ -8,7 +8,7 @@ from pathlib import Path
 import torch
 from torch.nn.utils import vector_to_parameters
 
-from .cli_util import history, invoke
+from .cli_util import dubins10_with_paper_weights, history, invoke
 from stlsynth.artifacts import build_controller_for, make_engine
 from stlsynth.dynamics.rollout import rollout
 from stlsynth.semantics import robustness
@@ -95,7 +95,7 @@ def test_off_in_faithful_mode_with_given_weights_and_when_disabled(tmp_path):
         assert r.exit_code in (0, 2), r.stderr
         assert _report(tmp_path / name)["warm_start"] is None, name
         assert "warm start" not in r.stderr
-    dubins = ROOT / "specs" / "dubins_10" / "task.toml"  # ships with [controller] weights
+    dubins = dubins10_with_paper_weights(tmp_path / "task")  # [controller] weights given
     r = invoke("train", dubins, "--out", tmp_path / "weights", "--max-iterations", "1", "--quiet",
                "--set", "train.warm_start.when=start")
     assert r.exit_code in (0, 2), r.stderr

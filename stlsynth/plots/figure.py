@@ -19,6 +19,17 @@ def new_figure(width: float, height: float):
     return _plt().figure(figsize=(width, height), layout="constrained")
 
 
+def set_suptitle(fig, text: str, fontsize: float = 10) -> None:
+    """A figure title wrapped to the figure's width: constrained layout does not shrink or wrap a
+    suptitle, so an unwrapped long caption is cut at both edges of the image."""
+    import textwrap
+    width_pt = fig.get_figwidth() * 72.0
+    # an average glyph of DejaVu Sans is about 0.55 em wide; keep a margin for wide glyphs
+    chars = max(20, int(width_pt / (0.6 * fontsize)))
+    lines = [w for line in text.split("\n") for w in (textwrap.wrap(line, chars) or [""])]
+    fig.suptitle("\n".join(lines), fontsize=fontsize, parse_math=False)
+
+
 def save_figure(fig, path: str | Path) -> None:
     """Write `fig` atomically, in the format the file name asks for (PNG without a suffix)."""
     from ..atomic import atomic_write

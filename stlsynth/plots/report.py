@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .figure import new_figure, save_figure
+from .figure import new_figure, save_figure, set_suptitle
 from .plane import draw_plane, plot_trajectories
 from .time import draw_panels, plot_signals, prepare, signals_caption
 
@@ -58,8 +58,8 @@ def draw_simulation(task, states, robustness, critical=None):
     axes = [fig.add_subplot(gs[0, col])]
     axes += [fig.add_subplot(gs[i, col], sharex=axes[0]) for i in range(1, n)]
     draw_panels(axes, sp)
-    fig.suptitle(task_title(task, f"{states.shape[0]} simulated, K = {states.shape[1] - 1}") + "\n"
-                 + signals_caption(sp, states.shape[0]), fontsize=10, parse_math=False)
+    set_suptitle(fig, task_title(task, f"{states.shape[0]} simulated, K = {states.shape[1] - 1}") + "\n"
+                 + signals_caption(sp, states.shape[0]))
     return fig
 
 

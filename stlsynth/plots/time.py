@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..spec import ast as A
-from .figure import data_out_of_layout, new_figure, save_figure
+from .figure import data_out_of_layout, new_figure, save_figure, set_suptitle
 from .views import AVOID, PredView, predicate_views, show_pred, signal_label
 
 MAX_PANELS = 8   # more signals than this: the rest are named in a note
@@ -213,8 +213,7 @@ def draw_signals(states, state_names: list[str], spec, title: str = "", robustne
         draw_panels(axes, sp)
     else:
         axes[0].text(0.5, 0.5, "the spec compares no signal", ha="center", transform=axes[0].transAxes)
-    fig.suptitle((title + "\n" if title else "") + signals_caption(sp, np.asarray(states).shape[0]),
-                 fontsize=10, parse_math=False)
+    set_suptitle(fig, (title + "\n" if title else "") + signals_caption(sp, np.asarray(states).shape[0]))
     return fig
 
 
