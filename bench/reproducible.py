@@ -4,6 +4,8 @@
     python bench/reproducible.py --emulate [--emulate-task quad_landing]   # + other CPUs, emulated
     python bench/reproducible.py --tasks "" --emulate                      # that table alone
     python bench/reproducible.py --quick                                   # smoke test
+    python bench/reproducible.py --record bench/reproducible_record.json   # this machine's histories
+    python bench/reproducible.py --compare bench/reproducible_record.json  # another machine's, rerun here
 
 Native mode compiles numba's kernels for this CPU and lets torch, MKL and OpenBLAS pick their
 code by CPU; reproducible mode pins all of them to portable code (stlsynth/reproducible.py).
@@ -28,6 +30,12 @@ take the code another CPU would get (numba compiling for an AMD Zen 2, torch's A
 AVX2 branch, OpenBLAS's Haswell/Zen kernels, glibc's libm without FMA, one thread), and says
 whether the history changes from that mode's own baseline -- the evidence for what reproducible
 mode pins and what it cannot.
+
+`--record FILE` trains every task once in reproducible mode (warm caches, the seeds and caps
+above) and writes the machine, the versions and each history (timing fields dropped) to FILE;
+`--compare FILE` reruns the same runs here and says, per task, whether the history is identical
+to the recorded one or from which iteration it differs -- the check across machines that one
+machine cannot make (the record in the repository names the machine it was taken on).
 """
 
 from __future__ import annotations
@@ -194,6 +202,63 @@ def emulate_table(task: str, seed: int, cap: int | None, threads: int, root: Pat
     return t.show()
 
 
+def versions() -> dict:
+    """The versions a reproducible history depends on (README: what must match across machines)."""
+    import platform
+    from importlib.metadata import version
+    out = {"python": platform.python_version(), "glibc": "-".join(platform.libc_ver())}
+    for pkg in ("stlsynth", "torch", "numpy", "scipy", "numba", "llvmlite"):
+        try:
+            out[pkg] = version(pkg)
+        except Exception:  # not installed as a distribution (stlsynth from a checkout)
+            out[pkg] = "?"
+    return out
+
+
+def record_runs(tasks: list[str], args, root: Path) -> dict:
+    """One reproducible run per task on fresh caches: {task: {seed, cap, iterations, history}}."""
+    env, d = bl.fresh_cache_env(bl.thread_env(args.threads))
+    runs = {}
+    try:
+        for task in tasks:
+            seed = args.seed if args.seed is not None else SEED.get(task, 0)
+            cap = args.cap if args.cap is not None else CAP.get(task, 40)
+            out = root / f"record_{task}"
+            r = bl.train_process(task, out, seed, cap, MODES["reproducible"], env, "reproducible", "cold")
+            runs[task] = {"seed": seed, "cap": cap, "iterations": r.it, "cpu_code": r.report.get("cpu_code", {}),
+                          "history": history(out)}
+            print(f"{task} seed {seed}: {r.it} iterations, robustness {r.rho:.6g}", flush=True)
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
+    return runs
+
+
+def record(path: Path, tasks: list[str], args, root: Path) -> None:
+    doc = {"machine": bl.machine_line(args.threads), "versions": versions(),
+           "runs": record_runs(tasks, args, root)}
+    path.write_text(json.dumps(doc, indent=1) + "\n")
+    print(f"recorded {len(doc['runs'])} histories in {path}")
+
+
+def compare(path: Path, args, root: Path) -> int:
+    """Rerun the recorded runs here; 0 when every history is identical, 1 otherwise."""
+    doc = json.loads(path.read_text())
+    here = versions()
+    for k, v in doc["versions"].items():
+        if here.get(k) != v:
+            print(f"note: {k} {here.get(k)} here, {v} in the record (the README's guarantee needs the same)")
+    bad = 0
+    for task, rec in doc["runs"].items():
+        args.seed, args.cap = rec["seed"], rec["cap"]
+        mine = record_runs([task], args, root)[task]
+        verdict = first_difference(rec["history"], mine["history"])
+        bad += verdict != "identical"
+        print(f"{task} seed {rec['seed']} cap {rec['cap']}: {verdict} (recorded {rec['iterations']} iterations, "
+              f"here {mine['iterations']})")
+    print(f"recorded on: {doc['machine']}\nhere:        {bl.machine_line(args.threads)}")
+    return 1 if bad else 0
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--tasks", default="dubins_100,quad_landing,quad12_hoops")
@@ -208,12 +273,21 @@ def main() -> None:
     ap.add_argument("--out", default=None, help="keep the runs here (default: a temporary folder)")
     ap.add_argument("--markdown", default=None, help="also write the tables to this markdown file")
     ap.add_argument("--quick", action="store_true", help="smoke test: dubins_10, cap 5, 1 repeat")
+    ap.add_argument("--record", type=Path, default=None, help="write this machine's reproducible histories here")
+    ap.add_argument("--compare", type=Path, default=None, help="rerun a --record file's runs and compare")
     args = ap.parse_args()
     if args.quick:
         args.tasks, args.cap, args.repeats = "dubins_10", args.cap or 5, 1
     if args.repeats < 1:
         raise SystemExit("--repeats must be >= 1")
     root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="stlsynth-bench-"))
+    if args.record or args.compare:
+        bl.header("bench/reproducible.py", ["reproducible-mode histories, " +
+                                            ("recorded" if args.record else f"compared with {args.compare}")],
+                  args.threads)
+        if args.compare:
+            raise SystemExit(compare(args.compare, args, root))
+        return record(args.record, list(filter(None, args.tasks.split(","))), args, root)
     caption = ["Reproducible mode (`--reproducible`) against native mode (`--native`), the same seed; "
                f"{args.repeats} warm runs per mode after one cold run each, alternating; runs one at a time, "
                f"{args.threads} thread(s) each",

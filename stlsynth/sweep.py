@@ -29,8 +29,11 @@ from .atomic import atomic_bytes, atomic_text, write_error
 from .errors import StlsynthError
 from .train.request import TrainRequest
 
-# validation: [train] validate's share of held-out initial states satisfied (--validate N; else empty)
-COLUMNS = ("setting", "seed", "success", "iterations", "seconds", "robustness", "validation", "error")
+# validation: [train] validate's share of held-out initial states satisfied (--validate N; else empty);
+# seconds: the trainer's iterations (report.json runtime_s); wall_s: the whole run on its worker (task
+# load, kernel build, training, reports); stop: why it stopped (satisfied, max_iterations, time_limit, ...)
+COLUMNS = ("setting", "seed", "success", "iterations", "seconds", "robustness", "validation", "error",
+           "wall_s", "stop")
 TABLES = ("sweep.csv", "sweep.json")
 
 
@@ -113,17 +116,19 @@ def sweep_run(request: TrainRequest) -> dict:
     single_threaded()
     seed = request.overrides["train"]["seed"]
     fault_point("sweep", seed)
+    t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="stlsynth-sweep-") as tmp:
         out = Path(tmp) / "run"
-        try:
-            s = train(replace(request, out=out))
+        try:  # a time limit counts from this run's start on its worker, not from the sweep's
+            s = train(replace(request, out=out, started=time.time()))
         except Interrupted as exc:
             s = exc.summary
         except StlsynthError as exc:
             return {"row": {"seed": seed, "success": False, "error": str(exc)}, "files": {}}
         files = {f: (out / f).read_bytes() for f in OUTPUTS if (out / f).exists()}
     row = {"seed": seed, "success": bool(s["satisfied"]), "iterations": int(s["iterations"]),
-           "seconds": round(float(s["runtime_s"]), 3), "robustness": float(s["robustness"])}
+           "seconds": round(float(s["runtime_s"]), 3), "robustness": float(s["robustness"]),
+           "wall_s": round(time.perf_counter() - t0, 3), "stop": s.get("stop_reason") or ""}
     if s.get("validation_rate") is not None:
         row["validation"] = float(s["validation_rate"])
     return {"row": row, "files": files}
@@ -139,7 +144,7 @@ def summarize(rows: list[dict], settings: list[str]) -> list[dict]:
         mine = [r for r in rows if r["setting"] == s]
         ran = [r for r in mine if "iterations" in r]
         entry = {"setting": s, "runs": len(mine), "successes": sum(bool(r["success"]) for r in ran)}
-        for col in ("iterations", "seconds", "robustness", "validation"):
+        for col in ("iterations", "seconds", "wall_s", "robustness", "validation"):
             vals = np.array([r[col] for r in ran if col in r], dtype=float)
             entry[f"median_{col}"] = float(np.median(vals)) if len(vals) else None
             entry[f"p90_{col}"] = float(np.percentile(vals, 90)) if len(vals) else None
@@ -164,7 +169,7 @@ def write_tables(out: Path, rows: list[dict], settings: list[str], meta: dict) -
 # ------------------------------------------------------------------ the grid
 
 def run_sweep(task_path: Path, out: Path, seeds: list[int], settings: list[Setting], *, params=None,
-              max_iterations=None, device="cpu", engine="auto", backend="local", address=None, workers=None,
+              max_iterations=None, time_limit=None, device="cpu", engine="auto", backend="local", address=None, workers=None,
               force=False, on_row=None, on_notice=None) -> dict:
     """Every (setting, seed) run, at most `workers` at once (default: every core of the machine or
     cluster); the tables are rewritten as runs finish (and on Ctrl-C, which is re-raised).
@@ -180,7 +185,7 @@ def run_sweep(task_path: Path, out: Path, seeds: list[int], settings: list[Setti
                             "pass --force to overwrite it")
     path = Path(task_path).resolve()
     base = TrainRequest(task=path, out=out, params=dict(params or {}), device=device, engine=engine,
-                        force=True, max_iterations=max_iterations)
+                        force=True, max_iterations=max_iterations, time_limit_s=time_limit)
     jobs = []
     for st in settings:  # every setting is validated (loaded) before any run starts
         request = replace(base, overrides=st.overrides, texts=task_texts(path, params, st.overrides))
@@ -190,7 +195,7 @@ def run_sweep(task_path: Path, out: Path, seeds: list[int], settings: list[Setti
     except OSError as exc:
         raise write_error(out, exc) from None
     meta = {"task": str(path), "seeds": seeds, "settings": labels, "backend": backend,
-            "max_iterations": max_iterations}
+            "max_iterations": max_iterations, "time_limit": time_limit}
     with open_executor(backend, address, workers) as ex:
         return _Grid(ex, out, labels, meta, on_row, on_notice).run(jobs)
 

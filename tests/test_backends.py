@@ -79,7 +79,10 @@ def test_sweep_tabulates_every_run(tmp_path):
         ("train.lr=0.01", 5), ("train.lr=0.01", 6), ("train.lr=1e-12", 5), ("train.lr=1e-12", 6)]
     assert doc["backend"] == "local" and json.loads(r.stdout) == doc["summary"]
     lines = (tmp_path / "sweep.csv").read_text().splitlines()
-    assert lines[0] == "setting,seed,success,iterations,seconds,robustness,validation,error" and len(lines) == 5
+    assert lines[0] == "setting,seed,success,iterations,seconds,robustness,validation,error,wall_s,stop" \
+        and len(lines) == 5
+    assert all(row["wall_s"] >= row["seconds"] for row in doc["rows"])  # the run on its worker, training included
+    assert {row["stop"] for row in doc["rows"] if not row["success"]} == {"max_iterations"}
     s = {e["setting"]: e for e in doc["summary"]}
     tiny = [row for row in doc["rows"] if row["setting"] == "train.lr=1e-12"]
     assert s["train.lr=1e-12"]["runs"] == 2 and s["train.lr=1e-12"]["successes"] == 0
@@ -94,6 +97,21 @@ def test_sweep_tabulates_every_run(tmp_path):
     assert (run / "controller.pt").exists()
     again = invoke("sweep", DUBINS10, "--seeds", "5", "--out", tmp_path)
     assert again.exit_code == 1 and "--force" in again.stderr
+
+
+def test_sweep_time_limit_stops_each_run_on_its_own_clock(tmp_path):
+    """--time-limit caps every run (from its own start, so the second run of a worker gets the
+    whole limit too); a stopped run keeps its files and counts as not satisfied."""
+    r = invoke("sweep", DUBINS10, "--seeds", "5-6", "--set", "train.lr=1e-12", "--time-limit", "1.5",
+               "--out", tmp_path, "--workers", "1", "--json")
+    assert r.exit_code == 0, r.stderr
+    doc = json.loads((tmp_path / "sweep.json").read_text())
+    assert doc["time_limit"] == 1.5
+    assert [(row["success"], row["stop"]) for row in doc["rows"]] == [(False, "time_limit")] * 2
+    assert all(row["iterations"] > 1 and row["seconds"] <= 1.5 + 1.0 for row in doc["rows"])
+    assert (tmp_path / "runs" / "train.lr=1e-12" / "seed-6" / "controller.pt").exists()
+    bad = invoke("sweep", DUBINS10, "--seeds", "5", "--time-limit", "-1", "--out", tmp_path / "b")
+    assert bad.exit_code == 1 and "--time-limit must be a positive" in bad.stderr
 
 
 def test_sweep_refuses_a_bad_setting_before_any_run(tmp_path):

@@ -3,6 +3,7 @@ seed) of a grid on the local pool or Ray, and tabulate how each setting did."""
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 
@@ -35,6 +36,9 @@ def sweep(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
                                               "(sets train.validate = N)."),
           param: list[str] | None = typer.Option(None, "--param", help="Override a spec param, e.g. K=500."),
           max_iterations: int | None = typer.Option(None, "--max-iterations", help="Iteration cap per run."),
+          time_limit: float | None = typer.Option(None, "--time-limit", metavar="SECONDS",
+                                                  help="Stop each run after SECONDS of its own (checkpoint and "
+                                                  "reports kept; it counts as not satisfied)."),
           backend: Backend = choice(Backend, Backend.local, "--backend", BACKEND_HELP),
           address: str | None = typer.Option(None, "--address", help=ADDRESS_HELP),
           workers: int | None = typer.Option(None, "--workers", help="Runs at once (default: every core of "
@@ -49,6 +53,8 @@ def sweep(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
     check_backend(backend.value, address)
     if max_iterations is not None and max_iterations < 1:
         raise StlsynthError("--max-iterations must be >= 1")
+    if time_limit is not None and not (math.isfinite(time_limit) and time_limit > 0):
+        raise StlsynthError(f"--time-limit must be a positive number of seconds, got {time_limit:g}")
     if workers is not None and workers < 1:
         raise StlsynthError("--workers must be >= 1")
     base: dict = {}
@@ -59,7 +65,7 @@ def sweep(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
     settings = [Setting.of(items, merge(base, parse_sets(items))) for items in grid(set_)]
     try:
         doc = run_sweep(task_file, out, parse_seeds(seeds), settings, params=parse_params(param),
-                        max_iterations=max_iterations, device=str(torch_device(device)), engine=engine.value,
+                        max_iterations=max_iterations, time_limit=time_limit, device=str(torch_device(device)), engine=engine.value,
                         backend=backend.value, address=address, workers=workers, force=force,
                         on_row=None if as_json else _row,
                         on_notice=lambda line: print(f"stlsynth: {line}", file=sys.stderr, flush=True))
@@ -78,6 +84,7 @@ def _row(r: dict) -> None:
         what = f"ERR {r['error']}"
     else:
         what = (f"{'ok ' if r['success'] else 'DNF'} it {r['iterations']} {r['seconds']:.1f} s "
+                f"(wall {r['wall_s']:.1f} s{', ' + r['stop'] if r['stop'] == 'time_limit' else ''}) "
                 f"rho {r['robustness']:.4g}" + (f" validation {r['validation']:.3f}" if "validation" in r else ""))
     print(f"{r['setting']} seed {r['seed']}: {what}", file=sys.stderr, flush=True)
 
@@ -88,7 +95,8 @@ def _table(doc: dict, out: Path) -> None:
     from rich.markup import escape
     from rich.table import Table
     validated = any(e["median_validation"] is not None for e in doc["summary"])
-    t = Table("setting", "success", "median it", "p90 it", "median s", "p90 s", "median rho", "p90 rho",
+    t = Table("setting", "success", "median it", "p90 it", "median s", "p90 s", "median wall s", "p90 wall s",
+              "median rho", "p90 rho",
               *(["median validation"] if validated else []),
               title=f"sweep of {len(doc['seeds'])} seed(s) x {len(doc['settings'])} setting(s)")
 
@@ -97,6 +105,7 @@ def _table(doc: dict, out: Path) -> None:
     for e in doc["summary"]:
         t.add_row(escape(e["setting"]), f"{e['successes']}/{e['runs']}", f(e["median_iterations"], ".0f"),
                   f(e["p90_iterations"], ".0f"), f(e["median_seconds"], ".1f"), f(e["p90_seconds"], ".1f"),
+                  f(e["median_wall_s"], ".1f"), f(e["p90_wall_s"], ".1f"),
                   f(e["median_robustness"], ".4g"), f(e["p90_robustness"], ".4g"),
                   *([f(e["median_validation"], ".3f")] if validated else []))
     con = Console(highlight=False)
