@@ -30,8 +30,9 @@ $(RAY_STAMP): $(STAMP)
 
 install-ray: $(RAY_STAMP)
 
+# --durations: the slowest tests in every CI log, so a slow-down shows where it is
 test: $(STAMP)
-	$(PY) -m pytest
+	$(PY) -m pytest --durations=15
 
 # ruff (pyflakes, bugbear, isort, pyupgrade, complexity) and mypy, configured in pyproject.toml
 lint: $(STAMP)

@@ -103,13 +103,14 @@ class Table:
         return out
 
 
-def write_markdown(path: str | None, head: list[str], tables: list[str]) -> None:
+def write_markdown(path: str | None, head: list[str], tables: list[str], quiet: bool = False) -> None:
     """Write the header (as an HTML comment, so a pasted table keeps its provenance) and tables."""
     if not path:
         return
     body = "<!--\n" + "\n".join(head) + "\n-->\n\n" + "\n".join(tables)
     Path(path).write_text(body)
-    print(f"markdown written to {path}")
+    if not quiet:
+        print(f"markdown written to {path}")
 
 
 def ratio(a: float | None, b: float | None) -> str:

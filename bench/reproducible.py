@@ -207,6 +207,12 @@ def versions() -> dict:
     import platform
     from importlib.metadata import version
     out = {"python": platform.python_version(), "glibc": "-".join(platform.libc_ver())}
+    try:  # the SIMD features that pick libm's, numpy's and the BLAS libraries' native code
+        flags = next(line for line in Path("/proc/cpuinfo").read_text().splitlines() if line.startswith("flags"))
+        out["cpu_features"] = " ".join(f for f in flags.split(":", 1)[1].split()
+                                       if f in ("sse4_2", "avx", "avx2", "fma", "fma4", "avx512f"))
+    except (OSError, StopIteration):
+        out["cpu_features"] = "?"
     for pkg in ("stlsynth", "torch", "numpy", "scipy", "numba", "llvmlite"):
         try:
             out[pkg] = version(pkg)

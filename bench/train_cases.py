@@ -100,6 +100,10 @@ def main() -> None:
                 walls = ", ".join(f"wall {x.cache} {x.wall_s:.1f} s" for x in runs)
                 print(f"{case} seed {seed}: {'ok ' if r.ok else 'DNF'} it {r.it} iteration {r.iter_s:.2f} s, {walls}, "
                       f"rho {r.rho:.4g}", flush=True)
+                if args.markdown:  # after every run, so a stopped benchmark keeps the tables of what ran
+                    done = sorted({s for items in per_case.values() for s, _, _ in items})
+                    bl.write_markdown(args.markdown, head, [per_run_table(per_case, caption, args.mode, False),
+                                                            summary_table(per_case, done, args.mode, False)], quiet=True)
     finally:
         caches.close()
     tables = [per_run_table(per_case, caption, args.mode), summary_table(per_case, seeds, args.mode)]
@@ -111,7 +115,7 @@ def wall(runs: list[bl.Run], cache: str):
     return next((r.wall_s for r in runs if r.cache == cache), None)
 
 
-def per_run_table(per_case, caption, mode) -> str:
+def per_run_table(per_case, caption, mode, show: bool = True) -> str:
     t = bl.Table(caption, ["case", "seed", "satisfied", "iterations", "iteration s", "wall s cold", "wall s warm",
                            "final robustness", "updates w/c/s", "initial weights"])
     flagged = []
@@ -128,10 +132,10 @@ def per_run_table(per_case, caption, mode) -> str:
     if flagged:
         t.caption = t.caption + ["WARNING: runs of mode faithful whose report.json settings are not the paper's: "
                                  + "; ".join(flagged)]
-    return t.show()
+    return t.show() if show else t.text()
 
 
-def summary_table(per_case, seeds, mode) -> str:
+def summary_table(per_case, seeds, mode, show: bool = True) -> str:
     t = bl.Table([f"Per case over seeds {bl.seeds_text(seeds)} ({mode}): medians over all runs (a run that hits "
                   f"the cap counts with its iterations); paper: MATLAB on a Core i9, one run"],
                  ["case", "paper: iterations, s", "success", "median iterations", "median iteration s",
@@ -144,7 +148,7 @@ def summary_table(per_case, seeds, mode) -> str:
         ratio = "; ".join(bl.ratio(ps, w) for w in (wc, ww))
         t.add(case, f"{pit}, {ps if ps is not None else '-'}", f"{sum(r.ok for r in last)}/{len(last)}",
               f"{med(r.it for r in last):g}", bl.fmt_s(med(r.iter_s for r in last)), bl.fmt_s(wc), bl.fmt_s(ww), ratio)
-    return t.show()
+    return t.show() if show else t.text()
 
 
 if __name__ == "__main__":

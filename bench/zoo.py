@@ -1,17 +1,20 @@
 """The task zoo as a benchmark: does `stlsynth train` with its defaults solve tasks it was not tuned on?
 
     python bench/zoo.py [--tasks a,b] [--seeds 100-107] [--time-cap 300] [--mode default|faithful|both]
-        [--max-iterations N] [--set KEY=VALUE ...] [--label NAME]
-        [--verify M] [--markdown FILE] [--raw FILE.json] [--workers 1] [--quick]
+        [--max-iterations N] [--set KEY=VALUE ...] [--label NAME] [--out DIR]
+        [--verify M] [--markdown FILE] [--raw FILE.json] [--workers 1] [--backend local|ray] [--quick]
 
 For every task under specs/zoo/ (or those named: a zoo name, or the path of any task file or
-its folder, e.g. specs/dubins_100) and every seed, runs
-`stlsynth train TASK --seed S --out TMP --json --quiet` (plus `--faithful` in the faithful mode,
-and `--max-iterations N` and every `--set KEY=VALUE` given, e.g. `--set controller.normalize=auto`)
-in a subprocess, timed from outside (wall clock: start-up and kernel compilation included), and
-stopped at the time cap (SIGTERM, then SIGKILL).  It reads report.json (or, for a run that was
-stopped, the last line of history.jsonl) for the iterations, the trainer's own runtime and
-whether the spec was satisfied.  A run that fails counts in the medians with what it used.
+its folder, e.g. specs/dubins_100) and every seed, one `train` run with that seed (plus
+`train.faithful = true` in the faithful mode, and `--max-iterations N` and every
+`--set KEY=VALUE` given, e.g. `--set controller.normalize=auto`), stopped at the time cap as
+`train --time-limit` stops (checkpoint and reports kept).  The runs are one `stlsynth sweep`
+grid (`stlsynth.sweep.run_sweep`, one setting per task and mode): `--workers` at once on the
+local process pool (single-threaded workers) or on a Ray cluster (`--backend ray`), every
+task's runs in one pool, so a slow run does not leave a worker idle.  Its rows give the
+iterations, the trainer's own runtime, the run's wall clock on its worker (task load and kernel
+build included; the pool's interpreter start-up and imports, about 3 s, are not) and whether
+the spec was satisfied.  A run that fails counts in the medians with what it used.
 With `--verify M`, a satisfied run is then checked on M fresh initial states from the task's
 initial set (`stlsynth verify CONTROLLER --samples M --seed 7`, never the training or validation
 draws): the tables add the median and the worst fraction that satisfy (generalisation over the
@@ -31,18 +34,16 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
+import shutil
 import subprocess
 import sys
 import tempfile
-import threading
-import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import benchlib as bl  # noqa: E402
 
@@ -76,66 +77,46 @@ def horizon(task: Path) -> int | None:
         return None
 
 
-def _last_history(out: Path) -> dict:
-    try:
-        lines = (out / "history.jsonl").read_text().splitlines()
-        return json.loads(lines[-1]) if lines else {}
-    except (OSError, ValueError):
-        return {}
-
-
 VERIFY_SEED = 7  # the seed of --verify's initial states (stlsynth verify --seed)
 
 
-def run_one(task: Path, seed: int, mode: str, cap: float, extra: list[str] = (), label: str | None = None,
-            verify: int = 0) -> dict:
-    """One training run in a subprocess, timed from outside and stopped at `cap` seconds;
-    `extra`: more `stlsynth train` arguments; `verify`: samples of the check on fresh initial
-    states (0: none)."""
-    with tempfile.TemporaryDirectory(prefix="zoo-") as tmp:
-        out = Path(tmp) / "run"
-        cmd = [sys.executable, "-m", "stlsynth.cli", "train", str(task), "--seed", str(seed),
-               "--out", str(out), "--json", "--quiet"] + (["--faithful"] if mode == "faithful" else []) + list(extra)
-        env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-        t0 = time.perf_counter()
-        proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                text=True, start_new_session=True)
-        timed_out = False
-        try:
-            stdout, stderr = proc.communicate(timeout=cap)
-        except subprocess.TimeoutExpired:
-            timed_out = True
-            os.killpg(proc.pid, signal.SIGTERM)  # the trainer checkpoints and reports on SIGTERM
-            try:
-                stdout, stderr = proc.communicate(timeout=15)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                stdout, stderr = proc.communicate()
-        wall = time.perf_counter() - t0
-        row = {"task": task.parent.name, "seed": seed, "mode": label or mode, "wall_s": round(wall, 2),
-               "exit": proc.returncode, "timed_out": timed_out}
-        try:
-            rep = json.loads((out / "report.json").read_text())
-        except (OSError, ValueError):
-            rep = {}
-        last = _last_history(out)
-        row["iterations"] = rep.get("iterations", last.get("iteration"))
-        row["runtime_s"] = rep.get("runtime_s", last.get("elapsed_s"))
-        row["robustness"] = rep.get("robustness", last.get("robustness"))
-        row["satisfied"] = bool(rep.get("satisfied", False)) and not timed_out and proc.returncode == 0
-        if rep.get("warm_start"):
-            row["warm_start"] = rep["warm_start"]  # what each of its steps reached (the --raw rows)
-        if proc.returncode not in (0, 2) and not timed_out:
-            row["error"] = (stderr or stdout or "").strip().splitlines()[-1:] or ["(no output)"]
-        if verify and row["satisfied"]:
-            row["verify_rate"] = _verify(out / "controller.pt", verify, env)
-        return row
+def settings_for(tasks: list[Path], modes: list[str], sets: list[str], name) -> list:
+    """One sweep setting per (mode, task): labelled `task mode`, the --set overrides (and faithful)."""
+    from stlsynth.cli.base import parse_sets
+    from stlsynth.sweep import Setting, merge
+    base = parse_sets(sets)
+    settings = []
+    for mode in modes:
+        over = merge(base, {"train": {"faithful": True}}) if mode == "faithful" else base
+        settings += [Setting(f"{t.parent.name} {name(mode)}", f"{t.parent.name}/{mode}", over, t) for t in tasks]
+    return settings
 
 
-def _verify(ckpt: Path, samples: int, env: dict) -> float | None:
+def zoo_row(row: dict, folder: Path, verify: int) -> dict:
+    """A sweep row as the zoo's tables and --raw rows read it (plus --verify's fresh-state rate)."""
+    task, _, mode = row["setting"].partition(" ")
+    out = {"task": task, "seed": row["seed"], "mode": mode, "wall_s": row.get("wall_s"),
+           "timed_out": row.get("stop") == "time_limit", "iterations": row.get("iterations"),
+           "runtime_s": row.get("seconds"), "robustness": row.get("robustness"),
+           "satisfied": bool(row.get("success"))}
+    try:
+        rep = json.loads((folder / "report.json").read_text())
+    except (OSError, ValueError):
+        rep = {}
+    if rep.get("warm_start"):
+        out["warm_start"] = rep["warm_start"]  # what each of its steps reached (the --raw rows)
+    if row.get("error"):
+        out["error"] = [row["error"]]
+    if verify and out["satisfied"]:
+        out["verify_rate"] = _verify(folder / "controller.pt", verify)
+    return out
+
+
+def _verify(ckpt: Path, samples: int) -> float | None:
     """The fraction of `samples` fresh initial states the controller satisfies (None on failure)."""
     cmd = [sys.executable, "-m", "stlsynth.cli", "verify", str(ckpt), "--samples", str(samples),
            "--seed", str(VERIFY_SEED), "--json"]
+    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
     try:
         return float(json.loads(proc.stdout)["empirical_satisfaction"])
@@ -154,7 +135,8 @@ def _fmt(v: float | None, digits: int = 0) -> str:
 
 def table(rows: list[dict], mode: str, tasks: list[Path], horizons: dict, cap: float, verify: int = 0) -> list[str]:
     gen = (f" | fresh states satisfied (median, worst of {verify})", "|---:") if verify else ("", "")
-    lines = [f"mode `{mode}`, time cap {cap:g} s per run (wall clock, start-up included)", "",
+    lines = [f"mode `{mode}`, time cap {cap:g} s per run (`train --time-limit`, on the run's own clock from its "
+             "start on its worker: task load and kernel build included; wall s: the same span)", "",
              "| task | K | success | median it | p90 it | median wall s | p90 wall s | median train s" + gen[0] + " |",
              "|---|---:|---:|---:|---:|---:|---:|---:" + gen[1] + "|"]
     total, ok = 0, 0
@@ -195,6 +177,11 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="passed to every run as `--set KEY=VALUE` (repeatable)")
     ap.add_argument("--label", help="the name of these runs in the tables and --raw (default: the mode)")
+    ap.add_argument("--out", type=Path, help="keep the runs here (DIR/runs/<task>/<mode>/seed-<S>/, "
+                    "DIR/sweep.json; default: a temporary folder)")
+    ap.add_argument("--backend", choices=["local", "ray"], default="local",
+                    help="where the runs train (as stlsynth sweep --backend)")
+    ap.add_argument("--address", help="the Ray cluster for --backend ray (as stlsynth sweep --address)")
     args = ap.parse_args()
     extra = ([] if args.max_iterations is None else ["--max-iterations", str(args.max_iterations)]) \
         + [a for kv in args.set for a in ("--set", kv)]
@@ -212,24 +199,29 @@ def main() -> None:
 
     def name(mode: str) -> str:
         return f"{args.label} ({mode})" if args.label and len(modes) > 1 else (args.label or mode)
+    from stlsynth.sweep import run_sweep
+    keep = args.out or Path(tempfile.mkdtemp(prefix="zoo-"))
     rows: list[dict] = []
+    by_label = {f"{t.parent.name} {name(m)}": (t.parent.name, m) for m in modes for t in tasks}
 
-    def job(j):
-        row = run_one(j[0], j[1], j[2], cap, extra, name(j[2]), args.verify)
-        status = "ok" if row["satisfied"] else ("TIMEOUT" if row["timed_out"] else "fail")
-        print(f"  {row['task']:<20} seed {row['seed']:<4} {row['mode']:<8} {status:<7} "
-              f"it {row['iterations']} rob {row['robustness']} wall {row['wall_s']} s"
-              + (f" fresh {row['verify_rate']}" if row.get("verify_rate") is not None else "")
-              + (f"  error: {row['error'][0]}" if "error" in row else ""), flush=True)
-        with lock:  # --raw keeps every finished row, so an interrupted benchmark loses nothing
-            done.append(row)
-            if args.raw:
-                args.raw.write_text(json.dumps(done, indent=1) + "\n")
-        return row
+    def on_row(row: dict) -> None:
+        task, mode = by_label[row["setting"]]
+        r = zoo_row(row, keep / "runs" / task / mode / f"seed-{row['seed']}", args.verify)
+        rows.append(r)
+        status = "ok" if r["satisfied"] else ("TIMEOUT" if r["timed_out"] else "fail")
+        print(f"  {r['task']:<20} seed {r['seed']:<4} {r['mode']:<8} {status:<7} "
+              f"it {r['iterations']} rob {r['robustness']} wall {r['wall_s']} s"
+              + (f" fresh {r['verify_rate']}" if r.get("verify_rate") is not None else "")
+              + (f"  error: {r['error'][0]}" if "error" in r else ""), flush=True)
+        if args.raw:  # --raw keeps every finished row, so an interrupted benchmark loses nothing
+            args.raw.write_text(json.dumps(rows, indent=1) + "\n")
 
-    lock, done = threading.Lock(), []
-    with ThreadPoolExecutor(max_workers=max(1, args.workers)) as pool:
-        rows = list(pool.map(job, jobs))
+    run_sweep(tasks[0], keep, seeds, settings_for(tasks, modes, args.set, name),
+              max_iterations=args.max_iterations, time_limit=cap, backend=args.backend,
+              address=args.address, workers=max(1, args.workers), force=True, on_row=on_row)
+    order = {(t.parent.name, s): i for i, (t, s) in enumerate((t, s) for t in tasks for s in seeds)}
+    rows.sort(key=lambda r: (modes.index(next(m for m in modes if name(m) == r["mode"])),
+                             order[(r["task"], r["seed"])]))
     out = []
     for mode in modes:
         out += table(rows, name(mode), tasks, horizons, cap, args.verify) + [""]
@@ -239,6 +231,8 @@ def main() -> None:
                                  + "\n".join(out))
     if args.raw:
         args.raw.write_text(json.dumps(rows, indent=1) + "\n")
+    if not args.out:
+        shutil.rmtree(keep, ignore_errors=True)
 
 
 if __name__ == "__main__":

@@ -39,10 +39,12 @@ TABLES = ("sweep.csv", "sweep.json")
 
 @dataclass(frozen=True)
 class Setting:
-    """One point of the grid: its label in the tables, its folder name, its task overrides."""
+    """One point of the grid: its label in the tables, its folder name, its task overrides, and
+    the task it trains when not the sweep's own (a benchmark over many tasks, bench/zoo.py)."""
     label: str
     slug: str
     overrides: dict
+    task: Path | None = None
 
     @classmethod
     def of(cls, items: list[str], overrides: dict) -> Setting:
@@ -188,7 +190,8 @@ def run_sweep(task_path: Path, out: Path, seeds: list[int], settings: list[Setti
                         force=True, max_iterations=max_iterations, time_limit_s=time_limit)
     jobs = []
     for st in settings:  # every setting is validated (loaded) before any run starts
-        request = replace(base, overrides=st.overrides, texts=task_texts(path, params, st.overrides))
+        mine = path if st.task is None else Path(st.task).resolve()
+        request = replace(base, task=mine, overrides=st.overrides, texts=task_texts(mine, params, st.overrides))
         jobs += [(st, replace(request, overrides=merge(st.overrides, {"train": {"seed": s}}))) for s in seeds]
     try:
         out.mkdir(parents=True, exist_ok=True)
