@@ -114,6 +114,18 @@ def test_sweep_time_limit_stops_each_run_on_its_own_clock(tmp_path):
     assert bad.exit_code == 1 and "--time-limit must be a positive" in bad.stderr
 
 
+def test_a_grid_over_several_tasks_trains_each_setting_on_its_own_task(tmp_path):
+    """bench/zoo.py's use: one setting per task (Setting.task), every run in one pool."""
+    from stlsynth.sweep import Setting, run_sweep
+    zoo = ROOT / "specs" / "zoo" / "short_reach_box" / "task.toml"
+    settings = [Setting("dubins_10", "dubins_10", {}, DUBINS10), Setting("box", "zoo/box", {"train": {"lr": 0.01}}, zoo)]
+    doc = run_sweep(DUBINS10, tmp_path, [3], settings, max_iterations=2, workers=2)
+    assert [(r["setting"], r["iterations"]) for r in doc["rows"]] == [("dubins_10", 2), ("box", 2)]
+    report = json.loads((tmp_path / "runs" / "zoo" / "box" / "seed-3" / "report.json").read_text())
+    assert report["task"].endswith("short_reach_box/task.toml") and report["settings"]["lr"] == 0.01
+    assert "dubins" in json.loads((tmp_path / "runs" / "dubins_10" / "seed-3" / "report.json").read_text())["task"]
+
+
 def test_sweep_refuses_a_bad_setting_before_any_run(tmp_path):
     r = invoke("sweep", DUBINS10, "--seeds", "0", "--set", "train.lr=0.1,abc", "--out", tmp_path)
     assert r.exit_code == 1 and len(r.stderr.strip().splitlines()) <= 3
