@@ -221,14 +221,12 @@ def versions() -> dict:
     return out
 
 
-def record_runs(tasks: list[str], args, root: Path) -> dict:
-    """One reproducible run per task on fresh caches: {task: {seed, cap, iterations, history}}."""
-    env, d = bl.fresh_cache_env(bl.thread_env(args.threads))
+def record_runs(jobs: list[tuple[str, int, int]], threads: int, root: Path) -> dict:
+    """One reproducible run per (task, seed, cap) on fresh caches: {task: {seed, cap, iterations, history}}."""
+    env, d = bl.fresh_cache_env(bl.thread_env(threads))
     runs = {}
     try:
-        for task in tasks:
-            seed = args.seed if args.seed is not None else SEED.get(task, 0)
-            cap = args.cap if args.cap is not None else CAP.get(task, 40)
+        for task, seed, cap in jobs:
             out = root / f"record_{task}"
             r = bl.train_process(task, out, seed, cap, MODES["reproducible"], env, "reproducible", "cold")
             runs[task] = {"seed": seed, "cap": cap, "iterations": r.it, "cpu_code": r.report.get("cpu_code", {}),
@@ -240,8 +238,10 @@ def record_runs(tasks: list[str], args, root: Path) -> dict:
 
 
 def record(path: Path, tasks: list[str], args, root: Path) -> None:
+    jobs = [(t, args.seed if args.seed is not None else SEED.get(t, 0),
+             args.cap if args.cap is not None else CAP.get(t, 40)) for t in tasks]
     doc = {"machine": bl.machine_line(args.threads), "versions": versions(),
-           "runs": record_runs(tasks, args, root)}
+           "runs": record_runs(jobs, args.threads, root)}
     path.write_text(json.dumps(doc, indent=1) + "\n")
     print(f"recorded {len(doc['runs'])} histories in {path}")
 
@@ -255,8 +255,7 @@ def compare(path: Path, args, root: Path) -> int:
             print(f"note: {k} {here.get(k)} here, {v} in the record (the README's guarantee needs the same)")
     bad = 0
     for task, rec in doc["runs"].items():
-        args.seed, args.cap = rec["seed"], rec["cap"]
-        mine = record_runs([task], args, root)[task]
+        mine = record_runs([(task, rec["seed"], rec["cap"])], args.threads, root)[task]
         verdict = first_difference(rec["history"], mine["history"])
         bad += verdict != "identical"
         print(f"{task} seed {rec['seed']} cap {rec['cap']}: {verdict} (recorded {rec['iterations']} iterations, "

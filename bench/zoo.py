@@ -69,7 +69,6 @@ def zoo_tasks(selected: str | None) -> list[Path]:
 
 def horizon(task: Path) -> int | None:
     """The rollout length K, via `stlsynth.task` (None if the task does not load)."""
-    sys.path.insert(0, str(ROOT))
     try:
         from stlsynth.task import load_task
         return load_task(task).steps
@@ -92,9 +91,8 @@ def settings_for(tasks: list[Path], modes: list[str], sets: list[str], name) -> 
     return settings
 
 
-def zoo_row(row: dict, folder: Path, verify: int) -> dict:
+def zoo_row(row: dict, task: str, mode: str, folder: Path, verify: int) -> dict:
     """A sweep row as the zoo's tables and --raw rows read it (plus --verify's fresh-state rate)."""
-    task, _, mode = row["setting"].partition(" ")
     out = {"task": task, "seed": row["seed"], "mode": mode, "wall_s": row.get("wall_s"),
            "timed_out": row.get("stop") == "time_limit", "iterations": row.get("iterations"),
            "runtime_s": row.get("seconds"), "robustness": row.get("robustness"),
@@ -192,8 +190,7 @@ def main() -> None:
     tasks = zoo_tasks(args.tasks)
     modes = ["default", "faithful"] if args.mode == "both" else [args.mode]
     horizons = {t: horizon(t) for t in tasks}
-    jobs = [(t, s, m) for m in modes for t in tasks for s in seeds]
-    print(f"{len(jobs)} runs: {len(tasks)} tasks x {len(seeds)} seeds ({args.seeds if not args.quick else seeds[0]}) "
+    print(f"{len(modes) * len(tasks) * len(seeds)} runs: {len(tasks)} tasks x {len(seeds)} seeds ({args.seeds if not args.quick else seeds[0]}) "
           f"x {len(modes)} mode(s), cap {cap:g} s, {args.workers} at once"
           + (f", arguments {' '.join(extra)}" if extra else ""), flush=True)
 
@@ -203,10 +200,11 @@ def main() -> None:
     keep = args.out or Path(tempfile.mkdtemp(prefix="zoo-"))
     rows: list[dict] = []
     by_label = {f"{t.parent.name} {name(m)}": (t.parent.name, m) for m in modes for t in tasks}
+    position = {label: i for i, label in enumerate(by_label)}  # the settings' order: modes, then tasks
 
     def on_row(row: dict) -> None:
         task, mode = by_label[row["setting"]]
-        r = zoo_row(row, keep / "runs" / task / mode / f"seed-{row['seed']}", args.verify)
+        r = zoo_row(row, task, name(mode), keep / "runs" / task / mode / f"seed-{row['seed']}", args.verify)
         rows.append(r)
         status = "ok" if r["satisfied"] else ("TIMEOUT" if r["timed_out"] else "fail")
         print(f"  {r['task']:<20} seed {r['seed']:<4} {r['mode']:<8} {status:<7} "
@@ -219,9 +217,7 @@ def main() -> None:
     run_sweep(tasks[0], keep, seeds, settings_for(tasks, modes, args.set, name),
               max_iterations=args.max_iterations, time_limit=cap, backend=args.backend,
               address=args.address, workers=max(1, args.workers), force=True, on_row=on_row)
-    order = {(t.parent.name, s): i for i, (t, s) in enumerate((t, s) for t in tasks for s in seeds)}
-    rows.sort(key=lambda r: (modes.index(next(m for m in modes if name(m) == r["mode"])),
-                             order[(r["task"], r["seed"])]))
+    rows.sort(key=lambda r: (position[f"{r['task']} {r['mode']}"], r["seed"]))
     out = []
     for mode in modes:
         out += table(rows, name(mode), tasks, horizons, cap, args.verify) + [""]

@@ -229,6 +229,13 @@ def use_reproducible(flag: bool | None) -> bool:
     return on
 
 
+def check_time_limit(seconds: float | None) -> None:
+    """`--time-limit` (train and sweep): a positive, finite number of seconds."""
+    import math
+    if seconds is not None and not (math.isfinite(seconds) and seconds > 0):
+        raise StlsynthError(f"--time-limit must be a positive number of seconds, got {seconds:g}")
+
+
 def torch_device(name: str):
     """`--device`: cpu, cuda or cuda:N, and CUDA only where it is available."""
     import torch

@@ -3,7 +3,6 @@ seed) of a grid on the local pool or Ray, and tabulate how each setting did."""
 
 from __future__ import annotations
 
-import math
 import sys
 from pathlib import Path
 
@@ -17,6 +16,7 @@ from .base import (
     Backend,
     EngineName,
     app,
+    check_time_limit,
     choice,
     parse_params,
     parse_sets,
@@ -53,8 +53,7 @@ def sweep(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
     check_backend(backend.value, address)
     if max_iterations is not None and max_iterations < 1:
         raise StlsynthError("--max-iterations must be >= 1")
-    if time_limit is not None and not (math.isfinite(time_limit) and time_limit > 0):
-        raise StlsynthError(f"--time-limit must be a positive number of seconds, got {time_limit:g}")
+    check_time_limit(time_limit)
     if workers is not None and workers < 1:
         raise StlsynthError("--workers must be >= 1")
     base: dict = {}
@@ -65,7 +64,8 @@ def sweep(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
     settings = [Setting.of(items, merge(base, parse_sets(items))) for items in grid(set_)]
     try:
         doc = run_sweep(task_file, out, parse_seeds(seeds), settings, params=parse_params(param),
-                        max_iterations=max_iterations, time_limit=time_limit, device=str(torch_device(device)), engine=engine.value,
+                        max_iterations=max_iterations, time_limit=time_limit, device=str(torch_device(device)),
+                        engine=engine.value,
                         backend=backend.value, address=address, workers=workers, force=force,
                         on_row=None if as_json else _row,
                         on_notice=lambda line: print(f"stlsynth: {line}", file=sys.stderr, flush=True))

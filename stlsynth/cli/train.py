@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 from dataclasses import replace
@@ -20,6 +19,7 @@ from .base import (
     Backend,
     EngineName,
     app,
+    check_time_limit,
     choice,
     parse_params,
     parse_sets,
@@ -87,8 +87,7 @@ def train(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
         overrides.setdefault("train", {})["validate"] = validate
     if max_iterations is not None and max_iterations < 1:
         raise StlsynthError("--max-iterations must be >= 1")
-    if time_limit is not None and not (math.isfinite(time_limit) and time_limit > 0):
-        raise StlsynthError(f"--time-limit must be a positive number of seconds, got {time_limit:g}")
+    check_time_limit(time_limit)
     if resume and (overrides or param):
         raise StlsynthError("--resume continues the run as it was; only --max-iterations and --time-limit may change")
     dev = str(torch_device(device))
