@@ -5,7 +5,7 @@
     python bench/train_cases.py --quick           # 2 Dubins cases, 2 seeds, 30 iterations: a smoke test
 
 Modes (two tables, never mixed):
-  shipped   the task files as shipped: stlsynth's tuned settings (tie mode, N1 = 120, ...) and
+  shipped   the task files as shipped: stlsynth's tuned settings (quad12_hoops's tie mode, the default lr 3e-3, ...) and
             their initial weights; beyond the paper, so not a like-for-like comparison.
   faithful  like for like: `--faithful` (the paper's Algorithm 1: lr 1e-3, no beyond-the-paper
             switches), the reference code's initial weights where it has them (raw step k as time

@@ -54,6 +54,13 @@ class StlsynthError(Exception):
         return self.render()
 
 
+class Rendered(StlsynthError):
+    """An error already rendered elsewhere (a worker's `str(err)`), shown as it is."""
+
+    def render(self) -> str:
+        return self.message
+
+
 class Unsupported(Exception):
     """A fast path (compiled engine or evaluator) does not cover this case: the caller falls back
     to the reference implementation.  Not a user error."""

@@ -235,3 +235,51 @@ def test_a_killed_sweep_run_is_reported_and_the_rest_go_on(tmp_path, monkeypatch
     assert marker.exists() and "sweep: run default seed 5 lost: its worker died" in r.stderr
     rows = json.loads((tmp_path / "s" / "sweep.json").read_text())["rows"]
     assert "worker died" in rows[0]["error"] and rows[1]["seed"] == 6 and rows[1]["iterations"] == 2
+
+
+
+@pytest.fixture
+def cluster():
+    """A Ray cluster started before the call, as a user's is (`ray start --head`), with none of
+    reproducible mode's variables in its workers' environment; stopped afterwards."""
+    import shutil
+    import socket
+    import subprocess
+    import sys
+    import tempfile
+    from stlsynth import reproducible
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    ray_cli = shutil.which("ray", path=str(Path(sys.executable).parent)) or "ray"
+    env = {k: v for k, v in os.environ.items() if k not in reproducible.pins() and k != reproducible.ENV}
+    temp = tempfile.mkdtemp(prefix="ray-", dir="/tmp")  # Ray's socket paths must stay below 108 bytes
+    r = subprocess.run([ray_cli, "start", "--head", f"--port={port}", "--num-cpus=2", "--include-dashboard=false",
+                        "--disable-usage-stats", f"--temp-dir={temp}"], env=env, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    try:
+        yield f"127.0.0.1:{port}"
+    finally:
+        subprocess.run([ray_cli, "stop", "--force"], env=env, capture_output=True, timeout=120)
+        shutil.rmtree(temp, ignore_errors=True)
+
+
+def test_reproducible_restarts_on_a_cluster_run_in_pinned_workers(cluster, tmp_path):
+    """--reproducible with --backend ray on a running cluster: its workers started without the
+    pins (and load numpy before any job), so each attempt runs in a worker started with them
+    (runtime_env); it trains as the local reproducible run of its seed, on the same code paths."""
+    from .test_reproducible import ARGS, cli, without_timing
+    r = cli("train", DUBINS10, "--out", tmp_path / "ray", "--restarts", "2", "--seed", "5", "--backend", "ray",
+            "--address", cluster, "--reproducible", "--max-iterations", "3", *ARGS)
+    assert r.returncode == 2, r.stderr[-2000:]  # trained, not satisfied yet (lr 1e-4)
+    attempts = json.loads((tmp_path / "ray" / "report.json").read_text())["portfolio"]["attempts"]
+    assert [a.get("error") for a in attempts] == [None, None]
+    one = cli("train", DUBINS10, "--out", tmp_path / "one", "--seed", "6", "--reproducible", "--max-iterations", "3",
+              *ARGS)
+    assert one.returncode == 2, one.stderr[-2000:]
+    folder = tmp_path / "ray" / "attempts" / "1"
+    report = json.loads((folder / "report.json").read_text())
+    assert report["reproducible"] is True and report["cpu_code"]["numba"] == "generic (no features)"
+    assert report["cpu_code"]["torch"] == "DEFAULT"
+    assert without_timing(folder) == without_timing(tmp_path / "one")

@@ -2,7 +2,7 @@
 trains to a satisfying controller from its shipped defaults, seed 0.
 
 Expected on this machine alone (docs/results.md): the dubins and linear2d tasks seconds each,
-quad_landing ~16 s, quad12_hoops ~90 s, multi_dubins10 ~360 s.
+quad_landing ~16 s, quad12_hoops ~90 s, multi_dubins10 ~400 s (3285 iterations on the AMD EPYC).
 """
 
 from __future__ import annotations

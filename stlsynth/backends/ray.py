@@ -4,6 +4,8 @@ instance on this machine started for the call and shut down after it).
 Jobs get their inputs and return their outputs through Ray's object store (no shared file
 system); a task that dies is not retried by Ray (max_retries=0) but reported as WorkerLost, so
 the caller decides -- verify retries its deterministic blocks, training reports the attempt.
+A driver in reproducible mode starts its jobs in workers pinned the same way (`worker_env`):
+Ray's pooled workers have loaded numpy natively before any job arrives.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ class RayExecutor:
         self.owned = False  # whether this call started (and so must stop) the Ray instance
         self.slots = 1
         self._remote: dict = {}  # function -> its ray.remote wrapper
+        self.env = worker_env()
 
     def __enter__(self):
         import ray
@@ -62,7 +65,10 @@ class RayExecutor:
         import ray
         remote = self._remote.get(fn)
         if remote is None:
-            remote = self._remote[fn] = ray.remote(num_cpus=1, max_retries=0)(fn)
+            options: dict = {"num_cpus": 1, "max_retries": 0}
+            if self.env:  # workers of their own, started with these variables set
+                options["runtime_env"] = {"env_vars": self.env}
+            remote = self._remote[fn] = ray.remote(**options)(fn)
         return remote.remote(*args)
 
     def wait(self, jobs, timeout: float | None = None) -> list:
@@ -91,6 +97,15 @@ class RayExecutor:
             ray.cancel(job, force=True)
         except Exception:  # already finished or gone: nothing to cancel
             pass
+
+
+def worker_env() -> dict[str, str]:
+    """The environment a job's worker must start with: reproducible mode's pins when the driver
+    runs in it (they are read as each library loads, so they cannot be set inside a job)."""
+    from .. import reproducible
+    if not reproducible.active():
+        return {}
+    return {**reproducible.pins(), reproducible.ENV: "1"}
 
 
 def _reachable(address: str, timeout_s: float = 5.0) -> None:

@@ -26,7 +26,7 @@ from pathlib import Path
 
 from .. import jsonout
 from ..atomic import atomic_copy, atomic_text, write_error
-from ..errors import StlsynthError
+from ..errors import Rendered, StlsynthError
 from .request import TrainRequest
 from .rundir import OUTPUTS, VERIFY_OUTPUTS, prepare_out
 
@@ -122,7 +122,7 @@ def _finish(request: TrainRequest, results: list[dict], workers: int, t0: float)
     ran = [r for r in results if "robustness" in r]
     if not ran:
         errors = [r["error"] for r in results if "error" in r]
-        raise StlsynthError(errors[0] if errors else "no attempt ran")
+        raise Rendered(errors[0]) if errors else StlsynthError("no attempt ran")
     ok = [r for r in ran if r["satisfied"]]
     winner = max(ok or ran, key=lambda r: r["robustness"])  # the best satisfying attempt, else the best
     src = out / "attempts" / str(winner["attempt"])
