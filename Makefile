@@ -104,10 +104,11 @@ bench-tie: $(STAMP)
 	$(BENCH)/reliability.py --tasks quad12_hoops,quad_landing --cap 3000 \
 		--modes faithful,ties.tolerance=0.1+ties.limit=10+gradient_backoff=false+guard.enabled=false,default \
 		--markdown $(BENCH_OUT)/$@.md
-# multi_dubins10 against the paper's run: the reference's 37 pairs and N1 = 10 / 30 / 60 / 120
+# multi_dubins10 against the paper's run: as shipped (the paper's N1 = 30), the reference's 37
+# pairs, N1 = 60 and 120
 bench-multi-dubins: $(STAMP)
 	$(BENCH)/reliability.py --tasks multi_dubins10 --cap 4000 \
-		--modes N1=30,spec=bench/reference_specs/multi_dubins10_37pairs.stl+N1=30,N1=60,default \
+		--modes default,spec=bench/reference_specs/multi_dubins10_37pairs.stl,N1=60,N1=120 \
 		--markdown $(BENCH_OUT)/$@.md
 bench-ablation-dubins: $(STAMP)
 	$(BENCH)/ablations.py --table dubins --markdown $(BENCH_OUT)/$@.md

@@ -321,7 +321,8 @@ PAPER_INIT = {
     "dubins_1000": REF / "dubins_K500_1000_theta0.json", "quad_landing": REF / "quad6_platform_theta0.json",
     "quad12_hoops": REF / "quad12_theta0.json",
 }
-# Paper hyperparameters a shipped task file changed (beyond `--faithful`'s algorithm switches).
+# Paper hyperparameters pinned for the faithful tables (beyond `--faithful`'s algorithm switches),
+# whatever the shipped task file says (multi_dubins10 ships the paper's N1 since the eleventh session).
 PAPER_KEYS = {"multi_dubins10": {"train": {"N1": 30}}}
 
 
