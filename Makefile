@@ -7,7 +7,7 @@ RAY_STAMP := $(VENV)/.installed-ray
 
 .PHONY: install install-ray test test-slow test-explore lint demo clean bench bench-quick bench-monitor bench-semantics \
 	bench-rollout bench-fast bench-verify bench-cases bench-faithful bench-reliability bench-tie \
-	bench-multi-dubins bench-ablation-dubins bench-ablation-quad bench-portfolio bench-noise bench-scale \
+	bench-multi-dubins bench-ablation-dubins bench-ablation-quad bench-portfolio bench-noise bench-scale bench-tune \
 	bench-reproducible
 
 $(PY):
@@ -121,6 +121,10 @@ bench-noise: $(STAMP)
 # local processes vs Ray on the same cores (verify M = 10^6, train --restarts 8, a 2 x 8 sweep)
 bench-scale: $(RAY_STAMP)
 	$(BENCH)/scale.py --markdown $(BENCH_OUT)/$@.md
+# Ray Tune vs the plain Ray tasks `sweep` uses, on bench-scale's 2 x 8 grid (Tune brings pandas and pyarrow)
+bench-tune: $(RAY_STAMP)
+	$(PY) -m pip install --quiet 'ray[tune]>=2.40,<3'
+	$(BENCH)/tune.py --markdown $(BENCH_OUT)/$@.md
 
 # reproducible mode (--reproducible) vs native: cost per iteration and per kernel, histories (~10 min)
 bench-reproducible: $(STAMP)

@@ -6,8 +6,9 @@ file system); DIR/runs/<setting>/seed-<S>/ holds them.  DIR/sweep.csv and sweep.
 rewritten after every finished run, so Ctrl-C (which cancels the rest) keeps what is done.
 
 Plain jobs rather than Ray Tune: the grid is fixed up front and a run stops itself at its
-iteration cap, so Tune's searchers and trial schedulers would have nothing to decide, and the
-same code then runs on the local pool without Ray.
+iteration cap or time limit, so Tune's searchers and trial schedulers would have nothing to decide
+(early stopping on intermediate scores would bias the success counts), the same code runs on the
+local pool without Ray, and Tune took 3.9x the wall clock on a 16-run grid (docs/results.md).
 """
 
 from __future__ import annotations
