@@ -14,7 +14,11 @@ Reproducible mode pins every one of these that a process can pin, before its fir
 * MKL (torch's BLAS) takes its COMPATIBLE branch (Intel's conditional numerical reproducibility:
   the same results on every Intel and compatible CPU, for a fixed number of threads: one);
 * OpenBLAS (numpy's and scipy's BLAS) runs its Nehalem kernels (SSE2/SSE3, no FMA; numpy 2
-  needs SSE4.2 anyway) on one thread.
+  needs SSE4.2 anyway) on one thread;
+* numpy's own loops run their baseline build: its float64 exp, log, sin, cos, tanh, power and
+  more have AVX-512 versions (X86_V4, AVX512_SPR) that a CPU with AVX-512 takes and one
+  without does not, with other last bits (NPY_DISABLE_CPU_FEATURES; the AVX2 names of numpy 1.x
+  too).
 
 What a process cannot pin is glibc's libm (sin, cos, exp, log, pow, atan: the versions with FMA
 where the CPU has FMA and AVX2, chosen when the program starts) and the versions of the libraries
@@ -40,6 +44,10 @@ DEFAULT = False
 NUMBA_CPU = "generic"
 TORCH_CAPABILITY = "DEFAULT"
 OPENBLAS_CORE = {"x86_64": "Nehalem", "AMD64": "Nehalem", "aarch64": "ARMV8", "arm64": "ARMV8"}
+# numpy's dispatch targets above its baseline (numpy 2: X86_V3 ...; numpy 1.x: AVX2 ...); a name
+# this numpy does not dispatch on is ignored
+NUMPY_DISABLED = ("X86_V3 X86_V4 AVX512_ICL AVX512_SPR AVX AVX2 FMA3 F16C AVX512F AVX512CD AVX512_KNL "
+                  "AVX512_KNM AVX512_SKX AVX512_CLX AVX512_CNL AVX512FP16")
 
 _TRUE, _FALSE = ("1", "true", "yes", "on"), ("0", "false", "no", "off")
 
@@ -53,7 +61,7 @@ def pins() -> dict[str, str]:
     env = {"NUMBA_CPU_NAME": NUMBA_CPU, "NUMBA_CPU_FEATURES": "",
            "ATEN_CPU_CAPABILITY": TORCH_CAPABILITY.lower(),
            "MKL_CBWR": "COMPATIBLE", "MKL_DYNAMIC": "FALSE", "OMP_DYNAMIC": "FALSE",
-           "OPENBLAS_NUM_THREADS": "1"}
+           "OPENBLAS_NUM_THREADS": "1", "NPY_DISABLE_CPU_FEATURES": NUMPY_DISABLED}
     core = OPENBLAS_CORE.get(platform.machine())
     if core is not None:
         env["OPENBLAS_CORETYPE"] = core
@@ -111,6 +119,8 @@ def _loaded_conflicts() -> list[str]:
     if core is not None:
         out += [f"OpenBLAS ({lib}) already runs its {name} kernels"
                 for lib, name in _openblas_cores().items() if name.lower() != core.lower()]
+    if _numpy_code() not in ("baseline", "not loaded"):
+        out.append(f"numpy already runs its {_numpy_code()} loops")
     return out
 
 
@@ -132,6 +142,7 @@ def targets() -> dict[str, str]:
     torch = sys.modules.get("torch")
     out["torch"] = torch.backends.cpu.get_cpu_capability() if torch is not None else "not loaded"
     out["mkl"] = _mkl_branch() if torch is not None else "not loaded"
+    out["numpy"] = _numpy_code()
     cores = _openblas_cores()
     out["openblas"] = ", ".join(sorted(set(cores.values()))) if cores else "not loaded"
     return out
@@ -157,6 +168,20 @@ def _numba_target() -> str:
     if features == "":
         return f"{cpu} (no features)"
     return f"{cpu} (host features)" if "+" in features else f"{cpu} ({features})"
+
+
+def _numpy_code() -> str:
+    """numpy's dispatch targets in use that reproducible mode turns off ("baseline": none; read
+    from numpy, so only once it is loaded)."""
+    if "numpy" not in sys.modules:
+        return "not loaded"
+    try:
+        from numpy._core import _multiarray_umath as umath
+    except ImportError:  # numpy 1.x
+        from numpy.core import _multiarray_umath as umath  # type: ignore[no-redef]
+    pinned = NUMPY_DISABLED.split()
+    on = [t for t in getattr(umath, "__cpu_dispatch__", []) if t in pinned and umath.__cpu_features__.get(t)]
+    return " ".join(on) if on else "baseline"
 
 
 def _mkl_branch() -> str:

@@ -87,8 +87,10 @@ def test_a_process_already_running_native_code_refuses_reproducible_mode(restore
     build.load(load_task(DUBINS10).dynamics())  # this process compiles for its CPU
     torch.ones(3).sum()  # and has run torch's kernels
     capability = torch.backends.cpu.get_cpu_capability()
-    with pytest.raises(reproducible.NotReproducible, match="numba already compiles for .*OpenBLAS .* already runs"):
+    with pytest.raises(reproducible.NotReproducible, match="numba already compiles for .*OpenBLAS .* already runs") as info:
         reproducible.enable()
+    if reproducible._numpy_code() != "baseline":  # a CPU with AVX2 (or AVX-512): numpy took those loops
+        assert f"numpy already runs its {reproducible._numpy_code()} loops" in str(info.value)
     assert os.environ.get("NUMBA_CPU_NAME") is None  # refused before it changed anything
     assert torch.backends.cpu.get_cpu_capability() == capability
     r = invoke("train", DUBINS10, "--out", tmp_path / "run", "--reproducible", "--max-iterations", "1")
@@ -110,6 +112,7 @@ def test_reproducible_training_repeats_its_history_resumes_and_says_so(tmp_path)
         report = json.loads((out / "report.json").read_text())
         assert report["reproducible"] is True
         assert report["cpu_code"]["numba"] == "generic (no features)" and report["cpu_code"]["torch"] == "DEFAULT"
+        assert report["cpu_code"]["numpy"] == "baseline"
         assert torch.load(out / "controller.pt", weights_only=True)["reproducible"] is True
     # its kernels are in a cache file of their own, beside the native ones, with numba's index
     src = build.source(load_task(DUBINS10).dynamics())
