@@ -1,8 +1,9 @@
 """Long reproduction runs (`make test-slow`, excluded from `make test`): every shipped task
 trains to a satisfying controller from its shipped defaults, seed 0.
 
-Expected on this machine alone (docs/results.md): the dubins and linear2d tasks seconds each,
-quad_landing ~16 s, quad12_hoops ~90 s, multi_dubins10 ~400 s (3285 iterations on the AMD EPYC).
+Measured (eleventh session, 2-core AMD EPYC, beside two jobs at nice 19): 22 min 47 s for the
+whole of `make test-slow`; multi_dubins10 380 s (3285 iterations), quad12_hoops 353 s (409: a
+stall at 302, then the warm start), quad_landing 123 s, the fuzz 466 s, the rest seconds each.
 """
 
 from __future__ import annotations
