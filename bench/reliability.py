@@ -194,10 +194,10 @@ def main() -> None:
                + (f" on {args.backend}" if args.cache == "warm" else "") + (" (--quick)" if args.quick else ""),
                (SWEEP_WALL_NOTE if args.cache == "warm" else bl.WALL_NOTE + f"; this table: {args.cache} caches.")]
     head = bl.header("bench/reliability.py", caption, threads)
-    jobs = [(t, m, s) for t in tasks for m in modes for s in seeds]
     if args.cache == "warm":
         results = sweep_runs(tasks, modes, seeds, cap, args, out)
     else:
+        jobs = [(t, m, s) for t in tasks for m in modes for s in seeds]
         results = process_runs(jobs, cap, args.cache, threads, args.workers, out)
     table = bl.Table(caption, ["task", "mode", "per-seed iterations", "success", "median it", "p90 it",
                                "median iteration s", "p90 iteration s", "iteration s per iteration (median)"]

@@ -46,8 +46,8 @@ TORCH_CAPABILITY = "DEFAULT"
 OPENBLAS_CORE = {"x86_64": "Nehalem", "AMD64": "Nehalem", "aarch64": "ARMV8", "arm64": "ARMV8"}
 # numpy's dispatch targets above its baseline (numpy 2: X86_V3 ...; numpy 1.x: AVX2 ...); a name
 # this numpy does not dispatch on is ignored
-NUMPY_DISABLED = ("X86_V3 X86_V4 AVX512_ICL AVX512_SPR AVX AVX2 FMA3 F16C AVX512F AVX512CD AVX512_KNL "
-                  "AVX512_KNM AVX512_SKX AVX512_CLX AVX512_CNL AVX512FP16")
+NUMPY_DISABLED = ("X86_V3", "X86_V4", "AVX512_ICL", "AVX512_SPR", "AVX", "AVX2", "FMA3", "F16C", "AVX512F",
+                  "AVX512CD", "AVX512_KNL", "AVX512_KNM", "AVX512_SKX", "AVX512_CLX", "AVX512_CNL", "AVX512FP16")
 
 _TRUE, _FALSE = ("1", "true", "yes", "on"), ("0", "false", "no", "off")
 
@@ -61,7 +61,7 @@ def pins() -> dict[str, str]:
     env = {"NUMBA_CPU_NAME": NUMBA_CPU, "NUMBA_CPU_FEATURES": "",
            "ATEN_CPU_CAPABILITY": TORCH_CAPABILITY.lower(),
            "MKL_CBWR": "COMPATIBLE", "MKL_DYNAMIC": "FALSE", "OMP_DYNAMIC": "FALSE",
-           "OPENBLAS_NUM_THREADS": "1", "NPY_DISABLE_CPU_FEATURES": NUMPY_DISABLED}
+           "OPENBLAS_NUM_THREADS": "1", "NPY_DISABLE_CPU_FEATURES": " ".join(NUMPY_DISABLED)}
     core = OPENBLAS_CORE.get(platform.machine())
     if core is not None:
         env["OPENBLAS_CORETYPE"] = core
@@ -119,8 +119,9 @@ def _loaded_conflicts() -> list[str]:
     if core is not None:
         out += [f"OpenBLAS ({lib}) already runs its {name} kernels"
                 for lib, name in _openblas_cores().items() if name.lower() != core.lower()]
-    if _numpy_code() not in ("baseline", "not loaded"):
-        out.append(f"numpy already runs its {_numpy_code()} loops")
+    numpy = _numpy_code()
+    if numpy not in ("baseline", "not loaded"):
+        out.append(f"numpy already runs its {numpy} loops")
     return out
 
 
@@ -179,8 +180,7 @@ def _numpy_code() -> str:
         from numpy._core import _multiarray_umath as umath
     except ImportError:  # numpy 1.x
         from numpy.core import _multiarray_umath as umath  # type: ignore[no-redef]
-    pinned = NUMPY_DISABLED.split()
-    on = [t for t in getattr(umath, "__cpu_dispatch__", []) if t in pinned and umath.__cpu_features__.get(t)]
+    on = [t for t in getattr(umath, "__cpu_dispatch__", []) if t in NUMPY_DISABLED and umath.__cpu_features__.get(t)]
     return " ".join(on) if on else "baseline"
 
 
