@@ -49,25 +49,19 @@ def plain(task: Path, seeds: list[int], cap: int, out: Path) -> tuple[float, dic
 def tuned(task: Path, seeds: list[int], cap: int, out: Path) -> tuple[float, dict]:
     import ray
     from ray import tune
-    from stlsynth.sweep import merge, sweep_run
-    from stlsynth.train.remote import task_texts
+    from stlsynth.sweep import requests, sweep_run
     from stlsynth.train.request import TrainRequest
-    from dataclasses import replace
 
     t0 = time.perf_counter()
     ray.init(address="local", num_cpus=os.cpu_count() or 1, include_dashboard=False, logging_level="ERROR",
              log_to_driver=False)
     try:
         base = TrainRequest(task=task.resolve(), out=out, force=True, max_iterations=cap)
-        requests = {}
-        for st in settings():
-            req = replace(base, overrides=st.overrides, texts=task_texts(task.resolve(), None, st.overrides))
-            for s in seeds:
-                requests[(st.label, s)] = replace(req, overrides=merge(st.overrides, {"train": {"seed": s}}))
-        keys = list(requests)
+        jobs = {(st.label, r.overrides["train"]["seed"]): r for st, r in requests(base, seeds, settings())}
+        keys = list(jobs)
 
         def trainable(config):
-            res = sweep_run(requests[keys[config["run"]]])
+            res = sweep_run(jobs[keys[config["run"]]])
             tune.report({**res["row"], "files": res["files"]})
 
         tuner = tune.Tuner(

@@ -173,12 +173,13 @@ def write_tables(out: Path, rows: list[dict], settings: list[str], meta: dict) -
 
 def run_sweep(task_path: Path, out: Path, seeds: list[int], settings: list[Setting], *, params=None,
               max_iterations=None, time_limit=None, device="cpu", engine="auto", backend="local", address=None, workers=None,
-              force=False, on_row=None, on_notice=None) -> dict:
+              force=False, reproducible=False, on_row=None, on_notice=None) -> dict:
     """Every (setting, seed) run, at most `workers` at once (default: every core of the machine or
     cluster); the tables are rewritten as runs finish (and on Ctrl-C, which is re-raised).
+    `reproducible`: every run in reproducible mode (the caller has pinned this process, whose
+    pool workers inherit the pins; Ray workers start with them).
     `on_row(row)` after each run, `on_notice(line)` when a run is lost with its worker."""
     from .backends import check_backend, open_executor
-    from .train.remote import task_texts
     check_backend(backend, address)
     labels = [st.label for st in settings]
     if len(set(labels)) < len(labels) or len({st.slug for st in settings}) < len(settings):
@@ -188,20 +189,31 @@ def run_sweep(task_path: Path, out: Path, seeds: list[int], settings: list[Setti
                             "pass --force to overwrite it")
     path = Path(task_path).resolve()
     base = TrainRequest(task=path, out=out, params=dict(params or {}), device=device, engine=engine,
-                        force=True, max_iterations=max_iterations, time_limit_s=time_limit)
-    jobs = []
-    for st in settings:  # every setting is validated (loaded) before any run starts
-        mine = path if st.task is None else Path(st.task).resolve()
-        request = replace(base, task=mine, overrides=st.overrides, texts=task_texts(mine, params, st.overrides))
-        jobs += [(st, replace(request, overrides=merge(st.overrides, {"train": {"seed": s}}))) for s in seeds]
+                        force=True, max_iterations=max_iterations, time_limit_s=time_limit,
+                        reproducible=reproducible)
+    jobs = requests(base, seeds, settings)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise write_error(out, exc) from None
     meta = {"task": str(path), "seeds": seeds, "settings": labels, "backend": backend,
-            "max_iterations": max_iterations, "time_limit": time_limit}
+            "max_iterations": max_iterations, "time_limit": time_limit, "reproducible": reproducible}
     with open_executor(backend, address, workers) as ex:
         return _Grid(ex, out, labels, meta, on_row, on_notice).run(jobs)
+
+
+def requests(base: TrainRequest, seeds: list[int], settings: list[Setting]) -> list[tuple[Setting, TrainRequest]]:
+    """Every (setting, seed) run's request: `base` with the setting's task and overrides, the
+    texts of its files (a worker needs no shared disk) and the seed.  Every setting's task is
+    loaded here, so a bad one fails before any run starts."""
+    from .train.remote import task_texts
+    jobs = []
+    for st in settings:
+        task = base.task if st.task is None else Path(st.task).resolve()
+        request = replace(base, task=task, overrides=st.overrides,
+                          texts=task_texts(task, base.params or None, st.overrides))
+        jobs += [(st, replace(request, overrides=merge(st.overrides, {"train": {"seed": s}}))) for s in seeds]
+    return jobs
 
 
 class _Grid:

@@ -159,3 +159,20 @@ def test_on_by_default_only_a_process_that_cannot_be_pinned_runs_native_and_says
     monkeypatch.setenv(reproducible.ENV, "1")
     r = invoke("train", DUBINS10, "--out", tmp_path / "again", "--max-iterations", 1, *ARGS)
     assert r.exit_code == 1 and not (tmp_path / "again").exists()
+
+
+def test_a_reproducible_sweep_trains_each_seed_as_train_does(tmp_path):
+    """`sweep --reproducible` on the local pool: its spawned workers inherit the pins, so each run
+    is the reproducible run of its seed (same history), and the tables and reports say so."""
+    r = cli("sweep", DUBINS10, "--out", tmp_path / "grid", "--seeds", "4,5", "--workers", "2", "--reproducible",
+            "--max-iterations", 3, "--set", "train.lr=1e-4", "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads((tmp_path / "grid" / "sweep.json").read_text())["reproducible"] is True
+    for seed in (4, 5):
+        one = tmp_path / f"one-{seed}"
+        r = cli("train", DUBINS10, "--out", one, "--seed", seed, "--reproducible", "--max-iterations", 3, *ARGS)
+        assert r.returncode == 2, r.stderr
+        run = tmp_path / "grid" / "runs" / "train.lr=1e-4" / f"seed-{seed}"
+        assert without_timing(run) == without_timing(one) and len(history(one)) == 3
+        report = json.loads((run / "report.json").read_text())
+        assert report["reproducible"] is True and report["cpu_code"]["numba"] == "generic (no features)"

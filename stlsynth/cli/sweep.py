@@ -20,7 +20,9 @@ from .base import (
     choice,
     parse_params,
     parse_sets,
+    reproducible_option,
     torch_device,
+    use_reproducible,
     user_errors,
 )
 
@@ -46,8 +48,10 @@ def sweep(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
           device: str = typer.Option("cpu", help="cpu | cuda"),
           engine: EngineName = choice(EngineName, EngineName.auto, "--engine", "auto | numba | torch"),
           force: bool = typer.Option(False, "--force", help="Overwrite an earlier sweep's tables in --out."),
+          reproducible: bool | None = reproducible_option(),
           as_json: bool = typer.Option(False, "--json", help="Print the per-setting summary as JSON.")) -> None:
     """Train every (setting, seed) of a grid; tabulate success, iterations, seconds and final robustness."""
+    portable = use_reproducible(reproducible)  # first: before torch loads (the pool's workers inherit it)
     from ..backends import check_backend
     from ..sweep import Setting, grid, merge, parse_seeds, run_sweep
     check_backend(backend.value, address)
@@ -67,6 +71,7 @@ def sweep(task_file: Path = typer.Argument(..., metavar="TASK.toml", help="The t
                         max_iterations=max_iterations, time_limit=time_limit, device=str(torch_device(device)),
                         engine=engine.value,
                         backend=backend.value, address=address, workers=workers, force=force,
+                        reproducible=portable,
                         on_row=None if as_json else _row,
                         on_notice=lambda line: print(f"stlsynth: {line}", file=sys.stderr, flush=True))
     except KeyboardInterrupt:
