@@ -54,7 +54,7 @@ class Progress:
         self._max = settings.max_iterations
         self._events = Events(settings.stall.iterations)
         head = (f"training {task.path.parent.name} ({settings.algorithm}, K = {task.steps}, "
-                f"{len(task.states)} states, lr {settings.lr:g}, seed {settings.seed}"
+                f"{len(task.states)}-D state, lr {settings.lr:g}, seed {settings.seed}"
                 + (f", tie mode {settings.ties.tolerance:g}" if settings.ties.tolerance > 0 else "")
                 + f"; {engine})")
         for line in task.config.notices:  # old key spellings, settings `faithful` ignored
