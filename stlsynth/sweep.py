@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import jsonout
+from . import jsonout, reproducible as reproducible_mode
 from .atomic import atomic_bytes, atomic_text, write_error
 from .errors import StlsynthError
 from .train.request import TrainRequest
@@ -181,6 +181,10 @@ def run_sweep(task_path: Path, out: Path, seeds: list[int], settings: list[Setti
     `on_row(row)` after each run, `on_notice(line)` when a run is lost with its worker."""
     from .backends import check_backend, open_executor
     check_backend(backend, address)
+    if reproducible and backend == "local" and not reproducible_mode.active():
+        raise reproducible_mode.NotReproducible(
+            "a reproducible sweep on local workers needs this process pinned first: call "
+            f"stlsynth.reproducible.enable() before anything else, or set {reproducible_mode.ENV}=1")
     labels = [st.label for st in settings]
     if len(set(labels)) < len(labels) or len({st.slug for st in settings}) < len(settings):
         raise StlsynthError("sweep: two settings have the same name (or folder name): make them differ")

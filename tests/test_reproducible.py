@@ -161,6 +161,18 @@ def test_on_by_default_only_a_process_that_cannot_be_pinned_runs_native_and_says
     assert r.exit_code == 1 and not (tmp_path / "again").exists()
 
 
+def test_a_reproducible_sweep_from_an_unpinned_process_is_refused_before_any_run(monkeypatch, tmp_path):
+    """Regression: `run_sweep(reproducible=True)` called from a process that is not pinned used
+    to start every run and fail each with the refusal; now it is one error up front."""
+    from stlsynth.sweep import Setting, run_sweep
+    monkeypatch.delenv("NUMBA_CPU_NAME", raising=False)
+    assert not reproducible.active()
+    with pytest.raises(reproducible.NotReproducible, match="needs this process pinned first"):
+        run_sweep(DUBINS10, tmp_path / "grid", [0, 1], [Setting.of([], {})], max_iterations=1,
+                  reproducible=True)
+    assert not (tmp_path / "grid").exists()
+
+
 def test_a_reproducible_sweep_trains_each_seed_as_train_does(tmp_path):
     """`sweep --reproducible` on the local pool: its spawned workers inherit the pins, so each run
     is the reproducible run of its seed (same history), and the tables and reports say so."""
