@@ -6,7 +6,7 @@ Dubins growing horizon (paper Table 3): K = 10 .. 1000, columns
 Quad landing (paper's ablation): Algorithm 1 with the waypoint candidate, the critical-predicate
 candidate or time sampling switched off, cap 300 iterations.
 
-    python bench/ablations.py [--table dubins|quad|both] [--seed 0] [--faithful]
+    python bench/ablations.py [--table dubins|quad|both] [--seed 100] [--faithful]
         [--init task|random|paper] [--set train.lr=3e-3 ...] [--markdown FILE] [--quick]
 
 The rows of docs/results.md:
@@ -74,7 +74,7 @@ def init_args(init: str, task: str) -> list[str]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--table", default="both", choices=["dubins", "quad", "both"])
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=100, help="a report seed (settings were chosen on 0-7; the paper reports one run)")
     ap.add_argument("--faithful", action="store_true")
     ap.add_argument("--init", choices=["task", "random", "paper"], default="task")
     ap.add_argument("--set", action="append", default=[], dest="sets", help="extra --set for every run")

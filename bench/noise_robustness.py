@@ -7,7 +7,7 @@ Trains four controllers with Algorithm 2 (full-trajectory LB4TL gradient, Adam):
 then deploys each 1000 times in the noisy system (`verify` with noise) and prints the success
 rates beside the paper's.
 
-    python bench/noise_robustness.py [--seed 0] [--runs 1000] [--noisy-cap 5000] [--out DIR] [--markdown FILE]
+    python bench/noise_robustness.py [--seed 100] [--runs 1000] [--noisy-cap 5000] [--out DIR] [--markdown FILE]
     python bench/noise_robustness.py --noisy-cap 30000      # the cap of docs/results.md's earlier run
     python bench/noise_robustness.py --quick                # 50 iterations, 100 deployments: a smoke test
 
@@ -44,7 +44,7 @@ PAPER = {("open loop", False): 3.7, ("feedback", False): 65.4, ("open loop", Tru
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=100, help="a report seed (settings were chosen on 0-7; the paper reports one run)")
     ap.add_argument("--runs", type=int, default=1000)
     ap.add_argument("--clean-iterations", type=int, default=5000, help="the paper's fixed 5000")
     ap.add_argument("--noisy-cap", type=int, default=5000,

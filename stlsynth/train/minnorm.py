@@ -15,7 +15,6 @@ nearest-point problem): mu = argmin_{mu >= 0} || [G^T; 1^T] mu - e ||, lam = mu 
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import lsq_linear, nnls
 
 
 def min_norm_weights(G: np.ndarray) -> np.ndarray | None:
@@ -25,6 +24,7 @@ def min_norm_weights(G: np.ndarray) -> np.ndarray | None:
     k = G.shape[0]
     if k == 1:
         return np.ones(1)
+    from scipy.optimize import lsq_linear, nnls  # here: tie mode only, and scipy.optimize takes ~0.5 s to import
     scale = float(np.abs(G).max())
     if not np.isfinite(scale) or scale == 0.0:
         return None
