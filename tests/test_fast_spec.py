@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from stlsynth.semantics import compile_spec, critical
 from stlsynth.task import load_task
@@ -75,3 +76,22 @@ def test_a_new_spec_compiles_nothing(monkeypatch):
     task = load_task(ROOT / "specs" / "multi_dubins10" / "task.toml")
     traces = task.train_states()[:2, None, :].expand(2, task.steps + 1, -1).contiguous()
     assert_same(task.compiled_spec(), traces, task.states)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=list(HealthCheck))
+@given(S.formula_and_trace(discrete=True, batch=4, implies=True), st.integers(0, 2**32 - 1))
+def test_skipping_nan_values_as_the_torch_skipnan_algebra(ft, seed):
+    """`skip_nan` (the trainer's best reachable critical predicate): NaN entries of the trace are
+    absent from every min and max, as train.objectives.SkipNaN; ties included."""
+    from stlsynth.train.objectives import SkipNaN
+    f, traces = ft
+    cs = compile_spec(f)
+    x = S.to_tensor(traces)
+    hole = np.random.default_rng(seed).random(tuple(x.shape)) < 0.3
+    x = torch.where(torch.from_numpy(hole), torch.nan, x)
+    v, p, t = FastCritical(cs, S.SIGNALS)(x.numpy(), skip_nan=True)
+    ref = critical(cs, x, S.SIGNALS, alg=SkipNaN())
+    np.testing.assert_array_equal(v, ref.value.numpy())
+    known = ~np.isnan(v)  # where every value is absent, the id and time are not meaningful
+    np.testing.assert_array_equal(p[known], ref.pred.numpy()[known])
+    np.testing.assert_array_equal(t[known], ref.time.numpy()[known])

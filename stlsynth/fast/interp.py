@@ -16,15 +16,21 @@ from numba import njit, prange
 
 
 @njit(cache=True, inline="always")
-def _keep(meet, va, ta, pa, vc, tc, pc):
-    """Keep a over c: meet -> smaller value, join -> larger; ties: earlier time, lower id."""
+def _keep(meet, va, ta, pa, vc, tc, pc, skip):
+    """Keep a over c: meet -> smaller value, join -> larger; ties: earlier time, lower id.
+    skip: a NaN value is absent (the other operand is kept; NaN only where both are)."""
+    if skip:
+        if vc != vc:
+            return True
+        if va != va:
+            return False
     if va == vc:
         return ta < tc or (ta == tc and pa <= pc)
     return va < vc if meet else va > vc
 
 
 @njit(cache=True)
-def evaluate_one(PM, kind, arg, win, start, length, off, cstart, ccount, children, V, P, S):
+def evaluate_one(PM, kind, arg, win, start, length, off, cstart, ccount, children, V, P, S, skip=False):
     """Evaluate the node table on one trace's predicate matrix PM [n_pred, T]; root = last node."""
     for i in range(kind.shape[0]):
         k0, L, o = start[i], length[i], off[i]
@@ -52,7 +58,7 @@ def evaluate_one(PM, kind, arg, win, start, length, off, cstart, ccount, childre
             for q in range(1, ccount[i]):
                 oc = off[children[cstart[i] + q]]
                 for k in range(L):
-                    if not _keep(meet, V[o + k], S[o + k], P[o + k], V[oc + k], S[oc + k], P[oc + k]):
+                    if not _keep(meet, V[o + k], S[o + k], P[o + k], V[oc + k], S[oc + k], P[oc + k], skip):
                         V[o + k] = V[oc + k]
                         P[o + k] = P[oc + k]
                         S[o + k] = S[oc + k]
@@ -63,15 +69,15 @@ def evaluate_one(PM, kind, arg, win, start, length, off, cstart, ccount, childre
             for k in range(L):
                 bv, bp, bt = V[oc + k], P[oc + k], S[oc + k]
                 for j in range(k + 1, k + w):
-                    if not _keep(meet, bv, bt, bp, V[oc + j], S[oc + j], P[oc + j]):
+                    if not _keep(meet, bv, bt, bp, V[oc + j], S[oc + j], P[oc + j], skip):
                         bv, bp, bt = V[oc + j], P[oc + j], S[oc + j]
                 V[o + k] = bv
                 P[o + k] = bp
                 S[o + k] = bt
         elif kd == 8 or kd == 9:
-            _past_window(kd == 9, i, arg, win, start, length, off, cstart, children, V, P, S)
+            _past_window(kd == 9, i, arg, win, start, length, off, cstart, children, V, P, S, skip)
         elif kd == 10 or kd == 11:
-            _since(kd == 10, i, arg, win, start, length, off, cstart, children, V, P, S)
+            _since(kd == 10, i, arg, win, start, length, off, cstart, children, V, P, S, skip)
         else:  # until (6) / release (7), literally: outer_d inner(q[k+d], inner p[k, k+d))
             until = kd == 6
             op_ = off[children[cstart[i]]]
@@ -85,14 +91,14 @@ def evaluate_one(PM, kind, arg, win, start, length, off, cstart, ccount, childre
                 for d in range(bnd + 1):
                     if d >= a:
                         cv, cp, ct = V[oq + k + d], P[oq + k + d], S[oq + k + d]
-                        if have_run and not _keep(until, cv, ct, cp, rv, rt, rp):
+                        if have_run and not _keep(until, cv, ct, cp, rv, rt, rp, skip):
                             cv, cp, ct = rv, rp, rt
-                        if not have_best or not _keep(not until, bv, bt, bp, cv, ct, cp):
+                        if not have_best or not _keep(not until, bv, bt, bp, cv, ct, cp, skip):
                             bv, bp, bt = cv, cp, ct
                             have_best = True
                     if d < bnd:
                         pv, pp, pt = V[op_ + k + d], P[op_ + k + d], S[op_ + k + d]
-                        if not have_run or not _keep(until, rv, rt, rp, pv, pt, pp):
+                        if not have_run or not _keep(until, rv, rt, rp, pv, pt, pp, skip):
                             rv, rp, rt = pv, pp, pt
                             have_run = True
                 V[o + k] = bv
@@ -101,7 +107,7 @@ def evaluate_one(PM, kind, arg, win, start, length, off, cstart, ccount, childre
 
 
 @njit(cache=True)
-def _past_window(meet, i, arg, win, start, length, off, cstart, children, V, P, S):
+def _past_window(meet, i, arg, win, start, length, off, cstart, children, V, P, S, skip):
     """once (join) / historically (meet) over the steps [t-b, t-a] that exist; none: the identity."""
     c = children[cstart[i]]
     oc, c0 = off[c], start[c]
@@ -112,7 +118,7 @@ def _past_window(meet, i, arg, win, start, length, off, cstart, children, V, P, 
         have = False
         for tt in range(max(0, t - b), t - a + 1):
             j = oc + tt - c0
-            if not have or not _keep(meet, bv, bt, bp, V[j], S[j], P[j]):
+            if not have or not _keep(meet, bv, bt, bp, V[j], S[j], P[j], skip):
                 bv, bp, bt = V[j], P[j], S[j]
                 have = True
         V[o + k] = bv
@@ -121,7 +127,7 @@ def _past_window(meet, i, arg, win, start, length, off, cstart, children, V, P, 
 
 
 @njit(cache=True)
-def _since(since, i, arg, win, start, length, off, cstart, children, V, P, S):
+def _since(since, i, arg, win, start, length, off, cstart, children, V, P, S, skip):
     """since / trigger, literally: outer_{d in [a, b], t-d >= 0} inner(q[t-d], inner p(t-d, t])."""
     cp, cq = children[cstart[i]], children[cstart[i] + 1]
     op_, p0, oq, q0 = off[cp], start[cp], off[cq], start[cq]
@@ -137,14 +143,14 @@ def _since(since, i, arg, win, start, length, off, cstart, children, V, P, S):
             if d >= a:
                 j = oq + tt - q0
                 cv, cp_, ct = V[j], P[j], S[j]
-                if have_run and not _keep(since, cv, ct, cp_, rv, rt, rp):
+                if have_run and not _keep(since, cv, ct, cp_, rv, rt, rp, skip):
                     cv, cp_, ct = rv, rp, rt
-                if not have_best or not _keep(not since, bv, bt, bp, cv, ct, cp_):
+                if not have_best or not _keep(not since, bv, bt, bp, cv, ct, cp_, skip):
                     bv, bp, bt = cv, cp_, ct
                     have_best = True
             if d < b:
                 j = op_ + tt - p0
-                if not have_run or not _keep(since, rv, rt, rp, V[j], S[j], P[j]):
+                if not have_run or not _keep(since, rv, rt, rp, V[j], S[j], P[j], skip):
                     rv, rp, rt = V[j], P[j], S[j]
                     have_run = True
         V[o + k] = bv
@@ -259,7 +265,7 @@ def pred_matrix(XT, code, consts, pstart, plo, phi, stack, PM):
 
 
 @njit(cache=True)
-def _run(X, b, table, prog, out_v, out_p, out_t, PM, stack, V, P, S):
+def _run(X, b, table, prog, out_v, out_p, out_t, PM, stack, V, P, S, skip):
     kind, arg, win, start, length, off, cstart, ccount, children = table
     code, consts, pstart, plo, phi = prog
     XT = stack[stack.shape[0] - X.shape[2]:]  # the trace, signal-major (contiguous rows)
@@ -267,7 +273,7 @@ def _run(X, b, table, prog, out_v, out_p, out_t, PM, stack, V, P, S):
         for j in range(X.shape[2]):
             XT[j, k] = X[b, k, j]
     pred_matrix(XT, code, consts, pstart, plo, phi, stack, PM)
-    evaluate_one(PM, kind, arg, win, start, length, off, cstart, ccount, children, V, P, S)
+    evaluate_one(PM, kind, arg, win, start, length, off, cstart, ccount, children, V, P, S, skip)
     root = kind.shape[0] - 1
     out_v[b] = V[off[root]]
     out_p[b] = P[off[root]]
@@ -275,7 +281,7 @@ def _run(X, b, table, prog, out_v, out_p, out_t, PM, stack, V, P, S):
 
 
 @njit(cache=True)
-def critical_batch(X, table, prog, n_pred, depth, total, out_v, out_p, out_t):
+def critical_batch(X, table, prog, n_pred, depth, total, out_v, out_p, out_t, skip=False):
     """(value, predicate id, time) of the robustness at time 0 of every trace in X [B, T, n]."""
     PM = np.empty((max(n_pred, 1), X.shape[1]))
     stack = np.empty((depth + 1 + X.shape[2], X.shape[1]))
@@ -283,15 +289,15 @@ def critical_batch(X, table, prog, n_pred, depth, total, out_v, out_p, out_t):
     P = np.empty(total, np.int64)
     S = np.empty(total, np.int64)
     for b in range(X.shape[0]):
-        _run(X, b, table, prog, out_v, out_p, out_t, PM, stack, V, P, S)
+        _run(X, b, table, prog, out_v, out_p, out_t, PM, stack, V, P, S, skip)
 
 
 @njit(cache=True, parallel=True)
-def critical_batch_parallel(X, table, prog, n_pred, depth, total, out_v, out_p, out_t):
+def critical_batch_parallel(X, table, prog, n_pred, depth, total, out_v, out_p, out_t, skip=False):
     for b in prange(X.shape[0]):
         PM = np.empty((max(n_pred, 1), X.shape[1]))
         stack = np.empty((depth + 1 + X.shape[2], X.shape[1]))
         V = np.empty(total)
         P = np.empty(total, np.int64)
         S = np.empty(total, np.int64)
-        _run(X, b, table, prog, out_v, out_p, out_t, PM, stack, V, P, S)
+        _run(X, b, table, prog, out_v, out_p, out_t, PM, stack, V, P, S, skip)

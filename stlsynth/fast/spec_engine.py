@@ -29,15 +29,16 @@ class FastCritical:
         except Exception as exc:
             raise Unsupported(f"the compiled evaluator could not be built ({type(exc).__name__})") from None
 
-    def __call__(self, X: np.ndarray):
-        """(value [B], pred [B], time [B]) for traces X [B, T, n] (float64, T > horizon)."""
+    def __call__(self, X: np.ndarray, skip_nan: bool = False):
+        """(value [B], pred [B], time [B]) for traces X [B, T, n] (float64, T > horizon).
+        skip_nan: min and max skip a NaN operand (train.objectives.SkipNaN's algebra)."""
         X = np.ascontiguousarray(X, dtype=np.float64)
         if X.shape[1] < self.min_len:
             raise ValueError(f"traces need at least {self.min_len} steps")
         B = X.shape[0]
         v, p, t = np.empty(B), np.empty(B, dtype=np.int64), np.empty(B, dtype=np.int64)
         kern = self.k.critical_batch_parallel if B >= PARALLEL_BATCH else self.k.critical_batch
-        kern(X, self.table, self.prog, self.n_pred, self.depth, self.total, v, p, t)
+        kern(X, self.table, self.prog, self.n_pred, self.depth, self.total, v, p, t, skip_nan)
         return v, p, t
 
 

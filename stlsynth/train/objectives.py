@@ -87,9 +87,13 @@ class Objectives:
         where the exact critical predicate sits at a step the actions cannot change.  Its value
         is NaN (and pred -1) where no predicate value is reachable."""
         masked = torch.where(reachable, states[0], torch.nan)[None]
-        r = critical(self.cs, masked, self.names, alg=SkipNaN())
-        value = float(r.value[0])
-        return Critical(value, int(r.pred[0]) if value == value else -1, int(r.time[0]))
+        if self.fast is not None and masked.device.type == "cpu" and masked.dtype == torch.float64:
+            v, p, t = self.fast(masked.numpy(), skip_nan=True)
+            value, pred, time = float(v[0]), int(p[0]), int(t[0])
+        else:
+            r = critical(self.cs, masked, self.names, alg=SkipNaN())
+            value, pred, time = float(r.value[0]), int(r.pred[0]), int(r.time[0])
+        return Critical(value, pred if value == value else -1, time)
 
     def critical_cotangent(self, states: torch.Tensor, crit: Critical) -> torch.Tensor:
         """G [K+1, n]: the gradient of the critical predicate at s_k* (zero elsewhere)."""
