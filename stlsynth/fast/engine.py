@@ -9,6 +9,7 @@ set; the controller's parameter and input Jacobians are applied only at live ste
 from __future__ import annotations
 
 import math
+import threading
 import time
 
 import numpy as np
@@ -27,6 +28,13 @@ PAIR_ROLLOUT_S = 2.5e-4  # two candidates go to two threads when one rollout tak
 
 
 __all__ = ["NumbaEngine", "Unsupported"]
+
+HELPER = "stlsynth-candidate"  # the helper thread's name prefix
+
+
+def _on_helper() -> bool:
+    """Whether this is the helper thread (which must not wait on itself)."""
+    return threading.current_thread().name.startswith(HELPER)
 
 
 class NumbaEngine:
@@ -122,10 +130,23 @@ class NumbaEngine:
         actions = np.empty((B, K, self.m))
         nz = self._np(noise)
         nz = np.zeros((1, 1, self.n)) if nz is None else nz.reshape(B, K, self.n)
-        # large batches: blocks of trajectories over threads, the controller batch-major (SIMD)
-        kernel = self.k.rollout_batch_kernel if B >= PARALLEL_BATCH else self.k.rollout_kernel
-        kernel(self._np(theta), self.widths, self.center, self.scale, self.kind, self.tmode, self.tscale,
-               s0n, K, nz, noise is not None, states, actions)
+        th = self._np(theta)
+        if B >= PARALLEL_BATCH:  # large batches: blocks of trajectories over threads, the controller batch-major (SIMD)
+            self.k.rollout_batch_kernel(th, self.widths, self.center, self.scale, self.kind, self.tmode, self.tscale,
+                                        s0n, K, nz, noise is not None, states, actions)
+        elif B >= 2 and self._paired() and not _on_helper():
+            # a few long trajectories (the training states): the second half on the helper thread,
+            # each trajectory computed by the same scalar kernel, so bit-identical to one call
+            h = B // 2
+            nz1, nz2 = (nz[:h], nz[h:]) if noise is not None else (nz, nz)
+            args = (th, self.widths, self.center, self.scale, self.kind, self.tmode, self.tscale)
+            second = self._helper().submit(self.k.rollout_kernel, *args, s0n[h:], K, nz2, noise is not None,
+                                           states[h:], actions[h:])
+            self.k.rollout_kernel(*args, s0n[:h], K, nz1, noise is not None, states[:h], actions[:h])
+            second.result()
+        else:
+            self.k.rollout_kernel(th, self.widths, self.center, self.scale, self.kind, self.tmode, self.tscale,
+                                  s0n, K, nz, noise is not None, states, actions)
         return torch.from_numpy(states), torch.from_numpy(actions)
 
     # -- two candidates at once (Algorithm 1's critical and waypoint candidates are independent):
@@ -149,7 +170,7 @@ class NumbaEngine:
     def _helper(self):
         if self._pool is None:
             from concurrent.futures import ThreadPoolExecutor
-            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="stlsynth-candidate")
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix=HELPER)
         return self._pool
 
     def simulate_many(self, thetas, s0, noise=None):
