@@ -10,6 +10,8 @@ Tables:
               of `--repeat` each.
   pairing     Algorithm 1's two candidates of an inner step (2 rollouts + 2 VJPs), one after
               the other vs on two threads, per task; speed-up = sequential / paired (> 1: pairing pays).
+  split       the rollout of every training state (each iteration's first call), on one thread
+              vs its second half on the helper thread; the results are checked bit-identical.
   evaluator   the compiled exact/critical evaluator per trace (batch 1, random traces) on each
               shipped spec, beside the torch exact robustness.
   build       the kernels' build time in a fresh process: cold (empty STLSYNTH_CACHE and
@@ -40,6 +42,7 @@ from stlsynth.train.sampling import live_steps, smooth_subsets  # noqa: E402
 
 ROOT = bl.ROOT
 PAIRING = "dubins_100,dubins_500,dubins_1000,multi_dubins10,quad_landing,quad12_hoops"
+SPLIT = "quad_landing,quad12_hoops"  # the case studies with more than one training state
 EVALUATOR = "dubins_10,dubins_1000,quad_landing,quad12_hoops,multi_dubins10,linear2d_noisy"
 
 BUILD_CODE = """
@@ -157,6 +160,23 @@ def pairing(tasks: list[str], repeat: int, table: bl.Table) -> None:
                   "yes" if decides else "no")
 
 
+def split(tasks: list[str], repeat: int, table: bl.Table) -> None:
+    for name in tasks:
+        task = load_task(ROOT / "specs" / name / "task.toml")
+        ne = NumbaEngine(task.dynamics(), build_controller_for(task, 0), task.steps)
+        theta, S0 = ne.get_theta(), task.train_states()
+        decides = ne._paired()
+        ne._paired = lambda: False
+        one = timings(lambda: ne.simulate(theta, S0), repeat)
+        ref = ne.simulate(theta, S0)
+        ne._paired = lambda: True  # the split path whatever the engine would decide
+        two = timings(lambda: ne.simulate(theta, S0), repeat)
+        got = ne.simulate(theta, S0)
+        same = all(torch.equal(a, b) for a, b in zip(ref, got))
+        table.add(name, S0.shape[0], ms(one[1]), ms(two[1]), f"{one[1] / two[1]:.2f}", "yes" if same else "NO",
+                  "yes" if decides else "no")
+
+
 def evaluator(tasks: list[str], repeat: int, table: bl.Table) -> None:
     from stlsynth.fast.spec_engine import fast_critical
     from stlsynth.semantics import compile_spec, robustness
@@ -175,14 +195,16 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeat", type=int, default=5, help="timed calls per side after the first (default 5)")
     ap.add_argument("--pairing-tasks", default=PAIRING)
+    ap.add_argument("--split-tasks", default=SPLIT)
     ap.add_argument("--evaluator-tasks", default=EVALUATOR)
     ap.add_argument("--build-tasks", default="dubins_1000,quad_landing")
     ap.add_argument("--markdown", default=None)
-    ap.add_argument("--quick", action="store_true", help="2 repeats, dubins_100 only for pairing / evaluator / build")
+    ap.add_argument("--quick", action="store_true", help="2 repeats, dubins_100 only for pairing / evaluator / build, quad12_hoops for split")
     args = ap.parse_args()
     if args.quick:
         args.repeat, args.pairing_tasks, args.evaluator_tasks, args.build_tasks = 2, "dubins_100", "dubins_100", \
             "dubins_100"
+        args.split_tasks = "quad12_hoops"
     import numba
     threads = torch.get_num_threads()
     head = bl.header("bench/fast_path.py", [
@@ -202,6 +224,12 @@ def main() -> None:
                  ["task", "sequential", "paired (two threads)", "speed-up sequential / paired", "timed rollout",
                   "engine pairs"])
     pairing(args.pairing_tasks.split(","), args.repeat, t)
+    tables.append(t.show())
+    t = bl.Table([f"Every training state's rollout (seed-0 weights), one thread vs split over two, best of "
+                  f"{args.repeat}; speed-up = one / split; 'engine splits' as 'engine pairs' above"],
+                 ["task", "training states", "one thread", "split (two threads)", "speed-up one / split",
+                  "bit-identical", "engine splits"])
+    split(args.split_tasks.split(","), args.repeat, t)
     tables.append(t.show())
     t = bl.Table([f"Compiled exact/critical evaluator, batch 1, random N(0, 3^2) traces, best of {args.repeat}; "
                   f"ratio = torch exact / compiled"],
