@@ -204,6 +204,36 @@ def test_two_candidates_on_two_threads_equal_one_after_the_other(monkeypatch):
         assert torch.equal(g, ne.vjp(*job))
 
 
+def test_a_few_trajectories_split_over_two_threads_equal_one_call(monkeypatch):
+    """The training states' rollout with its second half on the helper thread (with and
+    without recorded noise) is bit-identical to one call of the scalar kernel."""
+    import numba
+
+    from stlsynth.fast import engine as fe
+    if numba.get_num_threads() < 2:
+        pytest.skip("one thread: the split is off")
+    monkeypatch.setattr(fe, "PAIR_ROLLOUT_S", 0.0)
+    task = load_task(ROOT / "specs" / "quad_landing" / "task.toml")
+    steps = 60
+    ne = NumbaEngine(task.dynamics(), build_controller_for(task, seed=3), steps)
+    theta, S0 = ne.get_theta(), task.train_states()
+    noise = 0.01 * torch.randn(S0.shape[0], steps, len(task.states), dtype=F64,
+                               generator=torch.Generator().manual_seed(1))
+    for nz in (None, noise):
+        split = ne.simulate(theta, S0, nz)
+        assert ne._pool is not None  # the helper thread ran the second half
+        monkeypatch.setattr(ne, "_paired", lambda: False)
+        one = ne.simulate(theta, S0, nz)
+        monkeypatch.undo()
+        monkeypatch.setattr(fe, "PAIR_ROLLOUT_S", 0.0)
+        assert torch.equal(split[0], one[0]) and torch.equal(split[1], one[1])
+        for b in (0, S0.shape[0] - 1):  # and each trajectory is its own batch-1 rollout
+            st, ac = ne.simulate(theta, S0[b:b + 1], None if nz is None else nz[b:b + 1])
+            assert torch.equal(st[0], split[0][b]) and torch.equal(ac[0], split[1][b])
+    if noise is not None:
+        assert not torch.equal(ne.simulate(theta, S0, noise)[0], ne.simulate(theta, S0)[0])
+
+
 def test_paired_training_is_identical(monkeypatch, tmp_path):
     import numba
 
