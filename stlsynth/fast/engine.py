@@ -23,8 +23,9 @@ from . import build
 
 
 PARALLEL_BATCH = 64  # batches at least this large are split over threads
-PAIR_ROLLOUT_S = 2.5e-4  # two candidates go to two threads when one rollout takes longer than this
-                       # (measured: handing work to a thread costs ~0.3 ms; bench/fast_path.py)
+PAIR_ROLLOUT_S = 2.5e-4  # two candidates (or the halves of a small batch) go to two threads when one
+                       # rollout takes longer than this (handing work to a thread costs ~0.3 ms;
+                       # bench/fast_path.py's pairing and split tables)
 
 
 __all__ = ["NumbaEngine", "Unsupported"]
