@@ -131,23 +131,21 @@ class NumbaEngine:
         actions = np.empty((B, K, self.m))
         nz = self._np(noise)
         nz = np.zeros((1, 1, self.n)) if nz is None else nz.reshape(B, K, self.n)
-        th = self._np(theta)
+        net = (self._np(theta), self.widths, self.center, self.scale, self.kind, self.tmode, self.tscale)
+        has_noise = noise is not None
         if B >= PARALLEL_BATCH:  # large batches: blocks of trajectories over threads, the controller batch-major (SIMD)
-            self.k.rollout_batch_kernel(th, self.widths, self.center, self.scale, self.kind, self.tmode, self.tscale,
-                                        s0n, K, nz, noise is not None, states, actions)
+            self.k.rollout_batch_kernel(*net, s0n, K, nz, has_noise, states, actions)
         elif B >= 2 and self._paired() and not _on_helper():
             # a few long trajectories (the training states): the second half on the helper thread,
             # each trajectory computed by the same scalar kernel, so bit-identical to one call
             h = B // 2
-            nz1, nz2 = (nz[:h], nz[h:]) if noise is not None else (nz, nz)
-            args = (th, self.widths, self.center, self.scale, self.kind, self.tmode, self.tscale)
-            second = self._helper().submit(self.k.rollout_kernel, *args, s0n[h:], K, nz2, noise is not None,
+            nz1, nz2 = (nz[:h], nz[h:]) if has_noise else (nz, nz)
+            second = self._helper().submit(self.k.rollout_kernel, *net, s0n[h:], K, nz2, has_noise,
                                            states[h:], actions[h:])
-            self.k.rollout_kernel(*args, s0n[:h], K, nz1, noise is not None, states[:h], actions[:h])
+            self.k.rollout_kernel(*net, s0n[:h], K, nz1, has_noise, states[:h], actions[:h])
             second.result()
         else:
-            self.k.rollout_kernel(th, self.widths, self.center, self.scale, self.kind, self.tmode, self.tscale,
-                                  s0n, K, nz, noise is not None, states, actions)
+            self.k.rollout_kernel(*net, s0n, K, nz, has_noise, states, actions)
         return torch.from_numpy(states), torch.from_numpy(actions)
 
     # -- two candidates at once (Algorithm 1's critical and waypoint candidates are independent):

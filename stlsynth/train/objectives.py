@@ -62,10 +62,10 @@ class Objectives:
         self.has_waypoints = bool(wp.enabled) and len(wp.points) > 0
 
     # -- exact robustness
-    def _fast(self, states: torch.Tensor):
+    def _fast(self, states: torch.Tensor, skip_nan: bool = False):
         if self.fast is None or states.device.type != "cpu" or states.dtype != torch.float64:
             return None
-        return self.fast(states.detach().numpy())
+        return self.fast(states.detach().numpy(), skip_nan=skip_nan)
 
     def exact(self, states: torch.Tensor) -> torch.Tensor:
         """Exact robustness [B] of trajectories [B, K+1, n]; NaN becomes -inf (never chosen)."""
@@ -87,9 +87,9 @@ class Objectives:
         where the exact critical predicate sits at a step the actions cannot change.  Its value
         is NaN (and pred -1) where no predicate value is reachable."""
         masked = torch.where(reachable, states[0], torch.nan)[None]
-        if self.fast is not None and masked.device.type == "cpu" and masked.dtype == torch.float64:
-            v, p, t = self.fast(masked.numpy(), skip_nan=True)
-            value, pred, time = float(v[0]), int(p[0]), int(t[0])
+        fast = self._fast(masked, skip_nan=True)
+        if fast is not None:
+            value, pred, time = float(fast[0][0]), int(fast[1][0]), int(fast[2][0])
         else:
             r = critical(self.cs, masked, self.names, alg=SkipNaN())
             value, pred, time = float(r.value[0]), int(r.pred[0]), int(r.time[0])
