@@ -249,6 +249,12 @@ class Stall(_Frozen):
     # distance |rho| since the window's last progress (0: any rise above the best by 1e-6, which
     # a creep of 1e-4 per iteration passes for ever: bicycle_parking seed 2 at -2.36)
     min_progress: float = Field(0.01, ge=0)
+    # escape: when the current iterate is below the best, the unguarded smooth phase starts from
+    # the best iterate (fresh Adam moments) instead: the unguarded smooth phases before a stall
+    # can leave the best region far behind (zoo two_doors seed 100: -0.32 best, -6.0 at its stall).
+    # Measured (zoo, selection seeds 0-7, 1000-iteration cap): 95/136 runs against 97/136 without
+    # (pendulum_swingup +2, nested_sequence -2, deadline_sequence -1, short_reach_box -1): off
+    from_best: bool = False
 
 
 class Soft(_Frozen):

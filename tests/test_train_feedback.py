@@ -205,6 +205,11 @@ def test_stall_lines_name_the_window_the_best_and_the_action():
     assert ev.lines(rec, best=-2.0) == [
         "iteration 412: stall: no improvement of the robustness for 200 iterations (best -2) -> soft smooth "
         "phase (b = 0.31) this iteration, unguarded (stall escape)"]
+    back = Record(iteration=612, robustness=-6.0, worst_sample=0, escape=True, from_best=True, soft_b=0.31,
+                  method="smooth")
+    assert ev.lines(back, best=-0.3) == [
+        "iteration 612: stall: no improvement of the robustness for 200 iterations (best -0.3) -> soft smooth "
+        "phase (b = 0.31) from the best iterate (fresh Adam moments) this iteration, unguarded (stall escape)"]
     assert ev.lines(Record(iteration=3, robustness=0.0, worst_sample=0, method="critical")) == []
 
 

@@ -248,6 +248,28 @@ def test_stall_acts_after_the_given_iterations_without_progress(action):
         assert records[2].method == "rejected"  # guarded as usual, from the best iterate
 
 
+def test_a_stall_escape_starts_from_the_best_iterate_when_the_current_one_is_worse():
+    def rho(s0, th):
+        return -1.0 - float(th[0] ** 2 + th[1] ** 2)  # theta = 0, the first iterate, is the best
+    runs = {}
+    for from_best in (True, False):  # every unguarded smooth phase moves theta away from 0 (off by default)
+        t = trainer(rho, stall={"iterations": 2, "from_best": from_best})
+        st = fresh()
+        runs[from_best] = [t.step(st) for _ in range(4)], st
+    (on, st_on), (off, st_off) = runs[True], runs[False]
+    assert [r.robustness for r in on[:3]] == [r.robustness for r in off[:3]]  # the same until the stall
+    assert on[2].robustness < on[0].robustness  # iteration 3 stalls behind the best
+    assert on[2].escape and on[2].from_best and off[2].escape and off[2].from_best is None
+    assert on[2].soft_b is not None and off[2].soft_b is not None  # both the soft smooth phase
+    assert on[3].robustness > on[2].robustness > off[3].robustness  # one phase from 0 vs one more from the drift
+    assert st_on.best_robustness == -1.0 and st_on.restarts == st_off.restarts == 1
+    # at the best iterate already there is nothing to go back to: the plain escape
+    t = trainer(lambda s0, th: -1.0, stall={"iterations": 2, "from_best": True})
+    st = fresh()
+    assert [t.step(st).from_best for _ in range(4)] == [None] * 4
+    assert TrainConfig().stall.from_best is False  # measured no gain on the zoo (config.py)
+
+
 # ----------------------------------------------------------------------- no silent fixed points
 
 def test_an_unchanged_robustness_is_progress_for_the_paper_only():

@@ -339,10 +339,11 @@ class Trainer:
             state.theta = self.initializer(state.reinits).to(state.theta.device, state.theta.dtype)
             state.moments = Moments.zeros_like(state.theta)
             state.reinits += 1
-        if stalled in ("restart", "reinit", "warm_start"):
+        escape = stalled in ("escape", "best_escape")
+        if stalled in ("restart", "reinit", "warm_start", "best_escape"):
             states_all, _ = self.engine.simulate(state.theta, self.S0)
             worst = int(torch.argmin(self.obj.exact(states_all)))
-        it, tied = self._iteration(state, j, states_all, worst, escape=stalled == "escape", s0=start)
+        it, tied = self._iteration(state, j, states_all, worst, escape=escape, s0=start)
         update = self._standard(it) if cfg.algorithm == "standard" else self._algorithm1(it)
         state.theta, state.moments = update.theta, update.moments
         state.rejected_steps += it.adam.rejected
@@ -353,7 +354,8 @@ class Trainer:
         notes = {k: getattr(update, k) for k in ("rho_critical", "rho_waypoint", "backoff_scale",
                                                  "gradient_backoff_scale", "rho_smooth", "smooth_backoff_scale",
                                                  "zero_gradient", "reachable", "soft_b")}
-        return self._record(state, t0, Record(**head, escape=True if stalled == "escape" else None,
+        return self._record(state, t0, Record(**head, escape=True if escape else None,
+                                              from_best=True if stalled == "best_escape" else None,
                                               restart=True if stalled == "restart" else None,
                                               reinit=state.reinits if stalled == "reinit" else None,
                                               warm_start=warm, tied=tied,

@@ -2,7 +2,8 @@
 per iteration.
 
 The events are those a history record (train.history.Record) marks: a stall (`escape`: the
-soft smooth phase, or an unguarded one; `restart`: back to the best iterate; `reinit`: fresh
+soft smooth phase, or an unguarded one, from the best iterate if the current one is worse
+(`from_best`); `restart`: back to the best iterate; `reinit`: fresh
 random weights; `warm_start`: the warm start, at the first stall) and a vanished
 critical gradient (`zero_gradient`: theta_c climbed the best reachable critical predicate,
 `reachable`, or none had a gradient and the soft smooth phase ran, `soft_b`).  A stall happens at
@@ -54,9 +55,10 @@ class Events:
             return "back to the best iterate with fresh Adam moments (stall restart)"
         if record.reinit:
             return f"fresh random initial weights, draw {record.reinit} (stall reinit; the best iterate is kept)"
+        start = " from the best iterate (fresh Adam moments)" if record.from_best else ""
         if record.soft_b is not None:
-            return _soft(record) + " this iteration, unguarded (stall escape)"
-        return "this iteration's smooth phase runs unguarded (stall escape)"
+            return _soft(record) + f"{start} this iteration, unguarded (stall escape)"
+        return f"this iteration's smooth phase runs unguarded{start} (stall escape)"
 
     def _recurring(self, kind: str, j: int) -> str | None:
         """The head of an event line, or None while the event's last line is recent."""

@@ -126,13 +126,16 @@ class StallPolicy:
     iterations: int
     action: str
     reinit: int = 0
+    from_best: bool = False
 
     @staticmethod
     def of(cfg: StallConfig, can_reinit: bool = False) -> StallPolicy | None:
-        return StallPolicy(cfg.iterations, cfg.action, cfg.reinit if can_reinit else 0) if cfg.iterations > 0 else None
+        return (StallPolicy(cfg.iterations, cfg.action, cfg.reinit if can_reinit else 0, cfg.from_best)
+                if cfg.iterations > 0 else None)
 
     def act(self, state: State) -> str | None:
-        """The action taken on `state` ("escape", "restart" or "reinit"), or None (no stall)."""
+        """The action taken on `state` ("escape", "best_escape": the escape from the best
+        iterate, "restart" or "reinit"), or None (no stall)."""
         if state.since_best < self.iterations:
             return None
         state.restarts += 1
@@ -141,8 +144,11 @@ class StallPolicy:
             state.stall_streak = 0
             return "reinit"  # the trainer draws the weights
         state.stall_streak += 1
-        if self.action == "restart":
+        behind = state.best_theta is not None and state.robustness < state.best_robustness
+        if self.action == "restart" or (self.from_best and behind):
             state.theta, state.moments = state.best_theta.clone(), Moments.zeros_like(state.theta)
+        if self.action == "escape" and self.from_best and behind:
+            return "best_escape"
         return self.action
 
 

@@ -17,6 +17,7 @@ class Record:
     success_rate: float | None = None  # stop rule "success_rate", on the iterations it checks
     validation_rate: float | None = None  # [train] validate: the validation states' satisfied fraction, when checked
     escape: bool | None = None     # stall: this iteration's smooth phase bypassed the guard
+    from_best: bool | None = None  # ... and started from the best iterate (the current one was worse)
     restart: bool | None = None    # stall: back to the best iterate, fresh moments
     reinit: int | None = None      # stall: fresh random initial weights (the how-many-th)
     warm_start: float | None = None  # stall: the warm start ran; the robustness it handed over
