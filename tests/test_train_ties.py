@@ -159,3 +159,31 @@ def test_tie_mode_trains_several_states_and_never_loses_robustness(tmp_path, bac
     assert max(h.get("tied", 0) for h in hist) == 5  # the box's 4 corners and centre
     rho = [h["robustness"] for h in hist]
     assert all(b >= a - 1e-12 for a, b in zip(rho, rho[1:])), rho
+
+
+def test_tied_states_are_the_lowest_and_those_within_the_tolerance():
+    import torch
+
+    from stlsynth.config import Ties
+    from stlsynth.train.extensions import TieMode
+    rho = torch.tensor([-1.0, -5.0, -1.05, -3.0, -5.02])
+    assert TieMode.of(Ties()) is None  # the paper: the worst state alone
+    assert TieMode.of(Ties(lowest=3)).tied(rho) == [4, 1, 3]  # the 3 lowest, whatever their gaps
+    assert TieMode.of(Ties(tolerance=0.1)).tied(rho) == [4, 1]
+    assert TieMode.of(Ties(tolerance=0.1, lowest=3)).tied(rho) == [4, 1, 3]
+    assert TieMode.of(Ties(tolerance=4.5, lowest=2)).tied(rho) == [4, 1, 3, 2, 0]
+    assert TieMode.of(Ties(tolerance=4.5, lowest=2, limit=3)).tied(rho) == [4, 1, 3]
+
+
+def test_lowest_ties_climb_a_box_without_losing_robustness(tmp_path):
+    """`[train.ties] lowest = 3`: the 3 lowest of a box's five training states are climbed at once,
+    and candidates are judged by the min over all states (with the guard, the min never drops)."""
+    r = invoke("train", ROOT / "specs" / "dubins_10" / "task.toml", "--out", tmp_path, "--json",
+               "--max-iterations", "30", "--set", "initial.high.x=0.05", "--set", "initial.high.y=0.05",
+               "--set", "train.ties.lowest=3", "--set", "train.guard.enabled=true", "--set", "train.lr=0.01",
+               "--set", "train.validate=0")
+    assert r.exit_code in (0, 2), r.stderr
+    hist = history(tmp_path)
+    assert {h.get("tied") for h in hist if h["method"] != "done"} == {3}
+    rho = [h["robustness"] for h in hist]
+    assert all(b >= a - 1e-12 for a, b in zip(rho, rho[1:])), rho

@@ -385,6 +385,7 @@ class Trainer:
                 ds0, noise = drawn
                 s0 = s0 + ds0
         judge = (self._judge_all(worst) if self.ties is not None and from_S0 and noise is None and not given
+                 and len(self.S0) > 1
                  else self._judge_from(s0, noise))
         rho, states = judge(state.theta)  # rho_cur exactly as the candidates' (batch 1, same noise)
         start = s0

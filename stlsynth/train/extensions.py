@@ -46,24 +46,27 @@ def combine(grads: list[torch.Tensor]) -> torch.Tensor:
 
 @dataclass(frozen=True)
 class TieMode:
-    """Several training states nearly tied for the worst: the gradient of one lowers another,
-    so the critical candidate climbs all within `tolerance` of the worst at once (the min-norm
+    """Several training states nearly tied for the worst: the gradient of one lowers another
+    (the worst state changes from one iteration to the next), so the critical candidate climbs
+    the `lowest` lowest states and all within `tolerance` of the worst at once (the min-norm
     combination of their critical gradients, `combine`), the smooth phase likewise, and
     candidates are judged by the min over all training states."""
 
     tolerance: float
     limit: int
+    lowest: int = 1
 
     @staticmethod
     def of(cfg: TiesConfig) -> TieMode | None:
-        return TieMode(cfg.tolerance, cfg.limit) if cfg.tolerance > 0 else None
+        return TieMode(cfg.tolerance, cfg.limit, cfg.lowest) if cfg.tolerance > 0 or cfg.lowest > 1 else None
 
     def tied(self, rho: torch.Tensor) -> list[int]:
-        """Training states (exact robustness `rho` [S]) within the tolerance of the minimum,
-        lowest first (the worst, s0*, first), at most `limit`."""
+        """Training states (exact robustness `rho` [S]): the `lowest` lowest and those within the
+        tolerance of the minimum, lowest first (the worst, s0*, first), at most `limit`."""
         order = torch.argsort(rho, stable=True).tolist()
-        lowest = float(rho[order[0]])
-        return [k for k in order if float(rho[k]) <= lowest + self.tolerance][:self.limit]
+        worst = float(rho[order[0]])
+        return [k for i, k in enumerate(order)
+                if i < self.lowest or float(rho[k]) <= worst + self.tolerance][:self.limit]
 
 
 @dataclass(frozen=True)
