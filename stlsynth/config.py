@@ -226,8 +226,8 @@ class Ties(_Frozen):
     tolerance: float = Field(0.0, ge=0)  # > 0: every state within this of the worst (the spec's units)
     # the lowest this many states whatever their gaps (1: the worst state s0* alone, the paper).
     # Measured (selection seeds 0-7, docs/results.md): lowest = 3 solved 29/40 runs of the zoo's
-    # box tasks against 26/40 (nested_sequence 7/8 against 3/8), but each iteration costs 2-3x
-    # and quad_landing needed no fewer iterations: not a default
+    # box tasks against 26/40 (nested_sequence 7/8 against 3/8) and quad_landing 7/8 against 6/8,
+    # but each iteration costs 2-3x (quad_landing's median wall 232 s against 103 s): not a default
     lowest: int = Field(1, ge=1)
     limit: int = Field(10, ge=2)         # at most this many tied states, lowest first
 
