@@ -299,6 +299,12 @@ class WarmStart(_Frozen):
     # back-propagates through K plant steps in torch); 240000 binds from K = 121 (plan) and
     # K = 481 (climb); below 400 plan steps (K > 600) the warm start is skipped
     budget: int = Field(240_000, ge=0)
+    # true: when the plans beat the weights the warm start started from, Algorithm 1 goes on from
+    # the warm start's own best weights (imitation or climb) even where their closed-loop
+    # robustness is below the old weights' (a saturated local optimum, e.g. a pendulum parked at
+    # its static balance, scores better than a first imitation of a swing-up); the run's best
+    # iterate is kept either way.  false: from the best of all of them
+    trust_plan: bool = False
 
 
 class StopRule(_Frozen):

@@ -51,6 +51,17 @@ def test_the_handed_over_weights_have_the_reported_robustness_and_are_never_wors
         assert set(result.stages) == {"plan", "imitate", "climb"}
 
 
+def test_trust_plan_hands_over_the_warm_starts_own_weights_only_when_the_plans_won():
+    from stlsynth.train.warmstart import _Best, hand_over
+    theta = torch.zeros(2)
+    old, own = _Best(-1.8, theta), _Best(-1.9, theta + 1)  # a parked pendulum beats its first swing-up fit
+    assert hand_over(old, own, plan_rho=-0.9, rho0=-1.8, trust_plan=False) == (old, False)
+    assert hand_over(old, own, plan_rho=-0.9, rho0=-1.8, trust_plan=True) == (own, True)
+    assert hand_over(old, own, plan_rho=-2.0, rho0=-1.8, trust_plan=True) == (old, False)  # the plans lost
+    better = _Best(-0.5, theta + 2)
+    assert hand_over(better, better, plan_rho=-0.9, rho0=-1.8, trust_plan=True) == (better, False)  # own is the best
+
+
 def test_key_door_leaves_its_saturated_local_optimum_at_the_first_stall(tmp_path):
     # Regression: with Algorithm 1 alone, key_door seed 0 crept towards -3.0 with a saturated
     # speed at the until's witness time (docs/results.md); at the first stall

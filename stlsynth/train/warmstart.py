@@ -68,10 +68,12 @@ class WarmStartResult:
     initial_robustness: float  # ... of the weights it started from
     stages: dict = field(default_factory=dict)  # stage -> {steps, robustness, seconds}
     seconds: float = 0.0
+    trusted: bool = False      # trust_plan: the plans won, so `theta` is the warm start's own best
 
     def to_dict(self) -> dict:
-        return {"robustness": self.robustness, "initial_robustness": self.initial_robustness,
-                "seconds": round(self.seconds, 3), "stages": self.stages}
+        out = {"robustness": self.robustness, "initial_robustness": self.initial_robustness,
+               "seconds": round(self.seconds, 3), "stages": self.stages}
+        return {**out, "trusted": True} if self.trusted else out
 
 
 def _anneal(b0: float, b1: float, i: int, n: int) -> float:
@@ -260,6 +262,14 @@ def climb(p: _Problem, theta: torch.Tensor, keep: Callable[[torch.Tensor, float]
     return {"steps": steps, "robustness": best, "seconds": round(time.perf_counter() - t, 3)}
 
 
+def hand_over(best: _Best, own: _Best, plan_rho: float, rho0: float, trust_plan: bool) -> tuple[_Best, bool]:
+    """The weights Algorithm 1 goes on from, and whether they are the warm start's own although
+    worse than the best (`trust_plan`, when the plans beat the weights it started from)."""
+    if trust_plan and plan_rho > rho0 and own.rho < best.rho:
+        return own, True
+    return best, False
+
+
 def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b: float, seed: int,
                closed: Engine, plans: Engine, say: Callable[[str], None] | None = None,
                deadline: float | None = None) -> WarmStartResult:
@@ -274,11 +284,13 @@ def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b:
         raise TypeError("the warm start fits MLP controllers")
     theta0 = parameters_to_vector(ctrl.parameters()).detach().clone()
     rho0 = p.robustness(closed.simulate(theta0, S0)[0])
-    best = _Best(rho0, theta0)
+    best = _Best(rho0, theta0)         # of everything, the weights it started from included
+    own = _Best(-math.inf, theta0)     # of the imitation and the climb alone
 
     def keep(theta: torch.Tensor, rho: float) -> None:
-        if rho > best.rho:
-            best.rho, best.theta = rho, theta.detach().clone()
+        for b in (best, own):
+            if rho > b.rho:
+                b.rho, b.theta = rho, theta.detach().clone()
 
     def tell(line: str) -> None:
         if say is not None:
@@ -294,10 +306,13 @@ def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b:
     tell(f"warm start: imitate (the controller fitted to the plans) gives robustness "
          f"{stages['imitate']['robustness']:.4g} in closed loop")
     stages["climb"] = climb(p, fitted, keep)
+    chosen, trusted = hand_over(best, own, stages["plan"]["robustness"], rho0, settings.trust_plan)
+    which = "the warm start's own best weights (the plans beat the weights before)" if trusted else "the best weights"
     tell(f"warm start: climb (closed loop) reached robustness {stages['climb']['robustness']:.4g} in "
-         f"{stages['climb']['steps']} steps; Algorithm 1 goes on from the best weights, robustness "
-         f"{best.rho:.4g} (the weights before the warm start: {rho0:.4g})")
-    return WarmStartResult(best.theta.clone(), best.rho, rho0, stages, time.perf_counter() - t_start)
+         f"{stages['climb']['steps']} steps; Algorithm 1 goes on from {which}, robustness "
+         f"{chosen.rho:.4g} (the weights before the warm start: {rho0:.4g})")
+    return WarmStartResult(chosen.theta.clone(), chosen.rho, rho0, stages, time.perf_counter() - t_start,
+                           trusted)
 
 
 def plan_engine(task: Task, dtype, device, name: str) -> Engine:
