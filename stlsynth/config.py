@@ -305,6 +305,10 @@ class WarmStart(_Frozen):
     # its static balance, scores better than a first imitation of a swing-up); the run's best
     # iterate is kept either way.  false: from the best of all of them
     trust_plan: bool = False
+    # the weights the imitation starts from: the current controller's, or fresh random ones drawn
+    # like a new controller's (current weights parked in a saturated optimum may not fit a plan:
+    # zoo pendulum_swingup's plans satisfied the spec on two seeds, their imitations gave -1.89)
+    imitate_from: Literal["current", "fresh"] = "current"
 
 
 class StopRule(_Frozen):

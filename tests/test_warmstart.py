@@ -51,6 +51,21 @@ def test_the_handed_over_weights_have_the_reported_robustness_and_are_never_wors
         assert set(result.stages) == {"plan", "imitate", "climb"}
 
 
+def test_imitating_from_fresh_weights_still_hands_over_weights_no_worse_than_before():
+    task = load_task(DI)
+    S0 = task.train_states(1)
+    cfg = task.config.train.warm_start.model_copy(update={"plan_steps": 200, "imitate_steps": 50, "climb_steps": 0,
+                                                           "imitate_from": "fresh"})
+    ctrl = build_controller_for(task, 1)
+    before = _exact(task, ctrl, S0)
+    closed = make_engine(task, build_controller_for(task, 1), torch.float64, "cpu", "auto")
+    result = warm_start(task, ctrl, S0, cfg, task.config.train.b, 1, closed, plan_engine(task, torch.float64, "cpu", "auto"))
+    assert _exact(task, ctrl, S0) == before and result.initial_robustness == before
+    assert result.robustness >= before
+    vector_to_parameters(result.theta, ctrl.parameters())
+    assert abs(_exact(task, ctrl, S0) - result.robustness) < 1e-9
+
+
 def test_trust_plan_hands_over_the_warm_starts_own_weights_only_when_the_plans_won():
     from stlsynth.train.warmstart import _Best, hand_over
     theta = torch.zeros(2)

@@ -39,7 +39,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import torch
-from torch.nn.utils import parameters_to_vector
+from torch.nn.utils import parameters_to_vector, vector_to_parameters
 
 from ..config import WarmStart
 from ..dynamics.controller import MLPController, OpenLoopController
@@ -51,6 +51,7 @@ from .objectives import predicate_spread
 CHECK_EVERY = 10  # steps between exact evaluations (the early stop and the best iterate)
 PLAN_PATIENCE = 100  # plan steps without a better plan after which satisfying plans are final
 MIN_PLAN_STEPS = 400  # a budget that allows fewer plan steps than this skips the warm start
+FRESH_SEED = 7919  # imitate_from = "fresh": the fresh weights' seed is the warm start's seed + this
 
 
 def affordable(settings, steps: int) -> bool:
@@ -284,6 +285,11 @@ def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b:
         raise TypeError("the warm start fits MLP controllers")
     theta0 = parameters_to_vector(ctrl.parameters()).detach().clone()
     rho0 = p.robustness(closed.simulate(theta0, S0)[0])
+    if settings.imitate_from == "fresh":
+        from ..dynamics import build_controller
+        n, m = len(task.model.states), len(task.model.actions)
+        new = build_controller(task.config.controller, n, m, task.steps, seed + FRESH_SEED, theta0.dtype)
+        vector_to_parameters(parameters_to_vector(new.parameters()).detach().to(theta0.device), ctrl.parameters())
     best = _Best(rho0, theta0)         # of everything, the weights it started from included
     own = _Best(-math.inf, theta0)     # of the imitation and the climb alone
 
