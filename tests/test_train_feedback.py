@@ -210,6 +210,10 @@ def test_stall_lines_name_the_window_the_best_and_the_action():
     assert ev.lines(back, best=-0.3) == [
         "iteration 612: stall: no improvement of the robustness for 200 iterations (best -0.3) -> soft smooth "
         "phase (b = 0.31) from the best iterate (fresh Adam moments) this iteration, unguarded (stall escape)"]
+    done = Record(iteration=461, robustness=-0.395, worst_sample=0, warm_start=0.1086, method="done")
+    assert ev.lines(done, best=-0.2) == [
+        "iteration 461: stall: no improvement of the robustness for 200 iterations (best -0.2) -> warm start "
+        "(plan, imitate, climb): its weights satisfy the spec, robustness 0.1086; training stops"]
     assert ev.lines(Record(iteration=3, robustness=0.0, worst_sample=0, method="critical")) == []
 
 

@@ -270,6 +270,32 @@ def test_a_stall_escape_starts_from_the_best_iterate_when_the_current_one_is_wor
     assert TrainConfig().stall.from_best is False  # measured no gain on the zoo (config.py)
 
 
+def test_a_satisfying_warm_start_ends_the_run_with_its_weights():
+    """Regression: the warm start's weights satisfied the spec, then the same iteration's update
+    replaced them, unrecorded (zoo narrow_passage seed 106: 0.11, then -0.59, never again > 0)."""
+    def rho(s0, th):
+        return 1.0 if float(th[0]) == 5.0 else -1.0  # only the warm start's weights satisfy
+    t = trainer(rho, stall={"iterations": 2})
+
+    def warm(state):
+        state.theta = torch.tensor([5.0, 0.0], dtype=F64)
+        state.warm_start = {"robustness": 1.0}
+        return 1.0
+    t.warm_starter = warm
+    st = fresh()
+    records = [t.step(st) for _ in range(3)]
+    last = records[-1]
+    assert last.warm_start == 1.0 and last.method == "done" and st.done
+    assert st.theta[0] == 5.0 and st.robustness == 1.0
+    # weights that beat the best but do not satisfy are kept as the best iterate, and training goes on
+    t = trainer(lambda s0, th: -0.5 if float(th[0]) == 5.0 else -1.0, stall={"iterations": 2})
+    t.warm_starter = lambda state: (setattr(state, "theta", torch.tensor([5.0, 0.0], dtype=F64)), -0.5)[1]
+    st = fresh()
+    records = [t.step(st) for _ in range(3)]
+    assert records[-1].method != "done" and not st.done and st.best_robustness == -0.5
+    assert st.best_theta[0] == 5.0 and st.theta[0] != 5.0  # the update moved on; the best is kept
+
+
 # ----------------------------------------------------------------------- no silent fixed points
 
 def test_an_unchanged_robustness_is_progress_for_the_paper_only():

@@ -342,7 +342,10 @@ class Trainer:
         escape = stalled in ("escape", "best_escape")
         if stalled in ("restart", "reinit", "warm_start", "best_escape"):
             states_all, _ = self.engine.simulate(state.theta, self.S0)
-            worst = int(torch.argmin(self.obj.exact(states_all)))
+            rho_new = self.obj.exact(states_all)
+            worst = int(torch.argmin(rho_new))
+            if stalled == "warm_start" and self._warm_start_satisfies(state, j, float(rho_new[worst])):
+                return self._record(state, t0, Record(**head, warm_start=warm, method="done"))
         it, tied = self._iteration(state, j, states_all, worst, escape=escape, s0=start)
         update = self._standard(it) if cfg.algorithm == "standard" else self._algorithm1(it)
         state.theta, state.moments = update.theta, update.moments
@@ -360,6 +363,20 @@ class Trainer:
                                               reinit=state.reinits if stalled == "reinit" else None,
                                               warm_start=warm, tied=tied,
                                               method=update.method, **notes))
+
+    def _warm_start_satisfies(self, state: State, j: int, rho: float) -> bool:
+        """The warm start's weights (min robustness `rho`) are the best so far: keep them as the
+        best iterate; if they satisfy the spec (training and validation states), the run is done
+        here, before an update of this iteration could lose them (it did: zoo narrow_passage seed
+        106 went from the warm start's 0.11 to -0.59 and never satisfied again)."""
+        if self.cfg.stop.rule == "samples" and rho > self.cfg.target:
+            checked = self.validation(state.theta)
+            if checked is None or checked[0] >= 1.0:
+                state.robustness, state.done = rho, True  # the checkpoint holds the last iterate: these
+                return True
+        if rho > state.best_robustness:
+            state.best_robustness, state.best_theta, state.best_iteration = rho, state.theta.clone(), j
+        return False
 
     def _record(self, state: State, t0: float, record: Record) -> Record:
         state.elapsed_s += time.perf_counter() - t0

@@ -48,6 +48,9 @@ class Events:
 
     @staticmethod
     def _stall_action(record, best: float | None) -> str:
+        if record.warm_start is not None and record.method == "done":
+            return (f"warm start (plan, imitate, climb): its weights satisfy the spec, robustness "
+                    f"{record.warm_start:.6g}; training stops")
         if record.warm_start is not None:
             return (f"warm start (plan, imitate, climb), Algorithm 1 goes on from robustness "
                     f"{record.warm_start:.6g}")

@@ -20,7 +20,8 @@ class Record:
     from_best: bool | None = None  # ... and started from the best iterate (the current one was worse)
     restart: bool | None = None    # stall: back to the best iterate, fresh moments
     reinit: int | None = None      # stall: fresh random initial weights (the how-many-th)
-    warm_start: float | None = None  # stall: the warm start ran; the robustness it handed over
+    warm_start: float | None = None  # stall: the warm start ran; the robustness it handed over (method
+                                     # "done": those weights satisfy, the run ends with them)
     tied: int | None = None        # tie mode: training states tied with the worst
     rho_critical: float | None = None   # rho of the critical candidate theta_c
     rho_waypoint: float | None = None   # rho of the waypoint candidate theta_w
