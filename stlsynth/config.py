@@ -226,7 +226,7 @@ class Ties(_Frozen):
     tolerance: float = Field(0.0, ge=0)  # > 0: every state within this of the worst (the spec's units)
     # the lowest this many states whatever their gaps (1: the worst state s0* alone, the paper).
     # Measured (selection seeds 0-7, docs/results.md): lowest = 3 solved 29/40 runs of the zoo's
-    # box tasks against 26/40 (nested_sequence 7/8 against 3/8) and quad_landing 7/8 against 6/8,
+    # box tasks against 23/40 (nested_sequence 7/8 against 1/8) and quad_landing 7/8 against 6/8,
     # but each iteration costs 2-3x (quad_landing's median wall 232 s against 103 s): not a default
     lowest: int = Field(1, ge=1)
     limit: int = Field(10, ge=2)         # at most this many tied states, lowest first
@@ -258,8 +258,8 @@ class Stall(_Frozen):
     # escape: when the current iterate is below the best, the unguarded smooth phase starts from
     # the best iterate (fresh Adam moments) instead: the unguarded smooth phases before a stall
     # can leave the best region far behind (zoo two_doors seed 100: -0.32 best, -6.0 at its stall).
-    # Measured (zoo, selection seeds 0-7, 1000-iteration cap): 95/136 runs against 97/136 without
-    # (pendulum_swingup +2, nested_sequence -2, deadline_sequence -1, short_reach_box -1): off
+    # Measured (zoo, selection seeds 0-7, 1000-iteration cap): 87/128 runs against 86/128 without
+    # (pendulum_swingup +2, corridor +1, cartpole_balance +1, nested_sequence -2, deadline -1): off
     from_best: bool = False
 
 
