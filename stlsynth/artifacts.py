@@ -78,17 +78,22 @@ def _show_map(normalization) -> str:
 REINIT_SEED = 7_919  # the k-th fresh initial weights of a run are drawn with seed + 7919 (k + 1)
 
 
-def fresh_weights(task: Task, seed: int, dtype=torch.float64):
-    """k -> flat random initial weights for the k-th re-initialisation of a run seeded `seed`
-    (`[train.stall] reinit`; drawn like a fresh controller's, even where the task gives weights)."""
+def fresh_theta(task: Task, seed: int, dtype=torch.float64) -> torch.Tensor:
+    """Flat random initial weights drawn like a fresh controller's with `seed` (even where the
+    task gives weights)."""
     from torch.nn.utils import parameters_to_vector
 
     from .dynamics import build_controller
     n, m = len(task.model.states), len(task.model.actions)
+    ctrl = build_controller(task.config.controller, n, m, task.steps, seed, dtype)
+    return parameters_to_vector(ctrl.parameters()).detach().clone()
 
+
+def fresh_weights(task: Task, seed: int, dtype=torch.float64):
+    """k -> flat random initial weights for the k-th re-initialisation of a run seeded `seed`
+    (`[train.stall] reinit`)."""
     def draw(k: int) -> torch.Tensor:
-        ctrl = build_controller(task.config.controller, n, m, task.steps, seed + REINIT_SEED * (k + 1), dtype)
-        return parameters_to_vector(ctrl.parameters()).detach().clone()
+        return fresh_theta(task, seed + REINIT_SEED * (k + 1), dtype)
     return draw
 
 

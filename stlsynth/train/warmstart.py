@@ -286,10 +286,8 @@ def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b:
     theta0 = parameters_to_vector(ctrl.parameters()).detach().clone()
     rho0 = p.robustness(closed.simulate(theta0, S0)[0])
     if settings.imitate_from == "fresh":
-        from ..dynamics import build_controller
-        n, m = len(task.model.states), len(task.model.actions)
-        new = build_controller(task.config.controller, n, m, task.steps, seed + FRESH_SEED, theta0.dtype)
-        vector_to_parameters(parameters_to_vector(new.parameters()).detach().to(theta0.device), ctrl.parameters())
+        from ..artifacts import fresh_theta
+        vector_to_parameters(fresh_theta(task, seed + FRESH_SEED, theta0.dtype).to(theta0.device), ctrl.parameters())
     best = _Best(rho0, theta0)         # of everything, the weights it started from included
     own = _Best(-math.inf, theta0)     # of the imitation and the climb alone
 
