@@ -27,8 +27,9 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 
 def pytest_collection_modifyitems(config, items):
-    """Under ``explore``, scale every hypothesis test's ``max_examples`` (most set their own in
-    ``@settings``, which a profile's value does not override)."""
+    """Under ``explore``, scale every hypothesis test's ``max_examples`` and turn off its
+    ``derandomize`` (most set their own ``@settings``, whose values a profile does not override:
+    a test's own ``derandomize=True`` would replay one example set whatever the seed)."""
     if settings.get_current_profile_name() != "explore":
         return
     factor = int(os.environ.get("HYPOTHESIS_EXPLORE_FACTOR", "5"))
@@ -39,4 +40,5 @@ def pytest_collection_modifyitems(config, items):
         if own is None or id(fn) in seen:
             continue
         seen.add(id(fn))
-        fn._hypothesis_internal_use_settings = settings(own, max_examples=own.max_examples * factor)
+        fn._hypothesis_internal_use_settings = settings(own, max_examples=own.max_examples * factor,
+                                                            derandomize=False)

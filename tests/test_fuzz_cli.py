@@ -124,7 +124,7 @@ def run_cli(folder: Path, *args, outputs: tuple[str, ...] = ()) -> None:
     assert not created, f"files created outside the outputs {outputs}: {sorted(created)} by {shown}"
 
 
-FUZZ = settings(max_examples=100, deadline=None, derandomize=True, database=None,
+FUZZ = settings(max_examples=100, deadline=None, database=None,
                 suppress_health_check=list(HealthCheck))
 
 
@@ -262,7 +262,7 @@ def test_csv_trace_mutations(data, semantics):
         run_cli(folder, "monitor", "s.stl", "t.csv", "--semantics", semantics, "--json")
 
 
-@settings(max_examples=40, deadline=None, derandomize=True, database=None,
+@settings(max_examples=40, deadline=None, database=None,
           suppress_health_check=list(HealthCheck))
 @given(st.sampled_from(["float", "int", "object", "str", "bool", "complex"]),
        st.lists(st.integers(0, 4), min_size=0, max_size=4),
@@ -309,7 +309,7 @@ def _checkpoint_case(data: bytes) -> None:
         run_cli(folder, "export", "c.pt", "--format", "json", "--out", "c.json", outputs=("c.json",))
 
 
-@settings(max_examples=40, deadline=None, derandomize=True, database=None,
+@settings(max_examples=40, deadline=None, database=None,
           suppress_health_check=list(HealthCheck))
 @given(st.data())
 def test_checkpoint_byte_corruption(checkpoint, data):
@@ -348,7 +348,7 @@ TAMPER_KEYS = [("controller", "hidden"), ("controller", "kind"), ("controller", 
                ("theta",), ("version",), ("format",)]
 
 
-@settings(max_examples=60, deadline=None, derandomize=True, database=None,
+@settings(max_examples=60, deadline=None, database=None,
           suppress_health_check=list(HealthCheck))
 @given(st.sampled_from(TAMPER_KEYS), st.sampled_from(TAMPER_VALUES + ["tensor_nan", "tensor_2d", "hostile"]))
 def test_checkpoint_tampering(checkpoint, key, value):
