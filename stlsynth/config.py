@@ -307,8 +307,9 @@ class WarmStart(_Frozen):
     trust_plan: bool = False
     # the weights the imitation starts from: the current controller's, or fresh random ones drawn
     # like a new controller's (current weights parked in a saturated optimum may not fit a plan:
-    # zoo pendulum_swingup's plans satisfied the spec on two seeds, their imitations gave -1.89)
-    imitate_from: Literal["current", "fresh"] = "current"
+    # zoo pendulum_swingup's plans satisfied the spec on two seeds, their imitations gave -1.89);
+    # "both": fit from each, go on from the fit whose closed loop is more robust
+    imitate_from: Literal["current", "fresh", "both"] = "current"
 
 
 class StopRule(_Frozen):

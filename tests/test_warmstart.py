@@ -66,6 +66,23 @@ def test_imitating_from_fresh_weights_still_hands_over_weights_no_worse_than_bef
     assert abs(_exact(task, ctrl, S0) - result.robustness) < 1e-9
 
 
+def test_imitating_from_both_keeps_the_fit_with_the_more_robust_closed_loop():
+    task = load_task(DI)
+    S0 = task.train_states(1)
+    base = task.config.train.warm_start.model_copy(update={"plan_steps": 200, "imitate_steps": 50, "climb_steps": 0})
+    runs = {}
+    for start in ("current", "fresh", "both"):
+        ctrl = build_controller_for(task, 1)
+        closed = make_engine(task, build_controller_for(task, 1), torch.float64, "cpu", "auto")
+        runs[start] = warm_start(task, ctrl, S0, base.model_copy(update={"imitate_from": start}), task.config.train.b,
+                                 1, closed, plan_engine(task, torch.float64, "cpu", "auto"))
+    both = runs["both"].stages["imitate"]
+    assert both["tried"] == {k: runs[k].stages["imitate"]["robustness"] for k in ("current", "fresh")}
+    assert both["robustness"] == max(both["tried"].values())
+    assert both["from"] == max(both["tried"], key=both["tried"].get)
+    assert runs["both"].robustness == max(runs["current"].robustness, runs["fresh"].robustness)
+
+
 def test_trust_plan_hands_over_the_warm_starts_own_weights_only_when_the_plans_won():
     from stlsynth.train.warmstart import _Best, hand_over
     theta = torch.zeros(2)

@@ -271,6 +271,29 @@ def hand_over(best: _Best, own: _Best, plan_rho: float, rho0: float, trust_plan:
     return best, False
 
 
+def _imitate_from(p: _Problem, ctrl: MLPController, theta0: torch.Tensor, planned: torch.Tensor,
+                  actions: torch.Tensor, start: str) -> tuple[torch.Tensor, dict]:
+    """Step 2 from the weights `start` names: the current ones (`theta0`), fresh random ones, or
+    both, keeping the fit whose closed loop is more robust (the record then has both values)."""
+    from ..artifacts import fresh_theta
+    starts = {"current": [theta0], "fresh": [], "both": [theta0]}[start]
+    if start in ("fresh", "both"):
+        starts.append(fresh_theta(p.task, p.seed + FRESH_SEED, theta0.dtype).to(theta0.device))
+    fits = []
+    for theta in starts:
+        if theta is not theta0 or len(starts) > 1:
+            vector_to_parameters(theta, ctrl.parameters())
+        record = imitate(p, ctrl, planned, actions)
+        fits.append((parameters_to_vector(ctrl.parameters()).detach().clone(), record))
+    if len(fits) == 1:
+        return fits[0]
+    (cur, rc), (new, rf) = fits
+    tried = {"current": rc["robustness"], "fresh": rf["robustness"]}
+    (theta, record), which = ((new, rf), "fresh") if rf["robustness"] > rc["robustness"] else ((cur, rc), "current")
+    return theta, {**record, "steps": rc["steps"] + rf["steps"], "seconds": round(rc["seconds"] + rf["seconds"], 3),
+                   "from": which, "tried": tried}
+
+
 def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b: float, seed: int,
                closed: Engine, plans: Engine, say: Callable[[str], None] | None = None,
                deadline: float | None = None) -> WarmStartResult:
@@ -285,9 +308,6 @@ def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b:
         raise TypeError("the warm start fits MLP controllers")
     theta0 = parameters_to_vector(ctrl.parameters()).detach().clone()
     rho0 = p.robustness(closed.simulate(theta0, S0)[0])
-    if settings.imitate_from == "fresh":
-        from ..artifacts import fresh_theta
-        vector_to_parameters(fresh_theta(task, seed + FRESH_SEED, theta0.dtype).to(theta0.device), ctrl.parameters())
     best = _Best(rho0, theta0)         # of everything, the weights it started from included
     own = _Best(-math.inf, theta0)     # of the imitation and the climb alone
 
@@ -304,8 +324,7 @@ def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b:
     _, planned, actions, stages["plan"] = plan(p, torch.Generator().manual_seed(seed))
     tell(f"warm start: plan (one action sequence per training state) reached robustness "
          f"{stages['plan']['robustness']:.4g} in {stages['plan']['steps']} steps")
-    stages["imitate"] = imitate(p, ctrl, planned, actions)
-    fitted = parameters_to_vector(ctrl.parameters()).detach()
+    fitted, stages["imitate"] = _imitate_from(p, ctrl, theta0, planned, actions, settings.imitate_from)
     keep(fitted, stages["imitate"]["robustness"])
     tell(f"warm start: imitate (the controller fitted to the plans) gives robustness "
          f"{stages['imitate']['robustness']:.4g} in closed loop")
