@@ -287,6 +287,9 @@ class WarmStart(_Frozen):
     when: Literal["stall", "start", "never"] = "stall"
     plan_steps: int = Field(2000, ge=0)         # Adam steps on the plans (stops early at the margin)
     imitate_steps: int = Field(1000, ge=0)      # Adam steps of the least-squares fit
+    # closed-loop Adam steps on the distance to the plans' states between imitate and climb
+    # (0: no such stage; stops early when satisfied)
+    track_steps: int = Field(0, ge=0)
     climb_steps: int = Field(500, ge=0)         # closed-loop Adam steps (stops early when satisfied)
     plan_lr: float = Field(0.05, gt=0)
     lr: float = Field(0.01, gt=0)               # imitate and climb

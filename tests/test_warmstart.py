@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 import torch
-from torch.nn.utils import vector_to_parameters
+from torch.nn.utils import parameters_to_vector, vector_to_parameters
 
 from .cli_util import dubins10_with_paper_weights, history, invoke
 from stlsynth.artifacts import build_controller_for, make_engine
@@ -81,6 +81,28 @@ def test_imitating_from_both_keeps_the_fit_with_the_more_robust_closed_loop():
     assert both["robustness"] == max(both["tried"].values())
     assert both["from"] == max(both["tried"], key=both["tried"].get)
     assert runs["both"].robustness == max(runs["current"].robustness, runs["fresh"].robustness)
+
+
+def test_the_track_stage_pulls_the_closed_loop_toward_the_plans_states():
+    from stlsynth.train.warmstart import _Problem, plan, imitate, track
+    task = load_task(DI)
+    S0 = task.train_states(1)
+    cfg = task.config.train.warm_start.model_copy(update={"plan_steps": 200, "imitate_steps": 20, "track_steps": 60})
+    ctrl = build_controller_for(task, 1)
+    closed = make_engine(task, build_controller_for(task, 1), torch.float64, "cpu", "auto")
+    p = _Problem(task, task.compiled_spec(), plan_engine(task, torch.float64, "cpu", "auto"), closed, S0, cfg,
+                 task.config.train.b, 1, None)
+    _, planned, actions, _ = plan(p, torch.Generator().manual_seed(1))
+    imitate(p, ctrl, planned, actions)  # a short fit: the closed loop is still off the plans
+    fitted = parameters_to_vector(ctrl.parameters()).detach()
+    seen = []
+    theta, record = track(p, fitted, planned, lambda th, r: seen.append((th.clone(), r)))
+
+    def distance(th):
+        return float(((closed.simulate(th, S0)[0] - planned) ** 2).mean())
+    assert distance(seen[-1][0]) < distance(fitted)  # toward the plans
+    assert record["robustness"] == max(r for _, r in seen) and record["steps"] > 0
+    assert any(torch.equal(theta, th) for th, r in seen if r == record["robustness"])  # its best iterate
 
 
 def test_trust_plan_hands_over_the_warm_starts_own_weights_only_when_the_plans_won():

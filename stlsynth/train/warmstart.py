@@ -14,7 +14,8 @@ Three named steps on one smooth objective::
 1. `plan`:   one action sequence a_i[0..K-1] per training state s_i, Adam on J_b with the
              sharpness annealed geometrically from soft (b_0: every step gets gradient far from
              satisfaction) to the task's b (the bound tightens near it).
-2. `imitate`: least squares of pi_theta(s_i[k], k) against a_i[k] on the planned states.
+2. `imitate`: least squares of pi_theta(s_i[k], k) against a_i[k] on the planned states
+             (and, with `track_steps`, `track`: the closed loop pulled toward the plans' states).
 3. `climb`:  Adam on J_b, at the task's b, through the closed loop s[k+1] = f(s[k], pi_theta(s[k], k))
              from the training states and, for an initial box, fresh draws from it every step.
              The imitation is near the plans, so the climb is sharp from the start (annealed
@@ -233,6 +234,43 @@ def imitate(p: _Problem, ctrl: MLPController, planned: torch.Tensor, actions: to
     return {"steps": steps, "robustness": rho, "seconds": round(time.perf_counter() - t, 3)}
 
 
+def track(p: _Problem, theta: torch.Tensor, planned: torch.Tensor,
+          keep: Callable[[torch.Tensor, float], None]) -> tuple[torch.Tensor, dict]:
+    """Step 2b (`track_steps` > 0): Adam through the closed loop on the distance to the plans'
+    states, each state variable in units of its spread along the plans,
+
+        T(theta) = mean_{i,k,j} ((s_i[k]_j - plan_i[k]_j) / sd_j)^2.
+
+    Why: the imitation fits actions at the plans' states only; in closed loop its small errors
+    compound and the trajectory leaves the plan (zoo nested_sequence: plans at 0.28-0.39, their
+    fits -1.2 to -3.4).  The distance is a dense, well-scaled objective where LB4TL is not.
+    Returns the tracked weights most robust by the exact robustness (the start included) and the
+    stage record; `keep(theta, rho)` at every check."""
+    t = time.perf_counter()
+    sd = planned.reshape(-1, planned.shape[-1]).std(dim=0).clamp_min(1e-6)
+    th = theta.detach().clone().requires_grad_(True)
+    opt = torch.optim.Adam([th], lr=p.cfg.lr)
+    steps, n = 0, p.steps(p.cfg.track_steps)
+    best = (-math.inf, theta.detach().clone())
+    for i in range(n + 1):
+        states, actions = p.closed.simulate(th.detach(), p.S0)
+        if i % CHECK_EVERY == 0 or i == n:
+            r = p.robustness(states)
+            keep(th.detach(), r)
+            if r > best[0]:
+                best = (r, th.detach().clone())
+            if r > 0.0 or i == n or p.late():
+                break
+        cot = 2.0 * (states - planned) / sd ** 2 / states.numel()
+        g = sum(p.pull(p.closed, th.detach(), p.S0[j], actions[j], cot[j]) for j in range(len(p.S0)))
+        assert isinstance(g, torch.Tensor)
+        norm = float(g.norm())
+        th.grad = g * (p.cfg.clip / norm) if norm > p.cfg.clip else g
+        opt.step()
+        steps = i + 1
+    return best[1], {"steps": steps, "robustness": best[0], "seconds": round(time.perf_counter() - t, 3)}
+
+
 def climb(p: _Problem, theta: torch.Tensor, keep: Callable[[torch.Tensor, float], None]) -> dict:
     """Step 3: Adam on J_b through the closed loop at the task's b, from `theta`; `keep(theta, rho)`
     at every check.  Stops once the training states satisfy."""
@@ -328,6 +366,10 @@ def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b:
     keep(fitted, stages["imitate"]["robustness"])
     tell(f"warm start: imitate (the controller fitted to the plans) gives robustness "
          f"{stages['imitate']['robustness']:.4g} in closed loop")
+    if settings.track_steps > 0:
+        fitted, stages["track"] = track(p, fitted, planned, keep)
+        tell(f"warm start: track (closed loop near the plans' states) reached robustness "
+             f"{stages['track']['robustness']:.4g} in {stages['track']['steps']} steps")
     stages["climb"] = climb(p, fitted, keep)
     chosen, trusted = hand_over(best, own, stages["plan"]["robustness"], rho0, settings.trust_plan)
     which = "the warm start's own best weights (the plans beat the weights before)" if trusted else "the best weights"
