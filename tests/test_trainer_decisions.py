@@ -354,6 +354,53 @@ def test_training_stops_only_when_the_validation_states_satisfy_too():
     assert trainer(lambda s0, th: 1.0).step(fresh()).validation_rate is None  # off by default
 
 
+def _validated(rho, V, **train) -> Trainer:
+    cfg = TrainConfig(N1=5, N2=2, M=2, N=3, epsilon=1e-6, validate=len(V), lr=0.05, **train)
+    return Trainer(SimpleNamespace(steps=K), FakeEngine({1: [1.0, 0.0], 2: [0.0, 1.0], 3: [1.0, 1.0]}),
+                   FakeObjectives(rho), cfg, torch.zeros(1, 1, dtype=F64),
+                   validation_states=torch.tensor([[v] for v in V], dtype=F64))
+
+
+def test_a_validation_step_may_not_break_the_satisfied_training_states():
+    """Regression: judged from the failing validation state alone, a step that helped it but broke
+    the training states was accepted (zoo nested_sequence, short_reach_box: the training states
+    lost again and again).  Here the training state (s0 = 0) satisfies while theta_0 < 0.12."""
+    def rho(s0, th):
+        if s0 == 0.0:
+            return 0.2 if float(th[0]) < 0.12 else -5.0
+        return float(th[0]) - s0  # the validation state 0.5 wants theta_0 > 0.5
+    t = _validated(rho, [0.5])
+    st = fresh((0.1, 0.0))
+    records = [t.step(st) for _ in range(3)]
+    assert records[0].validation_rate == 0.0
+    assert all(r.robustness > 0 for r in records), [r.robustness for r in records]
+
+
+def test_a_warm_start_satisfying_the_training_states_only_goes_on_from_the_worst_validation_state():
+    """Regression: the warm start's weights satisfied the training states but not the validation
+    states, and the same iteration went on from the worst training state, already satisfied (zoo
+    nested_sequence seed 1: 0.18, then -2.53, never satisfied again)."""
+    t = _validated(lambda s0, th: 0.5 if s0 == 0.0 and float(th[0]) == 5.0 else
+                   (float(th[0]) - 5.0 - s0 if s0 != 0.0 else -1.0), [0.5, 0.25], stall={"iterations": 2})
+
+    def warm(state):
+        state.theta = torch.tensor([5.0, 0.0], dtype=F64)
+        state.warm_start = {"robustness": 0.5}
+        return 0.5
+    t.warm_starter = warm
+    starts = []
+    iteration = t._iteration
+
+    def spy(*args, **kw):
+        starts.append(kw.get("s0"))
+        return iteration(*args, **kw)
+    t._iteration = spy  # type: ignore[method-assign]
+    st = fresh()
+    records = [t.step(st) for _ in range(3)]
+    assert records[-1].warm_start == 0.5 and not st.done and st.best_robustness == 0.5
+    assert starts[-1] is not None and float(starts[-1][0]) == 0.5  # the worst validation state
+
+
 def test_a_stall_is_detected_and_escaped_by_default():
     t = trainer(lambda s0, th: -1.0)  # nothing ever changes the robustness
     st = fresh()

@@ -293,6 +293,18 @@ class Trainer:
             return float(self.obj.exact(states)[0]), states
         return judge
 
+    def _judge_with_training(self, s0) -> Judge:
+        """A failing validation state's judgement (the training states satisfy): the min over it
+        and the training states, so an update that helps it but breaks the satisfied training
+        states is not progress (judged from it alone, zoo nested_sequence's and short_reach_box's
+        validation phases lost the training states again and again).  The trajectory is s0's."""
+        batch = torch.cat([s0.reshape(1, -1), self.S0])
+
+        def judge(theta):
+            states, _ = self.engine.simulate(theta, batch)
+            return float(self.obj.exact(states).min()), states[:1]
+        return judge
+
     def _judge_all(self, worst: int) -> Judge:
         """Tie mode's judgement: the min over all training states, so an update that helps s0*
         but breaks another state is not progress."""
@@ -344,8 +356,10 @@ class Trainer:
             states_all, _ = self.engine.simulate(state.theta, self.S0)
             rho_new = self.obj.exact(states_all)
             worst = int(torch.argmin(rho_new))
-            if stalled == "warm_start" and self._warm_start_satisfies(state, j, float(rho_new[worst])):
-                return self._record(state, t0, Record(**head, warm_start=warm, method="done"))
+            if stalled == "warm_start":
+                satisfied, start = self._warm_start_satisfies(state, j, float(rho_new[worst]))
+                if satisfied:
+                    return self._record(state, t0, Record(**head, warm_start=warm, method="done"))
         it, tied = self._iteration(state, j, states_all, worst, escape=escape, s0=start)
         update = self._standard(it) if cfg.algorithm == "standard" else self._algorithm1(it)
         state.theta, state.moments = update.theta, update.moments
@@ -364,19 +378,25 @@ class Trainer:
                                               warm_start=warm, tied=tied,
                                               method=update.method, **notes))
 
-    def _warm_start_satisfies(self, state: State, j: int, rho: float) -> bool:
+    def _warm_start_satisfies(self, state: State, j: int, rho: float) -> tuple[bool, torch.Tensor | None]:
         """The warm start's weights (min robustness `rho`) are the best so far: keep them as the
         best iterate; if they satisfy the spec (training and validation states), the run is done
         here, before an update of this iteration could lose them (it did: zoo narrow_passage seed
-        106 went from the warm start's 0.11 to -0.59 and never satisfied again)."""
+        106 went from the warm start's 0.11 to -0.59 and never satisfied again).  If they satisfy
+        the training states only, the iteration goes on from the worst validation state (returned),
+        as any iteration whose training states satisfy: from the worst training state, satisfied,
+        zoo nested_sequence seed 1 went from 0.18 to -2.53 and never satisfied again."""
+        start = None
         if self.cfg.stop.rule == "samples" and rho > self.cfg.target:
             checked = self.validation(state.theta)
             if checked is None or checked[0] >= 1.0:
                 state.robustness, state.done = rho, True  # the checkpoint holds the last iterate: these
-                return True
+                return True, None
+            assert self.V is not None
+            start = self.V[checked[1]]
         if rho > state.best_robustness:
             state.best_robustness, state.best_theta, state.best_iteration = rho, state.theta.clone(), j
-        return False
+        return False, start
 
     def _record(self, state: State, t0: float, record: Record) -> Record:
         state.elapsed_s += time.perf_counter() - t0
@@ -401,9 +421,12 @@ class Trainer:
             if drawn is not None:
                 ds0, noise = drawn
                 s0 = s0 + ds0
-        judge = (self._judge_all(worst) if self.ties is not None and from_S0 and noise is None and not given
-                 and len(self.S0) > 1
-                 else self._judge_from(s0, noise))
+        if given and noise is None:
+            judge = self._judge_with_training(s0)
+        elif self.ties is not None and from_S0 and noise is None and not given and len(self.S0) > 1:
+            judge = self._judge_all(worst)
+        else:
+            judge = self._judge_from(s0, noise)
         rho, states = judge(state.theta)  # rho_cur exactly as the candidates' (batch 1, same noise)
         start = s0
         if self.perturbation is not None and self.cfg.algorithm == "dropout":
