@@ -311,8 +311,9 @@ class WarmStart(_Frozen):
     # the weights the imitation starts from: the current controller's, or fresh random ones drawn
     # like a new controller's (current weights parked in a saturated optimum may not fit a plan:
     # zoo pendulum_swingup's plans satisfied the spec on two seeds, their imitations gave -1.89);
-    # "both": fit from each, go on from the fit whose closed loop is more robust
-    imitate_from: Literal["current", "fresh", "both"] = "current"
+    # "both": fit from each, go on from the fit whose closed loop is more robust (zoo selection
+    # seeds 0-7: 101/136 runs against "current"'s 95/136; pendulum_swingup 6/8 against 0/8)
+    imitate_from: Literal["current", "fresh", "both"] = "both"
 
 
 class StopRule(_Frozen):

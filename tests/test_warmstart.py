@@ -105,6 +105,24 @@ def test_the_track_stage_pulls_the_closed_loop_toward_the_plans_states():
     assert any(torch.equal(theta, th) for th, r in seen if r == record["robustness"])  # its best iterate
 
 
+def test_with_validation_states_the_warm_start_scores_them_too():
+    """Regression: scored on the training states alone, zoo nested_sequence's fit satisfied its
+    box's corners and centre (0.18) while its validation states sat at -5.25, and the climb, which
+    stops once satisfied, never ran."""
+    task = load_task(DI)
+    S0 = task.train_states(1)
+    V = S0 + torch.tensor([[2.0] + [0.0] * (S0.shape[1] - 1)], dtype=S0.dtype)  # a state elsewhere
+    cfg = task.config.train.warm_start.model_copy(update={"plan_steps": 200, "imitate_steps": 50, "climb_steps": 20})
+    ctrl = build_controller_for(task, 1)
+    closed = make_engine(task, build_controller_for(task, 1), torch.float64, "cpu", "auto")
+    result = warm_start(task, ctrl, S0, cfg, task.config.train.b, 1, closed,
+                        plan_engine(task, torch.float64, "cpu", "auto"), validation=V)
+    vector_to_parameters(result.theta, ctrl.parameters())
+    both = torch.cat([S0, V])
+    assert abs(_exact(task, ctrl, both) - result.robustness) < 1e-9
+    assert result.initial_robustness == _exact(task, build_controller_for(task, 1), both)
+
+
 def test_trust_plan_hands_over_the_warm_starts_own_weights_only_when_the_plans_won():
     from stlsynth.train.warmstart import _Best, hand_over
     theta = torch.zeros(2)

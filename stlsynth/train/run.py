@@ -211,7 +211,7 @@ def _warm_starter(run: Run, on_event, deadline: float | None):
             plans.append(plan_engine(run.task, DTYPE, run.request.device, run.request.engine))
         result = warm_start(run.task, ctrl, run.trainer.S0, settings.warm_start, settings.b,
                             settings.seed + state.iteration, run.engine, plans[0], say=on_event,
-                            deadline=deadline)
+                            deadline=deadline, validation=run.trainer.V)
         state.theta = result.theta.to(state.theta.device, state.theta.dtype)
         state.moments = Moments.zeros_like(state.theta)
         state.warm_start = {"iteration": state.iteration, **result.to_dict()}

@@ -24,8 +24,9 @@ Three named steps on one smooth objective::
 
 b_0 = sharpness / spread and margin = margin_fraction * spread, where spread is the standard
 deviation of the predicates' values along the first plan's rollout: both in the user's units.
-The result is the best weights seen by the exact robustness (min over the training states),
-the weights it started from included, so a warm start never hands Algorithm 1 worse weights than
+The result is the best weights seen by the exact robustness (min over the training states and
+the run's validation states, the run's own test of satisfaction), the weights it started from
+included, so a warm start never hands Algorithm 1 worse weights than
 it had.  The plant runs on the run's engines (the compiled kernels where they apply: a plan
 step of an RK4 pendulum, K = 120, went from 0.1 s in eager torch to a few ms), the spec's
 LB4TL in torch.
@@ -66,7 +67,7 @@ class WarmStartResult:
     """What the warm start did, for the progress line, report.json and the checkpoint."""
 
     theta: torch.Tensor
-    robustness: float          # exact min over the training states of `theta`
+    robustness: float          # exact min over the training (and validation) states of `theta`
     initial_robustness: float  # ... of the weights it started from
     stages: dict = field(default_factory=dict)  # stage -> {steps, robustness, seconds}
     seconds: float = 0.0
@@ -110,6 +111,8 @@ class _Problem:
     deadline: float | None
     b0: float = 0.0
     margin: float = 0.0
+    V: torch.Tensor | None = None  # the run's validation states: the closed loop's score covers them
+
 
     @property
     def K(self) -> int:
@@ -118,6 +121,19 @@ class _Problem:
     def robustness(self, states: torch.Tensor) -> float:
         """Exact min robustness of `states` [B, K+1, n]."""
         return float(robustness(self.cs, states, self.task.states).min())
+
+    def score(self, theta: torch.Tensor, states: torch.Tensor | None = None) -> float:
+        """The closed loop's exact min robustness over the training states (`states`, their
+        rollout, when the caller has it) and the validation states: the run's own test of
+        satisfaction.  Scored on the training states alone, a fit of the five corners and centre
+        of zoo nested_sequence's box satisfied them (0.18) while its validation states sat at
+        -5.25, the climb stopped at once, and Algorithm 1 never recovered."""
+        if states is None:
+            states = self.closed.simulate(theta, self.S0)[0]
+        rho = self.robustness(states)
+        if self.V is not None and len(self.V):
+            rho = min(rho, self.robustness(self.closed.simulate(theta, self.V)[0]))
+        return rho
 
     def cotangent(self, states: torch.Tensor, b: float, margin: float | None = None) -> torch.Tensor:
         """d(-J_b)/d states [B, K+1, n], with the cap `margin` (default: the problem's)."""
@@ -230,8 +246,7 @@ def imitate(p: _Problem, ctrl: MLPController, planned: torch.Tensor, actions: to
         opt.step()
         steps = i + 1
     theta = parameters_to_vector(ctrl.parameters()).detach()
-    rho = p.robustness(p.closed.simulate(theta, p.S0)[0])
-    return {"steps": steps, "robustness": rho, "seconds": round(time.perf_counter() - t, 3)}
+    return {"steps": steps, "robustness": p.score(theta), "seconds": round(time.perf_counter() - t, 3)}
 
 
 def track(p: _Problem, theta: torch.Tensor, planned: torch.Tensor,
@@ -255,7 +270,7 @@ def track(p: _Problem, theta: torch.Tensor, planned: torch.Tensor,
     for i in range(n + 1):
         states, actions = p.closed.simulate(th.detach(), p.S0)
         if i % CHECK_EVERY == 0 or i == n:
-            r = p.robustness(states)
+            r = p.score(th.detach(), states)
             keep(th.detach(), r)
             if r > best[0]:
                 best = (r, th.detach().clone())
@@ -281,7 +296,7 @@ def climb(p: _Problem, theta: torch.Tensor, keep: Callable[[torch.Tensor, float]
     steps, best, n = 0, -math.inf, p.steps(p.cfg.climb_steps)
     for i in range(n + 1):
         if i % CHECK_EVERY == 0 or i == n:
-            r = p.robustness(p.closed.simulate(th.detach(), p.S0)[0])
+            r = p.score(th.detach())
             keep(th.detach(), r)
             best = max(best, r)
             if r > 0.0 or i == n or p.late():
@@ -334,18 +349,18 @@ def _imitate_from(p: _Problem, ctrl: MLPController, theta0: torch.Tensor, planne
 
 def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b: float, seed: int,
                closed: Engine, plans: Engine, say: Callable[[str], None] | None = None,
-               deadline: float | None = None) -> WarmStartResult:
+               deadline: float | None = None, validation: torch.Tensor | None = None) -> WarmStartResult:
     """Run the three steps from `controller`'s weights (left unchanged); `settings` is
     `[train.warm_start]`, `b` the task's LB4TL sharpness, `closed` an engine of the controller,
     `plans` one of an open-loop controller (`plan_engine`); past `deadline` (time.time()) each
     step stops where it is (the time limit of the run)."""
     t_start = time.perf_counter()
-    p = _Problem(task, task.compiled_spec(), plans, closed, S0, settings, b, seed, deadline)
+    p = _Problem(task, task.compiled_spec(), plans, closed, S0, settings, b, seed, deadline, V=validation)
     ctrl = copy.deepcopy(controller)
     if not isinstance(ctrl, MLPController):
         raise TypeError("the warm start fits MLP controllers")
     theta0 = parameters_to_vector(ctrl.parameters()).detach().clone()
-    rho0 = p.robustness(closed.simulate(theta0, S0)[0])
+    rho0 = p.score(theta0)
     best = _Best(rho0, theta0)         # of everything, the weights it started from included
     own = _Best(-math.inf, theta0)     # of the imitation and the climb alone
 
