@@ -297,6 +297,9 @@ class WarmStart(_Frozen):
     sharpness: float = Field(2.0, gt=0)         # b_0 * spread (then annealed to the task's b)
     margin_fraction: float = Field(0.05, ge=0)  # the objective's cap, as a fraction of the spread
     draws: int = Field(16, ge=0)                # fresh initial-box draws per climb step
+    # initial states drawn from the box and planned (and imitated) beside the training states: a
+    # fit of plans from the box's corners and centre alone may not generalise over the box
+    plan_draws: int = Field(0, ge=0)
     clip: float = Field(10.0, gt=0)             # gradient norm cap of the climb
     # the cost bound of long horizons: plan and climb take at most budget // K steps each (a step
     # back-propagates through K plant steps in torch); 240000 binds from K = 121 (plan) and

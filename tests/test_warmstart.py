@@ -18,6 +18,7 @@ from stlsynth.train.warmstart import plan_engine, warm_start
 ROOT = Path(__file__).resolve().parents[1]
 DI = ROOT / "tests" / "data" / "double_integrator" / "task.toml"
 KEY_DOOR = ROOT / "specs" / "zoo" / "key_door" / "task.toml"
+BOX = ROOT / "specs" / "zoo" / "short_reach_box" / "task.toml"  # an initial box
 SHORT = ["--set", "train.warm_start.plan_steps=20", "--set", "train.warm_start.imitate_steps=20",
          "--set", "train.warm_start.climb_steps=0"]
 
@@ -121,6 +122,24 @@ def test_with_validation_states_the_warm_start_scores_them_too():
     both = torch.cat([S0, V])
     assert abs(_exact(task, ctrl, both) - result.robustness) < 1e-9
     assert result.initial_robustness == _exact(task, build_controller_for(task, 1), both)
+
+
+def test_plan_draws_plan_from_extra_box_states_beside_the_training_states():
+    from stlsynth.train.warmstart import _Problem, plan
+    task = load_task(BOX)
+    S0 = task.train_states(1)
+    cfg = task.config.train.warm_start.model_copy(update={"plan_steps": 20, "plan_draws": 3})
+    closed = make_engine(task, build_controller_for(task, 1), torch.float64, "cpu", "auto")
+    extra = task.sample_initial(3, 5, S0.dtype)
+    p = _Problem(task, task.compiled_spec(), plan_engine(task, torch.float64, "cpu", "auto"), closed, S0, cfg,
+                 task.config.train.b, 1, None, extra=extra)
+    assert torch.equal(p.P0, torch.cat([S0, extra]))
+    _, planned, actions, _ = plan(p, torch.Generator().manual_seed(1))
+    assert planned.shape[0] == len(S0) + 3 and actions.shape[0] == len(S0) + 3
+    assert torch.equal(planned[:, 0], p.P0)  # each plan starts from its own state
+    result = warm_start(task, build_controller_for(task, 1), S0, cfg.model_copy(update={"imitate_steps": 5, "climb_steps": 0}),
+                        task.config.train.b, 1, closed, plan_engine(task, torch.float64, "cpu", "auto"))
+    assert result.stages["plan"]["steps"] > 0
 
 
 def test_trust_plan_hands_over_the_warm_starts_own_weights_only_when_the_plans_won():

@@ -54,6 +54,7 @@ CHECK_EVERY = 10  # steps between exact evaluations (the early stop and the best
 PLAN_PATIENCE = 100  # plan steps without a better plan after which satisfying plans are final
 MIN_PLAN_STEPS = 400  # a budget that allows fewer plan steps than this skips the warm start
 FRESH_SEED = 7919  # imitate_from = "fresh": the fresh weights' seed is the warm start's seed + this
+PLAN_DRAWS_SEED = 104729  # plan_draws: drawn with seed * 100003 + this (not the climb's draws)
 
 
 def affordable(settings, steps: int) -> bool:
@@ -112,6 +113,12 @@ class _Problem:
     b0: float = 0.0
     margin: float = 0.0
     V: torch.Tensor | None = None  # the run's validation states: the closed loop's score covers them
+    extra: torch.Tensor | None = None  # plan_draws: states drawn from the box, planned beside S0
+
+    @property
+    def P0(self) -> torch.Tensor:
+        """The states the plans start from: the training states, then the extra draws."""
+        return self.S0 if self.extra is None else torch.cat([self.S0, self.extra])
 
 
     @property
@@ -178,8 +185,8 @@ def plan(p: _Problem, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor,
     b_0 and margin for the climb too (those of the better plan)."""
     t = time.perf_counter()
     m = len(p.task.model.actions)
-    init = p.cfg.plan_init_std * torch.randn(len(p.S0), p.K * m, generator=gen, dtype=p.S0.dtype)
-    states, _ = _rollouts(p.plans, init.to(p.S0.device), p.S0)
+    init = p.cfg.plan_init_std * torch.randn(len(p.P0), p.K * m, generator=gen, dtype=p.P0.dtype)
+    states, _ = _rollouts(p.plans, init.to(p.P0.device), p.P0)
     spread = predicate_spread(p.cs, p.task.states, states)
     scales = [spread]
     far = abs(p.robustness(states))
@@ -191,7 +198,7 @@ def plan(p: _Problem, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor,
         b0 = min(p.b, p.cfg.sharpness / scale) if scale > 0 else p.b
         margin = p.cfg.margin_fraction * scale
         P = (init if best is None else p.cfg.plan_init_std * torch.randn(init.shape, generator=gen,
-                                                                          dtype=init.dtype)).to(p.S0.device)
+                                                                          dtype=init.dtype)).to(p.P0.device)
         found = _plan_at(p, P, b0, margin)
         steps += found[3]
         if best is None or found[0] > best[0]:
@@ -208,7 +215,7 @@ def _plan_at(p: _Problem, init: torch.Tensor, b0: float, margin: float):
     """Adam on the plans from `init` at sharpness b0 -> b and cap `margin`: (best exact
     robustness, its plans, (states, actions), steps taken)."""
     P = init.clone().requires_grad_(True)
-    states, actions = _rollouts(p.plans, P.detach(), p.S0)
+    states, actions = _rollouts(p.plans, P.detach(), p.P0)
     opt = torch.optim.Adam([P], lr=p.cfg.plan_lr)
     best_rho, steps, n = -math.inf, 0, p.steps(p.cfg.plan_steps)
     best = (P.detach().clone(), (states, actions))
@@ -223,11 +230,11 @@ def _plan_at(p: _Problem, init: torch.Tensor, b0: float, margin: float):
             if best_rho >= margin or (best_rho > 0 and since >= PLAN_PATIENCE) or i == n or p.late():
                 break
         cot = p.cotangent(states, _anneal(b0, p.b, i, n), margin)
-        P.grad = torch.stack([p.pull(p.plans, P.detach()[j], p.S0[j], actions[j], cot[j])
-                              for j in range(len(p.S0))])
+        P.grad = torch.stack([p.pull(p.plans, P.detach()[j], p.P0[j], actions[j], cot[j])
+                              for j in range(len(p.P0))])
         opt.step()
         steps = i + 1
-        states, actions = _rollouts(p.plans, P.detach(), p.S0)
+        states, actions = _rollouts(p.plans, P.detach(), p.P0)
     return best_rho, best[0], best[1], steps
 
 
@@ -268,16 +275,16 @@ def track(p: _Problem, theta: torch.Tensor, planned: torch.Tensor,
     steps, n = 0, p.steps(p.cfg.track_steps)
     best = (-math.inf, theta.detach().clone())
     for i in range(n + 1):
-        states, actions = p.closed.simulate(th.detach(), p.S0)
+        states, actions = p.closed.simulate(th.detach(), p.P0)
         if i % CHECK_EVERY == 0 or i == n:
-            r = p.score(th.detach(), states)
+            r = p.score(th.detach())
             keep(th.detach(), r)
             if r > best[0]:
                 best = (r, th.detach().clone())
             if r > 0.0 or i == n or p.late():
                 break
         cot = 2.0 * (states - planned) / sd ** 2 / states.numel()
-        g = sum(p.pull(p.closed, th.detach(), p.S0[j], actions[j], cot[j]) for j in range(len(p.S0)))
+        g = sum(p.pull(p.closed, th.detach(), p.P0[j], actions[j], cot[j]) for j in range(len(p.P0)))
         assert isinstance(g, torch.Tensor)
         norm = float(g.norm())
         th.grad = g * (p.cfg.clip / norm) if norm > p.cfg.clip else g
@@ -355,7 +362,11 @@ def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b:
     `plans` one of an open-loop controller (`plan_engine`); past `deadline` (time.time()) each
     step stops where it is (the time limit of the run)."""
     t_start = time.perf_counter()
-    p = _Problem(task, task.compiled_spec(), plans, closed, S0, settings, b, seed, deadline, V=validation)
+    extra = None
+    if settings.plan_draws > 0 and len(S0) > 1:  # a box (several training states)
+        extra = task.sample_initial(settings.plan_draws, seed * 100003 + PLAN_DRAWS_SEED, S0.dtype).to(S0.device)
+    p = _Problem(task, task.compiled_spec(), plans, closed, S0, settings, b, seed, deadline, V=validation,
+                 extra=extra)
     ctrl = copy.deepcopy(controller)
     if not isinstance(ctrl, MLPController):
         raise TypeError("the warm start fits MLP controllers")
