@@ -132,7 +132,7 @@ def test_plan_draws_plan_from_extra_box_states_beside_the_training_states():
     closed = make_engine(task, build_controller_for(task, 1), torch.float64, "cpu", "auto")
     extra = task.sample_initial(3, 5, S0.dtype)
     p = _Problem(task, task.compiled_spec(), plan_engine(task, torch.float64, "cpu", "auto"), closed, S0, cfg,
-                 task.config.train.b, 1, None, extra=extra)
+                 task.config.train.b, 1, None, P0=torch.cat([S0, extra]))
     assert torch.equal(p.P0, torch.cat([S0, extra]))
     _, planned, actions, _ = plan(p, torch.Generator().manual_seed(1))
     assert planned.shape[0] == len(S0) + 3 and actions.shape[0] == len(S0) + 3

@@ -113,13 +113,12 @@ class _Problem:
     b0: float = 0.0
     margin: float = 0.0
     V: torch.Tensor | None = None  # the run's validation states: the closed loop's score covers them
-    extra: torch.Tensor | None = None  # plan_draws: states drawn from the box, planned beside S0
+    # the states the plans start from: the training states, then plan_draws' draws (default S0)
+    P0: torch.Tensor = None  # type: ignore[assignment]
 
-    @property
-    def P0(self) -> torch.Tensor:
-        """The states the plans start from: the training states, then the extra draws."""
-        return self.S0 if self.extra is None else torch.cat([self.S0, self.extra])
-
+    def __post_init__(self) -> None:
+        if self.P0 is None:
+            self.P0 = self.S0
 
     @property
     def K(self) -> int:
@@ -256,6 +255,17 @@ def imitate(p: _Problem, ctrl: MLPController, planned: torch.Tensor, actions: to
     return {"steps": steps, "robustness": p.score(theta), "seconds": round(time.perf_counter() - t, 3)}
 
 
+def _closed_step(p: _Problem, opt: torch.optim.Optimizer, th: torch.Tensor, s0: torch.Tensor,
+                 actions: torch.Tensor, cot: torch.Tensor) -> None:
+    """One Adam step of `th` on the state cotangents `cot` [B, K+1, n] of the closed loop from
+    `s0` (recorded `actions`), the gradient's norm capped at `clip` (track and climb)."""
+    g = sum(p.pull(p.closed, th.detach(), s0[j], actions[j], cot[j]) for j in range(len(s0)))
+    assert isinstance(g, torch.Tensor)
+    norm = float(g.norm())
+    th.grad = g * (p.cfg.clip / norm) if norm > p.cfg.clip else g
+    opt.step()
+
+
 def track(p: _Problem, theta: torch.Tensor, planned: torch.Tensor,
           keep: Callable[[torch.Tensor, float], None]) -> tuple[torch.Tensor, dict]:
     """Step 2b (`track_steps` > 0): Adam through the closed loop on the distance to the plans'
@@ -283,12 +293,7 @@ def track(p: _Problem, theta: torch.Tensor, planned: torch.Tensor,
                 best = (r, th.detach().clone())
             if r > 0.0 or i == n or p.late():
                 break
-        cot = 2.0 * (states - planned) / sd ** 2 / states.numel()
-        g = sum(p.pull(p.closed, th.detach(), p.P0[j], actions[j], cot[j]) for j in range(len(p.P0)))
-        assert isinstance(g, torch.Tensor)
-        norm = float(g.norm())
-        th.grad = g * (p.cfg.clip / norm) if norm > p.cfg.clip else g
-        opt.step()
+        _closed_step(p, opt, th, p.P0, actions, 2.0 * (states - planned) / sd ** 2 / states.numel())
         steps = i + 1
     return best[1], {"steps": steps, "robustness": best[0], "seconds": round(time.perf_counter() - t, 3)}
 
@@ -313,12 +318,7 @@ def climb(p: _Problem, theta: torch.Tensor, keep: Callable[[torch.Tensor, float]
             draws = p.task.sample_initial(p.cfg.draws, p.seed * 100003 + i, p.S0.dtype)
             s0 = torch.cat([p.S0, draws.to(p.S0.device)])
         states, actions = p.closed.simulate(th.detach(), s0)
-        cot = p.cotangent(states, p.b)
-        g = sum(p.pull(p.closed, th.detach(), s0[j], actions[j], cot[j]) for j in range(len(s0)))
-        assert isinstance(g, torch.Tensor)
-        norm = float(g.norm())
-        th.grad = g * (p.cfg.clip / norm) if norm > p.cfg.clip else g  # the gradient norm cap
-        opt.step()
+        _closed_step(p, opt, th, s0, actions, p.cotangent(states, p.b))
         steps = i + 1
     return {"steps": steps, "robustness": best, "seconds": round(time.perf_counter() - t, 3)}
 
@@ -336,13 +336,12 @@ def _imitate_from(p: _Problem, ctrl: MLPController, theta0: torch.Tensor, planne
     """Step 2 from the weights `start` names: the current ones (`theta0`), fresh random ones, or
     both, keeping the fit whose closed loop is more robust (the record then has both values)."""
     from ..artifacts import fresh_theta
-    starts = {"current": [theta0], "fresh": [], "both": [theta0]}[start]
-    if start in ("fresh", "both"):
+    starts = [theta0] if start != "fresh" else []
+    if start != "current":
         starts.append(fresh_theta(p.task, p.seed + FRESH_SEED, theta0.dtype).to(theta0.device))
     fits = []
     for theta in starts:
-        if theta is not theta0 or len(starts) > 1:
-            vector_to_parameters(theta, ctrl.parameters())
+        vector_to_parameters(theta, ctrl.parameters())  # theta0: the weights ctrl already has
         record = imitate(p, ctrl, planned, actions)
         fits.append((parameters_to_vector(ctrl.parameters()).detach().clone(), record))
     if len(fits) == 1:
@@ -362,11 +361,11 @@ def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b:
     `plans` one of an open-loop controller (`plan_engine`); past `deadline` (time.time()) each
     step stops where it is (the time limit of the run)."""
     t_start = time.perf_counter()
-    extra = None
+    P0 = S0
     if settings.plan_draws > 0 and len(S0) > 1:  # a box (several training states)
-        extra = task.sample_initial(settings.plan_draws, seed * 100003 + PLAN_DRAWS_SEED, S0.dtype).to(S0.device)
-    p = _Problem(task, task.compiled_spec(), plans, closed, S0, settings, b, seed, deadline, V=validation,
-                 extra=extra)
+        extra = task.sample_initial(settings.plan_draws, seed * 100003 + PLAN_DRAWS_SEED, S0.dtype)
+        P0 = torch.cat([S0, extra.to(S0.device)])
+    p = _Problem(task, task.compiled_spec(), plans, closed, S0, settings, b, seed, deadline, V=validation, P0=P0)
     ctrl = copy.deepcopy(controller)
     if not isinstance(ctrl, MLPController):
         raise TypeError("the warm start fits MLP controllers")
