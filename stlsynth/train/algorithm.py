@@ -331,13 +331,11 @@ class Trainer:
             done = rate is not None and rate > cfg.stop.rate
         else:
             done = rho > cfg.target
-        checked = self.validation(state.theta) if done else None
-        start = None
-        if checked is not None and checked[0] < 1.0:  # the training states satisfy, not all validation states
-            assert self.V is not None  # validation() answers only when there are validation states
-            done, start = False, self.V[checked[1]]
+        start, validation_rate = None, None
+        if done:
+            done, start, validation_rate = self._validate(state.theta)
         head = dict(iteration=j, robustness=rho, worst_sample=worst, success_rate=rate,
-                    validation_rate=None if checked is None else checked[0])
+                    validation_rate=validation_rate)
         if done:
             state.done = True
             return self._record(state, t0, Record(**head, method="done"))
@@ -388,15 +386,22 @@ class Trainer:
         zoo nested_sequence seed 1 went from 0.18 to -2.53 and never satisfied again."""
         start = None
         if self.cfg.stop.rule == "samples" and rho > self.cfg.target:
-            checked = self.validation(state.theta)
-            if checked is None or checked[0] >= 1.0:
+            done, start, _ = self._validate(state.theta)
+            if done:
                 state.robustness, state.done = rho, True  # the checkpoint holds the last iterate: these
                 return True, None
-            assert self.V is not None
-            start = self.V[checked[1]]
         if rho > state.best_robustness:
             state.best_robustness, state.best_theta, state.best_iteration = rho, state.theta.clone(), j
         return False, start
+
+    def _validate(self, theta) -> tuple[bool, torch.Tensor | None, float | None]:
+        """The training states satisfy: (done, the worst validation state to go on from when some
+        fail, the validation rate or None without validation states)."""
+        checked = self.validation(theta)
+        if checked is None or checked[0] >= 1.0:
+            return True, None, None if checked is None else checked[0]
+        assert self.V is not None  # validation() answers only when there are validation states
+        return False, self.V[checked[1]], checked[0]
 
     def _record(self, state: State, t0: float, record: Record) -> Record:
         state.elapsed_s += time.perf_counter() - t0
