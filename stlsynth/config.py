@@ -286,6 +286,10 @@ class WarmStart(_Frozen):
 
     when: Literal["stall", "start", "never"] = "stall"
     plan_steps: int = Field(2000, ge=0)         # Adam steps on the plans (stops early at the margin)
+    # Adam steps that lower the plans' effort mean(a^2) while each keeps at least calm_keep of its
+    # robustness (0: no such stage): calmer plans are easier to fit with a feedback controller
+    calm_steps: int = Field(0, ge=0)
+    calm_keep: float = Field(0.5, ge=0, le=1)
     imitate_steps: int = Field(1000, ge=0)      # Adam steps of the least-squares fit
     # closed-loop Adam steps on the distance to the plans' states between imitate and climb
     # (0: no such stage; stops early when satisfied)

@@ -106,6 +106,32 @@ def test_the_track_stage_pulls_the_closed_loop_toward_the_plans_states():
     assert any(torch.equal(theta, th) for th, r in seen if r == record["robustness"])  # its best iterate
 
 
+def test_the_calm_stage_lowers_the_plans_effort_and_keeps_their_robustness():
+    from stlsynth.train.warmstart import _Problem, calm, plan
+    task = load_task(DI)
+    S0 = task.train_states(1)
+    cfg = task.config.train.warm_start.model_copy(update={"plan_steps": 300, "calm_steps": 200, "calm_keep": 0.5})
+    closed = make_engine(task, build_controller_for(task, 1), torch.float64, "cpu", "auto")
+    p = _Problem(task, task.compiled_spec(), plan_engine(task, torch.float64, "cpu", "auto"), closed, S0, cfg,
+                 task.config.train.b, 1, None)
+    plans, planned, actions, record = plan(p, torch.Generator().manual_seed(1))
+    assert record["robustness"] > 0  # the plans satisfy: calm acts
+    states, calmed, rec = calm(p, plans, planned, actions)
+    assert rec["steps"] == 200 and rec["effort_before"] == float((plans ** 2).mean())
+    assert rec["effort"] == float((calmed ** 2).mean()) < 0.9 * rec["effort_before"]
+    rho = robustness(task.compiled_spec(), states, task.states)
+    assert bool((rho >= 0.5 * robustness(task.compiled_spec(), planned, task.states)).all())
+    assert torch.equal(states[:, 0], S0) and abs(rec["robustness"] - float(rho.min())) < 1e-12
+    # plans that do not satisfy are handed back as they are
+    p.cfg = cfg.model_copy(update={"calm_keep": 1.0})
+    far = plans * 0.0
+    from stlsynth.train.warmstart import _rollouts
+    st0, ac0 = _rollouts(p.plans, far, S0)
+    assert float(robustness(task.compiled_spec(), st0, task.states).max()) <= 0
+    st1, ac1, rec1 = calm(p, far, st0, ac0)
+    assert rec1["steps"] == 0 and torch.equal(ac1, ac0)
+
+
 def test_with_validation_states_the_warm_start_scores_them_too():
     """Regression: scored on the training states alone, zoo nested_sequence's fit satisfied its
     box's corners and centre (0.18) while its validation states sat at -5.25, and the climb, which

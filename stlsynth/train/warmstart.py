@@ -13,7 +13,8 @@ Three named steps on one smooth objective::
 
 1. `plan`:   one action sequence a_i[0..K-1] per training state s_i, Adam on J_b with the
              sharpness annealed geometrically from soft (b_0: every step gets gradient far from
-             satisfaction) to the task's b (the bound tightens near it).
+             satisfaction) to the task's b (the bound tightens near it); with `calm_steps`,
+             `calm`: the satisfying plans' effort lowered, most of their robustness kept.
 2. `imitate`: least squares of pi_theta(s_i[k], k) against a_i[k] on the planned states
              (and, with `track_steps`, `track`: the closed loop pulled toward the plans' states).
 3. `climb`:  Adam on J_b, at the task's b, through the closed loop s[k+1] = f(s[k], pi_theta(s[k], k))
@@ -237,6 +238,47 @@ def _plan_at(p: _Problem, init: torch.Tensor, b0: float, margin: float):
     return best_rho, best[0], best[1], steps
 
 
+def calm(p: _Problem, plans: torch.Tensor, planned: torch.Tensor,
+         actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, dict]:
+    """Step 1b (`calm_steps` > 0): lower each satisfying plan's effort mean_k |a_i[k]|^2 while its
+    exact robustness stays at least `calm_keep` times the plan's own; a plan that drops below is
+    stepped back up on J_b.  Returns the calmest such plans' states and actions, and the record.
+
+    Why: nothing in J_b asks for moderate actions, and the plans that satisfy first are often
+    violent (zoo nested_sequence: bang-bang accelerations of 5-9 per step, the double integrator
+    then leaves at 22 per step once the spec is met; the fit of those plans sat at -2.8 in closed
+    loop).  A trajectory optimiser normally carries a control cost for this reason.  The switch
+    between the two gradients, each normalised by Adam, keeps the step free of a weight in the
+    user's units."""
+    t = time.perf_counter()
+    rho_plan = robustness(p.cs, planned, p.task.states)
+    keep = p.cfg.calm_keep * rho_plan.clamp_min(0.0)
+    ok0 = rho_plan > 0  # only satisfying plans are calmed (the others are returned as they are)
+    P = plans.detach().clone().requires_grad_(True)
+    opt = torch.optim.Adam([P], lr=p.cfg.plan_lr)
+    best = plans.detach().clone()
+    effort = (best ** 2).mean(dim=1)
+    first = float(effort.mean())
+    steps = 0
+    for i in range(p.steps(p.cfg.calm_steps) if bool(ok0.any()) else 0):
+        if i % CHECK_EVERY == 0 and p.late():
+            break
+        states, acts = _rollouts(p.plans, P.detach(), p.P0)
+        rho = robustness(p.cs, states, p.task.states)
+        ok = ok0 & (rho >= keep)
+        e = (P.detach() ** 2).mean(dim=1)
+        better = ok & (e < effort)
+        best[better], effort[better] = P.detach()[better], e[better]
+        cot = p.cotangent(states, p.b)
+        climb_back = torch.stack([p.pull(p.plans, P.detach()[j], p.P0[j], acts[j], cot[j]) for j in range(len(p.P0))])
+        P.grad = torch.where(ok[:, None], 2.0 * P.detach() / P.shape[1], climb_back)
+        opt.step()
+        steps = i + 1
+    states, acts = _rollouts(p.plans, best, p.P0)
+    return states, acts, {"steps": steps, "robustness": p.robustness(states), "effort": float(effort.mean()),
+                          "effort_before": first, "seconds": round(time.perf_counter() - t, 3)}
+
+
 def imitate(p: _Problem, ctrl: MLPController, planned: torch.Tensor, actions: torch.Tensor) -> dict:
     """Step 2: fit `ctrl` (in place) to the plans' actions at the plans' states and times."""
     t = time.perf_counter()
@@ -384,9 +426,14 @@ def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b:
             say(line)
 
     stages: dict = {}
-    _, planned, actions, stages["plan"] = plan(p, torch.Generator().manual_seed(seed))
+    plans, planned, actions, stages["plan"] = plan(p, torch.Generator().manual_seed(seed))
     tell(f"warm start: plan (one action sequence per training state) reached robustness "
          f"{stages['plan']['robustness']:.4g} in {stages['plan']['steps']} steps")
+    if settings.calm_steps > 0:
+        planned, actions, stages["calm"] = calm(p, plans, planned, actions)
+        if stages["calm"]["steps"]:
+            tell(f"warm start: calm (the plans' effort lowered from {stages['calm']['effort_before']:.4g} "
+                 f"to {stages['calm']['effort']:.4g}) keeps robustness {stages['calm']['robustness']:.4g}")
     fitted, stages["imitate"] = _imitate_from(p, ctrl, theta0, planned, actions, settings.imitate_from)
     keep(fitted, stages["imitate"]["robustness"])
     tell(f"warm start: imitate (the controller fitted to the plans) gives robustness "
