@@ -426,11 +426,11 @@ def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b:
             say(line)
 
     stages: dict = {}
-    plans, planned, actions, stages["plan"] = plan(p, torch.Generator().manual_seed(seed))
+    sequences, planned, actions, stages["plan"] = plan(p, torch.Generator().manual_seed(seed))
     tell(f"warm start: plan (one action sequence per training state) reached robustness "
          f"{stages['plan']['robustness']:.4g} in {stages['plan']['steps']} steps")
     if settings.calm_steps > 0:
-        planned, actions, stages["calm"] = calm(p, plans, planned, actions)
+        planned, actions, stages["calm"] = calm(p, sequences, planned, actions)
         if stages["calm"]["steps"]:
             tell(f"warm start: calm (the plans' effort lowered from {stages['calm']['effort_before']:.4g} "
                  f"to {stages['calm']['effort']:.4g}) keeps robustness {stages['calm']['robustness']:.4g}")
