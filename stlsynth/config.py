@@ -287,9 +287,11 @@ class WarmStart(_Frozen):
     when: Literal["stall", "start", "never"] = "stall"
     plan_steps: int = Field(2000, ge=0)         # Adam steps on the plans (stops early at the margin)
     # Adam steps that lower the plans' effort mean(a^2) while each keeps at least calm_keep of its
-    # robustness (0: no such stage): calmer plans are easier to fit with a feedback controller
-    calm_steps: int = Field(0, ge=0)
-    calm_keep: float = Field(0.5, ge=0, le=1)
+    # robustness (0: no such stage): calmer plans are easier to fit with a feedback controller.
+    # Zoo selection seeds 0-7: 106/136 runs against 101/136 without (nested_sequence 6/8 against
+    # 2/8, corridor 8/8 against 6/8, key_door 7/8 against 8/8); calm_keep 0.5: key_door 5/8
+    calm_steps: int = Field(500, ge=0)
+    calm_keep: float = Field(0.8, ge=0, le=1)
     imitate_steps: int = Field(1000, ge=0)      # Adam steps of the least-squares fit
     # closed-loop Adam steps on the distance to the plans' states between imitate and climb
     # (0: no such stage; stops early when satisfied)
