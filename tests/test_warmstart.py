@@ -49,7 +49,7 @@ def test_the_handed_over_weights_have_the_reported_robustness_and_are_never_wors
         assert result.robustness >= before
         vector_to_parameters(result.theta, ctrl.parameters())
         assert abs(_exact(task, ctrl, S0) - result.robustness) < 1e-9  # a torch rollout of the weights
-        assert set(result.stages) == {"plan", "imitate", "climb"}
+        assert set(result.stages) == {"plan", "calm", "imitate", "climb"}
 
 
 def test_imitating_from_fresh_weights_still_hands_over_weights_no_worse_than_before():
