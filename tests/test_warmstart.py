@@ -182,14 +182,15 @@ def test_trust_plan_hands_over_the_warm_starts_own_weights_only_when_the_plans_w
 def test_key_door_leaves_its_saturated_local_optimum_at_the_first_stall(tmp_path):
     # Regression: with Algorithm 1 alone, key_door seed 0 crept towards -3.0 with a saturated
     # speed at the until's witness time (docs/results.md); at the first stall
-    # the warm start's plan finds the way round the door
+    # the warm start's plan finds the way round the door (with the calm plans its fit hands over
+    # about -0.8 at this stall window, Algorithm 1 satisfies from there)
     r = invoke("train", KEY_DOOR, "--out", tmp_path / "kd", "--seed", "0", "--max-iterations", "300", "--json",
                "--quiet", "--set", "train.stall.iterations=50")  # the default window is 200: same stall, sooner
     assert r.exit_code == 0, r.stderr
     s = json.loads(r.stdout)
     assert s["satisfied"]
     w = _report(tmp_path / "kd")["warm_start"]
-    assert w["robustness"] > 0 > w["initial_robustness"] and w["iteration"] > 50
+    assert w["initial_robustness"] < -2.5 and w["robustness"] > w["initial_robustness"] + 1.5 and w["iteration"] > 50
     marked = [rec for rec in history(tmp_path / "kd") if "warm_start" in rec]
     assert len(marked) == 1 and marked[0]["warm_start"] == w["robustness"]
     assert f"iteration {marked[0]['iteration']}: stall" in r.stderr
