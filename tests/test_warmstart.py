@@ -107,7 +107,7 @@ def test_the_track_stage_pulls_the_closed_loop_toward_the_plans_states():
 
 
 def test_the_calm_stage_lowers_the_plans_effort_and_keeps_their_robustness():
-    from stlsynth.train.warmstart import _Problem, calm, plan
+    from stlsynth.train.warmstart import _Problem, _rollouts, calm, plan
     task = load_task(DI)
     S0 = task.train_states(1)
     cfg = task.config.train.warm_start.model_copy(update={"plan_steps": 300, "calm_steps": 200, "calm_keep": 0.5})
@@ -125,7 +125,6 @@ def test_the_calm_stage_lowers_the_plans_effort_and_keeps_their_robustness():
     # plans that do not satisfy are handed back as they are
     p.cfg = cfg.model_copy(update={"calm_keep": 1.0})
     far = plans * 0.0
-    from stlsynth.train.warmstart import _rollouts
     st0, ac0 = _rollouts(p.plans, far, S0)
     assert float(robustness(task.compiled_spec(), st0, task.states).max()) <= 0
     st1, ac1, rec1 = calm(p, far, st0, ac0)

@@ -211,6 +211,11 @@ def plan(p: _Problem, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor,
                                     "seconds": round(time.perf_counter() - t, 3)}
 
 
+def _plan_gradient(p: _Problem, P: torch.Tensor, actions: torch.Tensor, cot: torch.Tensor) -> torch.Tensor:
+    """Each plan's parameter gradient [N, K m] of its trajectory's state cotangent (plan, calm)."""
+    return torch.stack([p.pull(p.plans, P[j], p.P0[j], actions[j], cot[j]) for j in range(len(p.P0))])
+
+
 def _plan_at(p: _Problem, init: torch.Tensor, b0: float, margin: float):
     """Adam on the plans from `init` at sharpness b0 -> b and cap `margin`: (best exact
     robustness, its plans, (states, actions), steps taken)."""
@@ -229,9 +234,7 @@ def _plan_at(p: _Problem, init: torch.Tensor, b0: float, margin: float):
             # done at the margin, or satisfied and no longer improving (the margin may be out of reach)
             if best_rho >= margin or (best_rho > 0 and since >= PLAN_PATIENCE) or i == n or p.late():
                 break
-        cot = p.cotangent(states, _anneal(b0, p.b, i, n), margin)
-        P.grad = torch.stack([p.pull(p.plans, P.detach()[j], p.P0[j], actions[j], cot[j])
-                              for j in range(len(p.P0))])
+        P.grad = _plan_gradient(p, P.detach(), actions, p.cotangent(states, _anneal(b0, p.b, i, n), margin))
         opt.step()
         steps = i + 1
         states, actions = _rollouts(p.plans, P.detach(), p.P0)
@@ -269,9 +272,8 @@ def calm(p: _Problem, plans: torch.Tensor, planned: torch.Tensor,
         e = (P.detach() ** 2).mean(dim=1)
         better = ok & (e < effort)
         best[better], effort[better] = P.detach()[better], e[better]
-        cot = p.cotangent(states, p.b)
-        climb_back = torch.stack([p.pull(p.plans, P.detach()[j], p.P0[j], acts[j], cot[j]) for j in range(len(p.P0))])
-        P.grad = torch.where(ok[:, None], 2.0 * P.detach() / P.shape[1], climb_back)
+        P.grad = torch.where(ok[:, None], 2.0 * P.detach() / P.shape[1],
+                             _plan_gradient(p, P.detach(), acts, p.cotangent(states, p.b)))
         opt.step()
         steps = i + 1
     states, acts = _rollouts(p.plans, best, p.P0)
