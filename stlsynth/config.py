@@ -297,6 +297,14 @@ class WarmStart(_Frozen):
     # (0: no such stage; stops early when satisfied)
     track_steps: int = Field(0, ge=0)
     climb_steps: int = Field(500, ge=0)         # closed-loop Adam steps (stops early when satisfied)
+    # the climb's horizon curriculum: its objective is the optimistic robustness of the first k
+    # steps (the rest unknown), k growing by `grow` steps (auto: K // 20, at least 1) whenever every
+    # rollout of the batch satisfies it, up to the whole trace.  An unstable plant is learned step
+    # by step: the pole kept up for 5 steps, then 10, ...; from random weights, zoo
+    # cartpole_balance's climb satisfied 100 validation states in 23-63 steps (seeds 0-4), without
+    # it the whole-trace objective left the pole fallen (-3.5)
+    curriculum: bool = True
+    grow: int | Literal["auto"] = "auto"
     plan_lr: float = Field(0.05, gt=0)
     lr: float = Field(0.01, gt=0)               # imitate and climb
     plan_init_std: float = Field(0.1, gt=0)     # the plans start as small random actions

@@ -98,31 +98,37 @@ def pred_value(p: A.Pred, trace: Trace, k: int) -> float:
 
 # ------------------------------------------------------------------- formulas
 
-def rob(f, trace: Trace, k: int = 0, _memo: dict | None = None) -> float:
+def rob(f, trace: Trace, k: int = 0, _memo: dict | None = None, known: int | None = None,
+        _positive: bool = True) -> float:
     """Robustness of formula AST `f` on `trace` (dict name -> list of floats) at step k.
 
-    `_memo` only caches (sub-formula, k) -> value so nested windows stay cheap.
+    `known` = n: predicate values at steps >= n are unknown, +inf under an even number of
+    negations and -inf under an odd number (the optimistic bound of online monitoring, leaf by
+    leaf).  `_memo` only caches (sub-formula, k, polarity) -> value so nested windows stay cheap.
     """
     memo = {} if _memo is None else _memo
-    key = (id(f), k)
+    key = (id(f), k, _positive)
     if key in memo:
         return memo[key]
 
-    def r(g, j):
-        return rob(g, trace, j, memo)
+    def r(g, j, flip: bool = False):
+        return rob(g, trace, j, memo, known, _positive != flip)
 
     if isinstance(f, A.Pred):
-        out = pred_value(f, trace, k)
+        if known is not None and k >= known:
+            out = INF if _positive else -INF
+        else:
+            out = pred_value(f, trace, k)
     elif isinstance(f, A.Const):
         out = INF if f.value else -INF
     elif isinstance(f, A.Not):
-        out = -r(f.arg, k)
+        out = -r(f.arg, k, flip=True)
     elif isinstance(f, A.And):
         out = min(r(g, k) for g in f.args)
     elif isinstance(f, A.Or):
         out = max(r(g, k) for g in f.args)
     elif isinstance(f, A.Implies):
-        out = max(-r(f.left, k), r(f.right, k))
+        out = max(-r(f.left, k, flip=True), r(f.right, k))
     elif isinstance(f, A.Always):
         out = min(r(f.arg, j) for j in range(k + f.a, k + f.b + 1))
     elif isinstance(f, A.Eventually):

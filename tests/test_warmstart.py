@@ -49,7 +49,9 @@ def test_the_handed_over_weights_have_the_reported_robustness_and_are_never_wors
         assert result.robustness >= before
         vector_to_parameters(result.theta, ctrl.parameters())
         assert abs(_exact(task, ctrl, S0) - result.robustness) < 1e-9  # a torch rollout of the weights
-        assert set(result.stages) == {"plan", "calm", "imitate", "climb"}
+        # the curriculum climb runs exactly when the climb did not satisfy
+        again = {"curriculum"} if result.stages["climb"]["robustness"] <= 0 else set()
+        assert set(result.stages) == {"plan", "calm", "imitate", "climb"} | again
 
 
 def test_imitating_from_fresh_weights_still_hands_over_weights_no_worse_than_before():
@@ -129,6 +131,32 @@ def test_the_calm_stage_lowers_the_plans_effort_and_keeps_their_robustness():
     assert float(robustness(task.compiled_spec(), st0, task.states).max()) <= 0
     st1, ac1, rec1 = calm(p, far, st0, ac0)
     assert rec1["steps"] == 0 and torch.equal(ac1, ac0)
+
+
+CARTPOLE = ROOT / "specs" / "zoo" / "cartpole_balance" / "task.toml"
+
+
+def test_the_climbs_horizon_curriculum_balances_a_cart_pole_from_random_weights():
+    """The pole kept up for 5 steps, then 10, ...: from random weights (robustness below -40) the
+    curriculum satisfies the training and validation states; the whole-trace objective, with
+    the same steps, leaves the pole fallen."""
+    from stlsynth.train.warmstart import _Problem, climb
+    task = load_task(CARTPOLE)
+    S0 = task.train_states(1)
+    V = task.sample_initial(20, 11, torch.float64)
+    theta0 = parameters_to_vector(build_controller_for(task, 1).parameters()).detach()
+    out = {}
+    for curriculum in (True, False):
+        cfg = task.config.train.warm_start.model_copy(update={"climb_steps": 150})
+        closed = make_engine(task, build_controller_for(task, 1), torch.float64, "cpu", "auto")
+        p = _Problem(task, task.compiled_spec(), plan_engine(task, torch.float64, "cpu", "auto"), closed, S0, cfg,
+                     task.config.train.b, 1, None, V=V)
+        assert p.score(theta0) < -40
+        seen: list = []
+        out[curriculum] = climb(p, theta0, lambda th, r, seen=seen: seen.append(r), curriculum=curriculum)
+        assert out[curriculum]["robustness"] == max(seen)
+    assert out[True]["robustness"] > 0 and out[True]["known"] == task.steps + 1 and out[True]["steps"] < 150
+    assert out[False]["robustness"] < -1 and "known" not in out[False]
 
 
 def test_with_validation_states_the_warm_start_scores_them_too():

@@ -185,6 +185,38 @@ class Guarded:
         return self._guard(self.base.join, torch.maximum, a, c)
 
 
+class Prefix:
+    """`base` on a trace whose predicate values from step `known` on are not known yet: they are
+    +inf, so the robustness is the optimistic bound of robust online monitoring (every predicate
+    is a leaf of the positive normal form, where robustness is monotone in each leaf, so no
+    continuation of the trace scores higher).  `always` over a prefix is the min over its known
+    steps; an `eventually` whose window reaches past it is +inf (not yet decidable).  Smooth
+    bases must be `Guarded` (the unknown values are infinite)."""
+
+    def __init__(self, base, known: int):
+        self.base, self.known = base, int(known)
+        self.name, self.idempotent = base.name, base.idempotent
+        self.meet_many, self.join_many = getattr(base, "meet_many", None), getattr(base, "join_many", None)
+
+    def leaf(self, values, pred_id, start=0):
+        if pred_id < 0:  # a constant (true, false, a past operator's padding) is known everywhere
+            return self.base.leaf(values, pred_id, start)
+        t = start + torch.arange(values.shape[1], device=values.device)
+        return self.base.leaf(torch.where(t < self.known, values, math.inf), pred_id, start)
+
+    def const(self, value, like):
+        return self.base.const(value, like)
+
+    def value(self, sig):
+        return self.base.value(sig)
+
+    def meet(self, a, c):
+        return self.base.meet(a, c)
+
+    def join(self, a, c):
+        return self.base.join(a, c)
+
+
 def algebra(semantics: str, b: float = 15.0, infinite: bool = False):
     """The algebra for a semantics name (`exact`, `critical`, `lb4tl`, `logsumexp`); `infinite`:
     operands may be +-inf (specs with past operators), so smooth algebras are `Guarded`."""

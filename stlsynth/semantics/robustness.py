@@ -33,7 +33,7 @@ from ..spec import ast as A
 from ..spec.parser import Spec
 from ..spec.printer import formula as formula_text
 from ..spec.rewrite import evaluation_form, horizon, predicates, signals
-from .algebra import Tracked, algebra as make_algebra
+from .algebra import Prefix, Tracked, algebra as make_algebra
 
 
 # ------------------------------------------------------------------ signal helpers
@@ -341,9 +341,14 @@ def robustness_signal(cs: CompiledSpec, traces: torch.Tensor, names: Sequence[st
 
 
 def robustness(cs: CompiledSpec, traces: torch.Tensor, names: Sequence[str] | None = None,
-               semantics: str = "exact", b: float = 15.0) -> torch.Tensor:
-    """Robustness at time 0 of each trace, `[batch]` (evaluates only what time 0 depends on)."""
-    alg = make_algebra(semantics, b, cs.past)
+               semantics: str = "exact", b: float = 15.0, known: int | None = None) -> torch.Tensor:
+    """Robustness at time 0 of each trace, `[batch]` (evaluates only what time 0 depends on).
+    `known` = k: only the trace's first k steps count, the rest is unknown (`algebra.Prefix`:
+    the optimistic bound, +inf where nothing is decided yet)."""
+    if known is None:
+        alg = make_algebra(semantics, b, cs.past)
+    else:
+        alg = Prefix(make_algebra(semantics, b, True), known)
     return alg.value(_evaluate(cs.formula, _env(cs, traces, names), alg, [0], 0, 1))[:, 0]
 
 

@@ -130,7 +130,7 @@ def _last_success_rate(hist: list[dict]) -> float | None:
 def warm_start_line(w: dict) -> str:
     """report.md's line about the warm start (train/warmstart.py)."""
     st = w["stages"]
-    parts = [f"{name} {st[name]['robustness']:.4g} ({st[name]['steps']} steps)" for name in ("plan", "imitate", "climb")
+    parts = [f"{name} {st[name]['robustness']:.4g} ({st[name]['steps']} steps)" for name in ("plan", "calm", "imitate", "track", "climb", "curriculum")
              if name in st]
     return (f"- warm start at iteration {w.get('iteration', 0)} ({w['seconds']:.1f} s, included in the runtime): "
             f"robustness of the weights before it {w['initial_robustness']:.4g}; " + ", ".join(parts) + f"; handed to Algorithm 1: {w['robustness']:.4g}")

@@ -21,7 +21,9 @@ Three named steps on one smooth objective::
              from the training states and, for an initial box, fresh draws from it every step.
              The imitation is near the plans, so the climb is sharp from the start (annealed
              from b_0, it left nested_sequence seed 1 at -2.23 after 500 steps; sharp: 0.0027
-             after 90).
+             after 90).  With `curriculum`, when the climb did not satisfy, `curriculum`: the
+             climb again from the fit, on the first k steps of the trace, k growing (an unstable
+             plant learned a few steps at a time).
 
 b_0 = sharpness / spread and margin = margin_fraction * spread, where spread is the standard
 deviation of the predicates' values along the first plan's rollout: both in the user's units.
@@ -142,10 +144,12 @@ class _Problem:
             rho = min(rho, self.robustness(self.closed.simulate(theta, self.V)[0]))
         return rho
 
-    def cotangent(self, states: torch.Tensor, b: float, margin: float | None = None) -> torch.Tensor:
-        """d(-J_b)/d states [B, K+1, n], with the cap `margin` (default: the problem's)."""
+    def cotangent(self, states: torch.Tensor, b: float, margin: float | None = None,
+                  known: int | None = None) -> torch.Tensor:
+        """d(-J_b)/d states [B, K+1, n], with the cap `margin` (default: the problem's); with
+        `known` = k, of the optimistic robustness of the first k steps (`semantics.robustness`)."""
         x = states.detach().clone().requires_grad_(True)
-        rob = robustness(self.cs, x, self.task.states, semantics="lb4tl", b=b)
+        rob = robustness(self.cs, x, self.task.states, semantics="lb4tl", b=b, known=known)
         loss = -torch.clamp(rob, max=self.margin if margin is None else margin).mean()
         if not loss.requires_grad:
             return torch.zeros_like(x)
@@ -342,14 +346,25 @@ def track(p: _Problem, theta: torch.Tensor, planned: torch.Tensor,
     return best[1], {"steps": steps, "robustness": best[0], "seconds": round(time.perf_counter() - t, 3)}
 
 
-def climb(p: _Problem, theta: torch.Tensor, keep: Callable[[torch.Tensor, float], None]) -> dict:
+def climb(p: _Problem, theta: torch.Tensor, keep: Callable[[torch.Tensor, float], None],
+          curriculum: bool = False) -> dict:
     """Step 3: Adam on J_b through the closed loop at the task's b, from `theta`; `keep(theta, rho)`
-    at every check.  Stops once the training states satisfy."""
+    at every check.  Stops once the training states satisfy.
+
+    With `curriculum` (step 3b), J_b is that of the first k steps of each rollout (the later steps
+    unknown: the optimistic bound, so an `always` counts its first k steps and an `eventually`
+    whose window reaches past them does not count yet), k = grow at first and k += grow whenever
+    every rollout of the step satisfies its first k steps.  Why: back-propagated through a whole
+    trace of an unstable plant, the gradient is that of a fallen pole; over a short prefix it is
+    that of the first steps that go wrong, and a controller that holds k steps is a good start
+    for k + grow."""
     t = time.perf_counter()
     th = theta.detach().clone().requires_grad_(True)
     opt = torch.optim.Adam([th], lr=p.cfg.lr)
     box = len(p.S0) > 1 and p.cfg.draws > 0
     steps, best, n = 0, -math.inf, p.steps(p.cfg.climb_steps)
+    grow = max(1, p.K // 20) if p.cfg.grow == "auto" else p.cfg.grow
+    known = grow if curriculum else p.K + 1
     for i in range(n + 1):
         if i % CHECK_EVERY == 0 or i == n:
             r = p.score(th.detach())
@@ -362,9 +377,12 @@ def climb(p: _Problem, theta: torch.Tensor, keep: Callable[[torch.Tensor, float]
             draws = p.task.sample_initial(p.cfg.draws, p.seed * 100003 + i, p.S0.dtype)
             s0 = torch.cat([p.S0, draws.to(p.S0.device)])
         states, actions = p.closed.simulate(th.detach(), s0)
-        _closed_step(p, opt, th, s0, actions, p.cotangent(states, p.b))
+        while known <= p.K and float(robustness(p.cs, states, p.task.states, known=known).min()) > 0.0:
+            known += grow
+        _closed_step(p, opt, th, s0, actions, p.cotangent(states, p.b, known=known if known <= p.K else None))
         steps = i + 1
-    return {"steps": steps, "robustness": best, "seconds": round(time.perf_counter() - t, 3)}
+    record = {"steps": steps, "robustness": best, "seconds": round(time.perf_counter() - t, 3)}
+    return {**record, "known": min(known, p.K + 1)} if curriculum else record
 
 
 def hand_over(best: _Best, own: _Best, plan_rho: float, rho0: float, trust_plan: bool) -> tuple[_Best, bool]:
@@ -445,6 +463,11 @@ def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b:
         tell(f"warm start: track (closed loop near the plans' states) reached robustness "
              f"{stages['track']['robustness']:.4g} in {stages['track']['steps']} steps")
     stages["climb"] = climb(p, fitted, keep)
+    if settings.curriculum and stages["climb"]["robustness"] <= 0.0 and not p.late():
+        stages["curriculum"] = climb(p, fitted, keep, curriculum=True)
+        tell(f"warm start: curriculum (the climb again, from the fit, over the first k steps, k growing) "
+             f"reached robustness {stages['curriculum']['robustness']:.4g} with k = {stages['curriculum']['known']} "
+             f"of {p.K + 1} steps")
     chosen, trusted = hand_over(best, own, stages["plan"]["robustness"], rho0, settings.trust_plan)
     which = "the warm start's own best weights (the plans beat the weights before)" if trusted else "the best weights"
     tell(f"warm start: climb (closed loop) reached robustness {stages['climb']['robustness']:.4g} in "
