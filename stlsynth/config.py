@@ -332,6 +332,13 @@ class WarmStart(_Frozen):
     # seeds 0-7: 101/136 runs against "current"'s 95/136; pendulum_swingup 6/8 against 0/8)
     imitate_from: Literal["current", "fresh", "both"] = "both"
 
+    @field_validator("grow")
+    @classmethod
+    def _grow(cls, v):
+        if isinstance(v, int) and v < 1:
+            raise ValueError('must be >= 1 (or "auto")')
+        return v
+
 
 class StopRule(_Frozen):
     """When training stops: `samples` = exact robustness > target from every training initial

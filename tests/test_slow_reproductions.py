@@ -49,3 +49,17 @@ def test_shipped_task_trains_from_its_defaults(task, tmp_path):
     data = load_checkpoint(tmp_path / "controller.pt")
     if task_from_checkpoint(data).process_std() is None:  # noise-free: the reported number is the rollout's
         assert _rollout_min_robustness(tmp_path / "controller.pt") == pytest.approx(res["robustness"], abs=1e-9)
+
+
+@pytest.mark.slow
+def test_zoo_cartpole_balances_from_random_weights_through_the_curriculum_climb(tmp_path):
+    """Regression (seventeenth session): the cart-pole's plans and their fit stay far from
+    balancing and the whole-trace climb leaves the pole fallen (-3.5, 0/8 selection seeds); the
+    curriculum climb after it satisfies (seed 0: iteration 466, about 35 s)."""
+    r = invoke("train", ROOT / "specs" / "zoo" / "cartpole_balance" / "task.toml", "--out", tmp_path, "--json",
+               "--max-iterations", "1000")
+    assert r.exit_code == 0, r.stderr[-2000:]
+    assert json.loads(r.stdout)["satisfied"] is True
+    stages = json.loads((tmp_path / "report.json").read_text())["warm_start"]["stages"]
+    assert stages["climb"]["robustness"] < 0 < stages["curriculum"]["robustness"]
+    assert stages["curriculum"]["known"] == 101

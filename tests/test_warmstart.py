@@ -320,3 +320,8 @@ def test_the_plan_gradient_is_the_same_on_both_engines():
         _, actions = engine.simulate(P, S0[:1])
         grads.append(engine.vjp(P, S0[0], actions[0], live, cot[None]))
     assert torch.allclose(grads[0], grads[1], rtol=1e-8, atol=1e-10)
+
+
+def test_a_curriculum_increment_below_one_is_a_clear_error(tmp_path):
+    r = invoke("train", DI, "--out", tmp_path, "--set", "train.warm_start.grow=0")
+    assert r.exit_code != 0 and "grow" in r.stderr and "Traceback" not in r.stderr, r.stderr

@@ -463,7 +463,8 @@ def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b:
         tell(f"warm start: track (closed loop near the plans' states) reached robustness "
              f"{stages['track']['robustness']:.4g} in {stages['track']['steps']} steps")
     stages["climb"] = climb(p, fitted, keep)
-    if settings.curriculum and stages["climb"]["robustness"] <= 0.0 and not p.late():
+    if settings.curriculum and p.steps(settings.climb_steps) > 0 and stages["climb"]["robustness"] <= 0.0 \
+            and not p.late():
         stages["curriculum"] = climb(p, fitted, keep, curriculum=True)
         tell(f"warm start: curriculum (the climb again, from the fit, over the first k steps, k growing) "
              f"reached robustness {stages['curriculum']['robustness']:.4g} with k = {stages['curriculum']['known']} "
