@@ -42,8 +42,9 @@ def test_the_handed_over_weights_have_the_reported_robustness_and_are_never_wors
         ctrl = build_controller_for(task, 1)
         before = _exact(task, ctrl, S0)
         closed = make_engine(task, build_controller_for(task, 1), torch.float64, "cpu", engine)
+        lines: list[str] = []
         result = warm_start(task, ctrl, S0, cfg, task.config.train.b, 1, closed,
-                            plan_engine(task, torch.float64, "cpu", engine))
+                            plan_engine(task, torch.float64, "cpu", engine), say=lines.append)
         assert _exact(task, ctrl, S0) == before  # the caller's controller is left alone
         assert result.initial_robustness == before
         assert result.robustness >= before
@@ -52,6 +53,8 @@ def test_the_handed_over_weights_have_the_reported_robustness_and_are_never_wors
         # the curriculum climb runs exactly when the climb did not satisfy
         again = {"curriculum"} if result.stages["climb"]["robustness"] <= 0 else set()
         assert set(result.stages) == {"plan", "calm", "imitate", "climb"} | again
+        climb_line = [line for line in lines if line.startswith("warm start: climb")]
+        assert len(climb_line) == 1 and ("(curriculum)" in climb_line[0]) == bool(again), lines
 
 
 def test_imitating_from_fresh_weights_still_hands_over_weights_no_worse_than_before():

@@ -466,13 +466,15 @@ def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b:
     if settings.curriculum and p.steps(settings.climb_steps) > 0 and stages["climb"]["robustness"] <= 0.0 \
             and not p.late():
         stages["curriculum"] = climb(p, fitted, keep, curriculum=True)
-        tell(f"warm start: curriculum (the climb again, from the fit, over the first k steps, k growing) "
-             f"reached robustness {stages['curriculum']['robustness']:.4g} with k = {stages['curriculum']['known']} "
-             f"of {p.K + 1} steps")
     chosen, trusted = hand_over(best, own, stages["plan"]["robustness"], rho0, settings.trust_plan)
     which = "the warm start's own best weights (the plans beat the weights before)" if trusted else "the best weights"
+    again = ""
+    if "curriculum" in stages:
+        c = stages["curriculum"]
+        again = (f", then from the fit over the first k steps, k growing (curriculum), {c['robustness']:.4g} in "
+                 f"{c['steps']} steps with k = {c['known']} of {p.K + 1}")
     tell(f"warm start: climb (closed loop) reached robustness {stages['climb']['robustness']:.4g} in "
-         f"{stages['climb']['steps']} steps; Algorithm 1 goes on from {which}, robustness "
+         f"{stages['climb']['steps']} steps{again}; Algorithm 1 goes on from {which}, robustness "
          f"{chosen.rho:.4g} (the weights before the warm start: {rho0:.4g})")
     return WarmStartResult(chosen.theta.clone(), chosen.rho, rho0, stages, time.perf_counter() - t_start,
                            trusted)
