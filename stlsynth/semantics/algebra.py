@@ -197,6 +197,7 @@ class Prefix:
         self.base, self.known = base, int(known)
         self.name, self.idempotent = base.name, base.idempotent
         self.meet_many, self.join_many = getattr(base, "meet_many", None), getattr(base, "join_many", None)
+        self.literal_until = getattr(base, "literal_until", False)
 
     def leaf(self, values, pred_id, start=0):
         if pred_id < 0:  # a constant (true, false, a past operator's padding) is known everywhere
