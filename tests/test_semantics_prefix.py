@@ -11,7 +11,8 @@ from hypothesis import strategies as st
 
 from stlsynth.spec import parse_formula
 from stlsynth.spec.printer import formula as to_text
-from stlsynth.semantics import compile_spec, robustness
+from stlsynth.semantics import compile_spec, critical, robustness
+from stlsynth.semantics.algebra import Prefix, algebra
 
 from . import reference as ref
 from . import strategies as S
@@ -27,6 +28,9 @@ def test_prefix_matches_reference(ft, data):
     got = robustness(compile_spec(f), S.to_tensor([tr]), NAMES, known=known).item()
     want = ref.rob(f, tr, 0, known=known)
     assert got == want or math.isclose(got, want, rel_tol=1e-12), (to_text(f), tr, known)
+    # the critical algebra (its own until traversal) under the same prefix carries the same value
+    tracked = critical(compile_spec(f), S.to_tensor([tr]), NAMES, alg=Prefix(algebra("critical"), known))
+    assert tracked.value.item() == got, (to_text(f), tr, known)
 
 
 @settings(max_examples=100)
