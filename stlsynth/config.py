@@ -304,7 +304,7 @@ class WarmStart(_Frozen):
     # cartpole_balance's climb satisfied 100 validation states in 23-63 steps (seeds 0-4), without
     # it the whole-trace objective left the pole fallen (-3.5)
     curriculum: bool = True
-    grow: int | Literal["auto"] = "auto"
+    grow: Annotated[int, Field(ge=1)] | Literal["auto"] = "auto"
     plan_lr: float = Field(0.05, gt=0)
     lr: float = Field(0.01, gt=0)               # imitate and climb
     plan_init_std: float = Field(0.1, gt=0)     # the plans start as small random actions
@@ -331,13 +331,6 @@ class WarmStart(_Frozen):
     # "both": fit from each, go on from the fit whose closed loop is more robust (zoo selection
     # seeds 0-7: 101/136 runs against "current"'s 95/136; pendulum_swingup 6/8 against 0/8)
     imitate_from: Literal["current", "fresh", "both"] = "both"
-
-    @field_validator("grow")
-    @classmethod
-    def _grow(cls, v):
-        if isinstance(v, int) and v < 1:
-            raise ValueError('must be >= 1 (or "auto")')
-        return v
 
 
 class StopRule(_Frozen):
