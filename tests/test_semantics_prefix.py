@@ -13,6 +13,7 @@ from stlsynth.spec import parse_formula
 from stlsynth.spec.printer import formula as to_text
 from stlsynth.semantics import compile_spec, critical, robustness
 from stlsynth.semantics.algebra import Prefix, algebra
+from stlsynth.semantics.robustness import _evaluate
 
 from . import reference as ref
 from . import strategies as S
@@ -66,3 +67,36 @@ def test_prefix_counts_always_and_defers_eventually():
     y = x.clone().requires_grad_(True)
     robustness(cs, y, ["x"], semantics="lb4tl", b=5.0, known=3).backward()
     assert y.grad is not None and bool((y.grad[0, 3:] == 0).all()) and float(y.grad[0, 2, 0]) > 0.5
+
+
+@settings(max_examples=150)
+@given(S.formula_and_trace(discrete=None), st.data())
+def test_finite_stand_in_is_the_guarded_prefix(ft, data):
+    """Without past operators the smooth prefix replaces +inf by a finite stand-in (so the fused
+    reductions apply, no guard): the same value wherever that is finite, a stand-in-sized one
+    where it is +inf, and the same gradient of the clamped objective the warm start climbs."""
+    f, (tr,) = ft
+    cs = compile_spec(f)
+    known = data.draw(st.integers(0, len(tr["x"])))
+    b = data.draw(st.sampled_from([0.5, 3.0, 15.0]))
+    out = []
+    for alg in (Prefix(algebra("lb4tl", b), known, finite=True), Prefix(algebra("lb4tl", b, True), known)):
+        x = S.to_tensor([tr]).requires_grad_(True)
+        env = {n: x[:, :, i] for i, n in enumerate(NAMES)}
+        value = alg.value(_evaluate(cs.formula, env, alg, [0], 0, 1))[:, 0]
+        if value.requires_grad:  # (not for a constant formula)
+            torch.clamp(value, max=1.0).sum().backward()
+        grad = torch.zeros_like(x) if x.grad is None else x.grad
+        assert bool(torch.isfinite(grad).all())
+        out.append((value.item(), grad))
+    (finite, g_finite), (guarded, g_guarded) = out
+    if guarded == math.inf:
+        assert finite > 1e100, (to_text(f), tr, known)
+    elif guarded == -math.inf:  # the constant false (constants stay infinite: folded away elsewhere)
+        assert finite == guarded, (to_text(f), tr, known)
+    else:
+        assert math.isclose(finite, guarded, rel_tol=1e-9, abs_tol=1e-9), (to_text(f), tr, known)
+    assert torch.allclose(g_finite, g_guarded, rtol=1e-9, atol=1e-9), (to_text(f), tr, known)
+    # and robustness(..., known=) takes the finite path for such specs
+    direct = robustness(cs, S.to_tensor([tr]), NAMES, semantics="lb4tl", b=b, known=known).item()
+    assert direct == finite

@@ -190,11 +190,15 @@ class Prefix:
     +inf, so the robustness is the optimistic bound of robust online monitoring (every predicate
     is a leaf of the positive normal form, where robustness is monotone in each leaf, so no
     continuation of the trace scores higher).  `always` over a prefix is the min over its known
-    steps; an `eventually` whose window reaches past it is +inf (not yet decidable).  Smooth
-    bases must be `Guarded` (the unknown values are infinite)."""
+    steps; an `eventually` whose window reaches past it is +inf (not yet decidable).  A smooth
+    base is either `Guarded`, or unguarded with `finite`: the unknown values are then the
+    finite stand-in sqrt(max float) instead, which the smooth meet and join treat as the exact
+    min and max do +inf (a softmax weight of 0, no nan) while the fused window reductions still
+    apply (the guarded algebra made the prefix's LB4TL cost 3.7x the whole trace's on the
+    cart-pole, `bench/semantics.py`)."""
 
-    def __init__(self, base, known: int):
-        self.base, self.known = base, int(known)
+    def __init__(self, base, known: int, finite: bool = False):
+        self.base, self.known, self.finite = base, int(known), finite
         self.name, self.idempotent = base.name, base.idempotent
         self.meet_many, self.join_many = getattr(base, "meet_many", None), getattr(base, "join_many", None)
         self.literal_until = getattr(base, "literal_until", False)
@@ -203,7 +207,8 @@ class Prefix:
         if pred_id < 0:  # a constant (true, false, a past operator's padding) is known everywhere
             return self.base.leaf(values, pred_id, start)
         t = start + torch.arange(values.shape[1], device=values.device)
-        return self.base.leaf(torch.where(t < self.known, values, math.inf), pred_id, start)
+        unknown = math.sqrt(torch.finfo(values.dtype).max) if self.finite else math.inf
+        return self.base.leaf(torch.where(t < self.known, values, unknown), pred_id, start)
 
     def const(self, value, like):
         return self.base.const(value, like)

@@ -344,11 +344,13 @@ def robustness(cs: CompiledSpec, traces: torch.Tensor, names: Sequence[str] | No
                semantics: str = "exact", b: float = 15.0, known: int | None = None) -> torch.Tensor:
     """Robustness at time 0 of each trace, `[batch]` (evaluates only what time 0 depends on).
     `known` = k: only the trace's first k steps count, the rest is unknown (`algebra.Prefix`:
-    the optimistic bound, +inf where nothing is decided yet)."""
+    the optimistic bound, +inf where nothing is decided yet; a smooth semantics of a spec
+    without past operators uses a finite stand-in for +inf, so that it needs no guard)."""
     if known is None:
         alg = make_algebra(semantics, b, cs.past)
     else:
-        alg = Prefix(make_algebra(semantics, b, True), known)
+        finite = semantics != "exact" and semantics != "critical" and not cs.past
+        alg = Prefix(make_algebra(semantics, b, not finite), known, finite=finite)
     return alg.value(_evaluate(cs.formula, _env(cs, traces, names), alg, [0], 0, 1))[:, 0]
 
 
