@@ -27,6 +27,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import benchlib as bl  # noqa: E402
 from stlsynth.semantics import compile_spec, critical, robustness  # noqa: E402
+from stlsynth.semantics.algebra import Prefix, algebra  # noqa: E402
+from stlsynth.semantics.robustness import _env, _evaluate  # noqa: E402
 from stlsynth.spec import load_spec  # noqa: E402
 
 SPEC = bl.ROOT / "specs" / "quad_landing" / "spec.stl"
@@ -83,6 +85,18 @@ def main() -> None:
         x = traj.clone().requires_grad_(True)
         robustness(cs, x, SIGNALS, "lb4tl", 15.0).sum().backward()
 
+    known = 375  # the first quarter of the trace (the warm start's curriculum climb)
+
+    def prefix_fwd_bwd():
+        x = traj.clone().requires_grad_(True)
+        robustness(cs, x, SIGNALS, "lb4tl", 15.0, known=known).clamp(max=1.0).sum().backward()
+
+    def guarded_prefix_fwd_bwd():
+        """The same prefix with +inf for the unknown steps, so the smooth algebra is guarded."""
+        x = traj.clone().requires_grad_(True)
+        alg = Prefix(algebra("lb4tl", 15.0, True), known)
+        alg.value(_evaluate(cs.formula, _env(cs, x, SIGNALS), alg, [0], 0, 1))[:, 0].clamp(max=1.0).sum().backward()
+
     r = args.repeat
     rows = [
         ("parse spec file", "parse", best_of(lambda: load_spec(SPEC), r)),
@@ -91,6 +105,10 @@ def main() -> None:
         ("critical predicate + time, batch 9", None, best_of(lambda: critical(cs, traj, SIGNALS), r)),
         ("LB4TL forward, batch 9", "lb4tl", best_of(lambda: robustness(cs, traj, SIGNALS, "lb4tl"), r)),
         ("LB4TL forward + backward, batch 9", None, best_of(lb4tl_fwd_bwd, r)),
+        (f"LB4TL of the first {known} steps (finite stand-in), forward + backward, batch 9", None,
+         best_of(prefix_fwd_bwd, r)),
+        (f"LB4TL of the first {known} steps, +inf and the guarded algebra, forward + backward, batch 9", None,
+         best_of(guarded_prefix_fwd_bwd, r)),
     ]
     t = bl.Table([f"Robustness on {SPEC.name} (quad_landing: horizon {cs.horizon}, {len(cs.predicates)} predicates), "
                   f"torch, {threads} thread(s); times in ms"],
@@ -103,6 +121,7 @@ def main() -> None:
     t.add("spec text -> first LB4TL value (parse + compile + one forward)", f"{1e3 * tc:.3f}", f"{1e3 * tw:.3f}", "-")
     t.add(f"ratio: the paper's LB4TL network build ({PAPER_BUILD_S} s) / spec text -> first LB4TL value",
           bl.ratio(PAPER_BUILD_S, tc), bl.ratio(PAPER_BUILD_S, tw), "-")
+    t.add("ratio: guarded / finite stand-in prefix, forward + backward", "-", "-", bl.ratio(rows[-1][2], rows[-2][2]))
     bl.write_markdown(args.markdown, head, [t.show()])
 
 

@@ -194,8 +194,8 @@ class Prefix:
     base is either `Guarded`, or unguarded with `finite`: the unknown values are then the
     finite stand-in sqrt(max float) instead, which the smooth meet and join treat as the exact
     min and max do +inf (a softmax weight of 0, no nan) while the fused window reductions still
-    apply (the guarded algebra made the prefix's LB4TL cost 3.7x the whole trace's on the
-    cart-pole, `bench/semantics.py`)."""
+    apply (`python bench/semantics.py` times both: the guarded prefix costs several times
+    the whole trace's LB4TL)."""
 
     def __init__(self, base, known: int, finite: bool = False):
         self.base, self.known, self.finite = base, int(known), finite
