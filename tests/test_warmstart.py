@@ -328,3 +328,14 @@ def test_the_plan_gradient_is_the_same_on_both_engines():
 def test_a_curriculum_increment_below_one_is_a_clear_error(tmp_path):
     r = invoke("train", DI, "--out", tmp_path, "--set", "train.warm_start.grow=0")
     assert r.exit_code != 0 and "grow" in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_runs_of_different_seeds_get_different_warm_starts():
+    """Regression: the warm start's seed was seed + iteration, so zoo runs of seeds 0, 1 and 2
+    that stalled at iterations 203, 202 and 201 planned from the same first actions and fitted
+    the same fresh weights (a point task's plans were identical)."""
+    from stlsynth.train.warmstart import warm_seed
+    pairs = [(s, it) for s in range(8) for it in range(150, 1000)]
+    assert len({warm_seed(s, it) for s, it in pairs}) == len(pairs)
+    assert warm_seed(0, 203) != warm_seed(2, 201)
+    assert 0 <= warm_seed(2 ** 40, 10 ** 6) < 2 ** 31  # big seeds stay in the generators' range

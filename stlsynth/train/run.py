@@ -200,7 +200,7 @@ def _warm_starter(run: Run, on_event, deadline: float | None):
     training time); the trainer calls it (`when = "stall"`) or `train` does (`"start"`)."""
     from torch.nn.utils import vector_to_parameters
 
-    from .warmstart import plan_engine, warm_start
+    from .warmstart import plan_engine, warm_seed, warm_start
     settings = run.settings
     plans: list[Engine] = []  # built on first use: a run that never stalls never compiles it
 
@@ -210,7 +210,7 @@ def _warm_starter(run: Run, on_event, deadline: float | None):
         if not plans:
             plans.append(plan_engine(run.task, DTYPE, run.request.device, run.request.engine))
         result = warm_start(run.task, ctrl, run.trainer.S0, settings.warm_start, settings.b,
-                            settings.seed + state.iteration, run.engine, plans[0], say=on_event,
+                            warm_seed(settings.seed, state.iteration), run.engine, plans[0], say=on_event,
                             deadline=deadline, validation=run.trainer.V)
         state.theta = result.theta.to(state.theta.device, state.theta.dtype)
         state.moments = Moments.zeros_like(state.theta)

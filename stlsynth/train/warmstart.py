@@ -60,6 +60,14 @@ FRESH_SEED = 7919  # imitate_from = "fresh": the fresh weights' seed is the warm
 PLAN_DRAWS_SEED = 104729  # plan_draws: drawn with seed * 100003 + this (not the climb's draws)
 
 
+def warm_seed(seed: int, iteration: int) -> int:
+    """The seed of a run's warm start (its plans' first actions, fresh weights, climb draws) from
+    the run's seed and the iteration it starts at: distinct across runs, where seed + iteration
+    gave zoo seeds 0, 1 and 2, stalling at iterations 203, 202 and 201, the same plans and fresh
+    weights.  Modulo the prime 2^31 - 1, so that the derived seeds (x 100003 + i) stay in range."""
+    return (seed * 1_000_003 + iteration) % 2_147_483_647
+
+
 def affordable(settings, steps: int) -> bool:
     """Whether `[train.warm_start]`'s budget allows MIN_PLAN_STEPS plan steps at horizon `steps`
     (with budget 240000: K <= 600; longer horizons cost minutes per stage in eager torch)."""
