@@ -292,6 +292,17 @@ class WarmStart(_Frozen):
     # 2/8, corridor 8/8 against 6/8, key_door 7/8 against 8/8); calm_keep 0.5: key_door 5/8
     calm_steps: int = Field(500, ge=0)
     calm_keep: float = Field(0.8, ge=0, le=1)
+    # the sampled search, where no gradient plan satisfies: a cross-entropy search per training
+    # state over piecewise-constant action sequences (`sample_knots` pieces, `sample_rows`
+    # rollouts per iteration, the pieces' first spread `sample_std` in the actions' units), scored
+    # by exact robustness, for at most `sample_steps` iterations and stopped after
+    # `sample_patience` without progress; the gradient plan then starts again from its best
+    # sequences (0 steps: no such search)
+    sample_steps: int = Field(100, ge=0)
+    sample_rows: int = Field(256, ge=2)
+    sample_knots: int = Field(20, ge=1)
+    sample_std: float = Field(1.0, gt=0)
+    sample_patience: int = Field(20, ge=1)
     imitate_steps: int = Field(1000, ge=0)      # Adam steps of the least-squares fit
     # closed-loop Adam steps on the distance to the plans' states between imitate and climb
     # (0: no such stage; stops early when satisfied)

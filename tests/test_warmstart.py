@@ -339,3 +339,59 @@ def test_runs_of_different_seeds_get_different_warm_starts():
     assert len({warm_seed(s, it) for s, it in pairs}) == len(pairs)
     assert warm_seed(0, 203) != warm_seed(2, 201)
     assert 0 <= warm_seed(2 ** 40, 10 ** 6) < 2 ** 31  # big seeds stay in the generators' range
+
+
+PENDULUM = ROOT / "specs" / "zoo" / "pendulum_swingup" / "task.toml"
+
+
+def _problem(task, cfg, seed=1):
+    from stlsynth.train.warmstart import _Problem
+    closed = make_engine(task, build_controller_for(task, seed), torch.float64, "cpu", "auto")
+    return _Problem(task, task.compiled_spec(), plan_engine(task, torch.float64, "cpu", "auto"), closed,
+                    task.train_states(seed), cfg, task.config.train.b, seed, None)
+
+
+def test_piecewise_constant_sequences_are_the_plans_parameters_they_expand_to():
+    from stlsynth.train.warmstart import _expand, _Knots
+    task = load_task(KEY_DOOR)
+    S0 = task.train_states(1)
+    K, m = task.steps, len(task.model.actions)
+    knots = torch.randn(len(S0), 7, m, dtype=torch.float64, generator=torch.Generator().manual_seed(3))
+    eager, acts = rollout(task.dynamics(), _Knots(knots, K), S0, K)
+    assert torch.equal(acts[:, 0], knots[:, 0]) and torch.equal(acts[:, -1], knots[:, -1])
+    engine = plan_engine(task, torch.float64, "cpu", "auto")
+    plans = _expand(knots, K)
+    for i in range(len(S0)):
+        states, actions = engine.simulate(plans[i], S0[i:i + 1])
+        assert torch.equal(actions[0], acts[i])
+        assert torch.allclose(states[0], eager[i], atol=1e-9)
+
+
+def test_the_sampled_search_swings_the_pendulum_up_where_the_gradient_plan_did_not():
+    from stlsynth.train.warmstart import _rollouts, plan
+    task = load_task(PENDULUM)
+    # no gradient steps: the plans are the first small random actions (robustness about -1.9)
+    cfg = task.config.train.warm_start.model_copy(update={"plan_steps": 0})
+    p = _problem(task, cfg, seed=3)
+    sequences, planned, _, record = plan(p, torch.Generator().manual_seed(3))
+    sampled = record["sample"]
+    assert sampled["steps"] <= cfg.sample_steps and sampled["rows"] == cfg.sample_rows
+    assert sampled["robustness"] > 0.0  # a swing-up and hold
+    assert record["robustness"] == sampled["then"] >= sampled["robustness"]
+    states, _ = _rollouts(p.plans, sequences, p.P0)  # the plans returned are the ones scored
+    assert torch.equal(states, planned) and p.robustness(states) == record["robustness"]
+
+
+def test_the_sampled_search_runs_only_where_no_gradient_plan_satisfies():
+    from stlsynth.train.warmstart import plan
+    task = load_task(DI)
+    base = task.config.train.warm_start
+    _, _, _, good = plan(_problem(task, base.model_copy(update={"plan_steps": 200})), torch.Generator().manual_seed(1))
+    assert good["robustness"] > 0 and "sample" not in good
+    poor = base.model_copy(update={"plan_steps": 0})
+    _, _, _, off = plan(_problem(task, poor.model_copy(update={"sample_steps": 0})), torch.Generator().manual_seed(1))
+    assert off["robustness"] <= 0 and "sample" not in off
+    _, _, _, on = plan(_problem(task, poor), torch.Generator().manual_seed(1))
+    assert "sample" in on and on["robustness"] >= off["robustness"]  # never worse than the gradient plans
+    if "then" not in on["sample"]:  # not refined only where it did not beat them
+        assert on["sample"]["robustness"] <= off["robustness"]

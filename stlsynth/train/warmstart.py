@@ -13,8 +13,10 @@ Three named steps on one smooth objective::
 
 1. `plan`:   one action sequence a_i[0..K-1] per training state s_i, Adam on J_b with the
              sharpness annealed geometrically from soft (b_0: every step gets gradient far from
-             satisfaction) to the task's b (the bound tightens near it); with `calm_steps`,
-             `calm`: the satisfying plans' effort lowered, most of their robustness kept.
+             satisfaction) to the task's b (the bound tightens near it); where no plan
+             satisfies, `sample`: a cross-entropy search over piecewise-constant sequences,
+             and the gradient plan again from its best; with `calm_steps`, `calm`: the
+             satisfying plans' effort lowered, most of their robustness kept.
 2. `imitate`: least squares of pi_theta(s_i[k], k) against a_i[k] on the planned states
              (and, with `track_steps`, `track`: the closed loop pulled toward the plans' states).
 3. `climb`:  Adam on J_b, at the task's b, through the closed loop s[k+1] = f(s[k], pi_theta(s[k], k))
@@ -48,6 +50,7 @@ from torch.nn.utils import parameters_to_vector, vector_to_parameters
 
 from ..config import WarmStart
 from ..dynamics.controller import MLPController, OpenLoopController
+from ..dynamics.rollout import rollout
 from ..semantics import CompiledSpec, robustness
 from ..task import Task
 from .engine import Engine
@@ -58,6 +61,9 @@ PLAN_PATIENCE = 100  # plan steps without a better plan after which satisfying p
 MIN_PLAN_STEPS = 400  # a budget that allows fewer plan steps than this skips the warm start
 FRESH_SEED = 7919  # imitate_from = "fresh": the fresh weights' seed is the warm start's seed + this
 PLAN_DRAWS_SEED = 104729  # plan_draws: drawn with seed * 100003 + this (not the climb's draws)
+ELITE = 0.1  # the sampled search's elite: this fraction of its rows, the most robust
+COLLAPSE = 1e-3  # ... restarts a state's search when its spread falls below this x sample_std
+GAIN = 0.1  # ... progresses while some state's best rises by this x the objective's margin
 
 
 def warm_seed(seed: int, iteration: int) -> int:
@@ -218,9 +224,97 @@ def plan(p: _Problem, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor,
         if best[0] >= margin or p.late():
             break
     assert best is not None
+    record: dict = {}
+    if best[0] <= 0.0 and p.cfg.sample_steps > 0 and not p.late():
+        sequences, record["sample"] = sample(p, gen)
+        # where it beat the gradient plans, the gradient plan from its sequences, sharp from the
+        # start as they are near (two_doors seed 1: from -0.087 to 0.24 in 60 steps; annealed
+        # from soft, no step improved on -0.087)
+        if record["sample"]["robustness"] > best[0]:
+            found = _plan_at(p, sequences, p.b, p.margin)
+            steps += found[3]
+            record["sample"]["then"] = found[0]
+            if found[0] > best[0]:
+                best = found
     rho, plans, (states, actions), _ = best
-    return plans, states, actions, {"steps": steps, "robustness": rho, "scales": len(scales),
+    return plans, states, actions, {"steps": steps, "robustness": rho, "scales": len(scales), **record,
                                     "seconds": round(time.perf_counter() - t, 3)}
+
+
+class _Knots(torch.nn.Module):
+    """Piecewise-constant open-loop actions, one sequence per batch row: `knots` [B, J, m], step k
+    of K takes piece k J // K (the sampled search's few parameters per sequence)."""
+
+    def __init__(self, knots: torch.Tensor, K: int):
+        super().__init__()
+        self.knots, self.K = knots, K
+
+    def forward(self, s: torch.Tensor, k: int) -> torch.Tensor:
+        return self.knots[:, k * self.knots.shape[1] // self.K]
+
+
+def _expand(knots: torch.Tensor, K: int) -> torch.Tensor:
+    """Piecewise-constant `knots` [N, J, m] as plans' parameters [N, K m] (OpenLoopController's)."""
+    pieces = torch.arange(K, device=knots.device) * knots.shape[1] // K
+    return knots[:, pieces].reshape(len(knots), -1)
+
+
+def sample(p: _Problem, gen: torch.Generator) -> tuple[torch.Tensor, dict]:
+    """Step 1, where no gradient plan satisfied: the cross-entropy method, per planned state, over
+    sequences of `sample_knots` constant pieces; returns the most robust sequences found (plans'
+    parameters [N, K m]) and the record.
+
+    Why: the gradient plans follow LB4TL's slope from small actions, and where that slope leads
+    to a local optimum no step size leaves it (zoo pendulum_swingup: plans stuck at -0.24 for a
+    thousand steps while a swing-up needs the torque's sign reversed twice; two_doors: -0.47,
+    between the doors).  A population of whole sequences, scored by the exact robustness, needs
+    no slope: the next population is drawn around the most robust tenth of the last, and an
+    unsatisfied state whose spread collapsed or whose best stopped rising for `sample_patience`
+    iterations starts over from the first distribution.  A handful of
+    pieces keeps the search space small; the gradient plan then refines the best sequences
+    step by step."""
+    t = time.perf_counter()
+    cfg, N, K = p.cfg, len(p.P0), p.K
+    m, J, R = len(p.task.model.actions), min(cfg.sample_knots, K), cfg.sample_rows
+    elite = max(2, int(ELITE * R))
+    dtype, device = p.P0.dtype, p.P0.device
+    dynamics = p.task.dynamics()
+    s0 = p.P0.repeat_interleave(R, dim=0)                   # row r of state i: i * R + r
+    mean = torch.zeros(N, J, m, dtype=dtype, device=device)
+    std = torch.full((N, J, m), cfg.sample_std, dtype=dtype, device=device)
+    best_rho = torch.full((N,), -math.inf, dtype=dtype, device=device)
+    best = mean.clone()
+    since = torch.zeros(N, dtype=torch.long, device=device)  # iterations without progress, per state
+    restarts = steps = 0
+    rows = torch.arange(N, device=device)[:, None]
+    for _ in range(cfg.sample_steps):
+        if p.late():
+            break
+        noise = torch.randn((N, R, J, m), generator=gen, dtype=dtype).to(device)
+        knots = mean[:, None] + std[:, None] * noise
+        knots[:, 0] = best  # each state's best so far stays in the population
+        with torch.no_grad():
+            states, _ = rollout(dynamics, _Knots(knots.reshape(N * R, J, m), K), s0, K)
+            rho = robustness(p.cs, states, p.task.states).reshape(N, R)
+        steps += 1
+        top = rho.topk(elite, dim=1)
+        gained = top.values[:, 0] > best_rho + GAIN * p.margin
+        since = torch.where(gained, 0, since + 1)
+        better = top.values[:, 0] > best_rho
+        best_rho = torch.where(better, top.values[:, 0], best_rho)
+        best[better] = knots[rows[:, 0], top.indices[:, 0]][better]
+        chosen = knots[rows, top.indices]                    # [N, elite, J, m]
+        mean, std = chosen.mean(dim=1), chosen.std(dim=1)
+        done = (best_rho >= p.margin) | ((best_rho > 0) & (since >= cfg.sample_patience))
+        if bool(done.all()):
+            break
+        # an unsatisfied state whose search collapsed or stopped progressing starts over
+        again = ~done & ((std.amax(dim=(1, 2)) < COLLAPSE * cfg.sample_std) | (since >= cfg.sample_patience))
+        if bool(again.any()):
+            restarts += int(again.sum())
+            mean[again], std[again], since[again] = 0.0, cfg.sample_std, 0
+    return _expand(best, K), {"steps": steps, "rows": R, "robustness": float(best_rho.min()),
+                              "restarts": restarts, "seconds": round(time.perf_counter() - t, 3)}
 
 
 def _plan_gradient(p: _Problem, P: torch.Tensor, actions: torch.Tensor, cot: torch.Tensor) -> torch.Tensor:
@@ -455,6 +549,11 @@ def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b:
 
     stages: dict = {}
     sequences, planned, actions, stages["plan"] = plan(p, torch.Generator().manual_seed(seed))
+    if "sample" in stages["plan"]:
+        sampled = stages["plan"]["sample"]
+        tell(f"warm start: no plan satisfied; a sampled search ({sampled['steps']} x {sampled['rows']} "
+             f"piecewise-constant sequences per training state) reached robustness {sampled['robustness']:.4g}"
+             + (f", the plan from it {sampled['then']:.4g}" if "then" in sampled else ""))
     tell(f"warm start: plan (one action sequence per training state) reached robustness "
          f"{stages['plan']['robustness']:.4g} in {stages['plan']['steps']} steps")
     if settings.calm_steps > 0:
