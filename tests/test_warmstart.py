@@ -395,3 +395,15 @@ def test_the_sampled_search_runs_only_where_no_gradient_plan_satisfies():
     assert "sample" in on and on["robustness"] >= off["robustness"]  # never worse than the gradient plans
     if "then" not in on["sample"]:  # not refined only where it did not beat them
         assert on["sample"]["robustness"] <= off["robustness"]
+
+
+def test_the_sampled_search_returns_each_states_best_sequence_and_its_robustness():
+    from stlsynth.train.warmstart import _rollouts, plan, sample
+    task = load_task(BOX)  # several training states, each searched on its own
+    p = _problem(task, task.config.train.warm_start.model_copy(update={"plan_steps": 0, "sample_steps": 5}))
+    plan(p, torch.Generator().manual_seed(1))  # sets the objective's margin
+    sequences, rho, record = sample(p, torch.Generator().manual_seed(2))
+    assert sequences.shape == (len(p.P0), task.steps * len(task.model.actions)) and rho.shape == (len(p.P0),)
+    states, _ = _rollouts(p.plans, sequences, p.P0)
+    assert torch.allclose(robustness(p.cs, states, task.states), rho, atol=1e-9)
+    assert record["robustness"] == float(rho.min()) and 1 <= record["steps"] <= 5

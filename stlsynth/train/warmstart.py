@@ -226,12 +226,15 @@ def plan(p: _Problem, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor,
     assert best is not None
     record: dict = {}
     if best[0] <= 0.0 and p.cfg.sample_steps > 0 and not p.late():
-        sequences, record["sample"] = sample(p, gen)
-        # where it beat the gradient plans, the gradient plan from its sequences, sharp from the
-        # start as they are near (two_doors seed 1: from -0.087 to 0.24 in 60 steps; annealed
-        # from soft, no step improved on -0.087)
-        if record["sample"]["robustness"] > best[0]:
-            found = _plan_at(p, sequences, p.b, p.margin)
+        sequences, sampled, record["sample"] = sample(p, gen)
+        # per state the better of the sampled sequence and the gradient plan; where that beats
+        # the gradient plans, the gradient plan again from them, sharp from the start as they
+        # are near (two_doors seed 1: from -0.087 to 0.24 in 60 steps; annealed from soft, no
+        # step improved on -0.087)
+        planned = robustness(p.cs, best[2][0], p.task.states)
+        mixed = torch.where((sampled > planned)[:, None], sequences, best[1])
+        if float(torch.maximum(sampled, planned).min()) > best[0]:
+            found = _plan_at(p, mixed, p.b, p.margin)
             steps += found[3]
             record["sample"]["then"] = found[0]
             if found[0] > best[0]:
@@ -259,10 +262,10 @@ def _expand(knots: torch.Tensor, K: int) -> torch.Tensor:
     return knots[:, pieces].reshape(len(knots), -1)
 
 
-def sample(p: _Problem, gen: torch.Generator) -> tuple[torch.Tensor, dict]:
+def sample(p: _Problem, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, dict]:
     """Step 1, where no gradient plan satisfied: the cross-entropy method, per planned state, over
-    sequences of `sample_knots` constant pieces; returns the most robust sequences found (plans'
-    parameters [N, K m]) and the record.
+    sequences of `sample_knots` constant pieces; returns the most robust sequence found for each
+    state (plans' parameters [N, K m]), its exact robustness [N] and the record.
 
     Why: the gradient plans follow LB4TL's slope from small actions, and where that slope leads
     to a local optimum no step size leaves it (zoo pendulum_swingup: plans stuck at -0.24 for a
@@ -313,7 +316,7 @@ def sample(p: _Problem, gen: torch.Generator) -> tuple[torch.Tensor, dict]:
         if bool(again.any()):
             restarts += int(again.sum())
             mean[again], std[again], since[again] = 0.0, cfg.sample_std, 0
-    return _expand(best, K), {"steps": steps, "rows": R, "robustness": float(best_rho.min()),
+    return _expand(best, K), best_rho, {"steps": steps, "rows": R, "robustness": float(best_rho.min()),
                               "restarts": restarts, "seconds": round(time.perf_counter() - t, 3)}
 
 
