@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import benchlib as bl  # noqa: E402
 from stlsynth.semantics import compile_spec, critical, robustness  # noqa: E402
 from stlsynth.semantics.algebra import Prefix, algebra  # noqa: E402
-from stlsynth.semantics.robustness import _env, _evaluate  # noqa: E402
+from stlsynth.semantics.robustness import robustness_in  # noqa: E402
 from stlsynth.spec import load_spec  # noqa: E402
 
 SPEC = bl.ROOT / "specs" / "quad_landing" / "spec.stl"
@@ -94,8 +94,7 @@ def main() -> None:
     def guarded_prefix_fwd_bwd():
         """The same prefix with +inf for the unknown steps, so the smooth algebra is guarded."""
         x = traj.clone().requires_grad_(True)
-        alg = Prefix(algebra("lb4tl", 15.0, True), known)
-        alg.value(_evaluate(cs.formula, _env(cs, x, SIGNALS), alg, [0], 0, 1))[:, 0].clamp(max=1.0).sum().backward()
+        robustness_in(Prefix(algebra("lb4tl", 15.0, True), known), cs, x, SIGNALS).clamp(max=1.0).sum().backward()
 
     r = args.repeat
     rows = [

@@ -13,7 +13,7 @@ from stlsynth.spec import parse_formula
 from stlsynth.spec.printer import formula as to_text
 from stlsynth.semantics import compile_spec, critical, robustness
 from stlsynth.semantics.algebra import Prefix, algebra
-from stlsynth.semantics.robustness import _evaluate
+from stlsynth.semantics.robustness import robustness_in
 
 from . import reference as ref
 from . import strategies as S
@@ -82,8 +82,7 @@ def test_finite_stand_in_is_the_guarded_prefix(ft, data):
     out = []
     for alg in (Prefix(algebra("lb4tl", b), known, finite=True), Prefix(algebra("lb4tl", b, True), known)):
         x = S.to_tensor([tr]).requires_grad_(True)
-        env = {n: x[:, :, i] for i, n in enumerate(NAMES)}
-        value = alg.value(_evaluate(cs.formula, env, alg, [0], 0, 1))[:, 0]
+        value = robustness_in(alg, cs, x, NAMES)
         if value.requires_grad:  # (not for a constant formula)
             torch.clamp(value, max=1.0).sum().backward()
         grad = torch.zeros_like(x) if x.grad is None else x.grad

@@ -349,8 +349,14 @@ def robustness(cs: CompiledSpec, traces: torch.Tensor, names: Sequence[str] | No
     if known is None:
         alg = make_algebra(semantics, b, cs.past)
     else:
-        finite = semantics != "exact" and semantics != "critical" and not cs.past
+        finite = semantics in ("lb4tl", "logsumexp") and not cs.past
         alg = Prefix(make_algebra(semantics, b, not finite), known, finite=finite)
+    return robustness_in(alg, cs, traces, names)
+
+
+def robustness_in(alg, cs: CompiledSpec, traces: torch.Tensor, names: Sequence[str] | None = None) -> torch.Tensor:
+    """`robustness` in the given algebra (`algebra.algebra(...)`, a `Prefix` of one), `[batch]`:
+    for comparing variants that `robustness` picks between, e.g. the guarded prefix."""
     return alg.value(_evaluate(cs.formula, _env(cs, traces, names), alg, [0], 0, 1))[:, 0]
 
 
