@@ -99,7 +99,7 @@ def test_the_track_stage_pulls_the_closed_loop_toward_the_plans_states():
     p = _Problem(task, task.compiled_spec(), plan_engine(task, torch.float64, "cpu", "auto"), closed, S0, cfg,
                  task.config.train.b, 1, None)
     _, planned, actions, _ = plan(p, torch.Generator().manual_seed(1))
-    imitate(p, ctrl, planned, actions)  # a short fit: the closed loop is still off the plans
+    imitate(p, ctrl, planned[:, :task.steps], actions)  # a short fit: the closed loop is still off the plans
     fitted = parameters_to_vector(ctrl.parameters()).detach()
     seen = []
     theta, record = track(p, fitted, planned, lambda th, r: seen.append((th.clone(), r)))

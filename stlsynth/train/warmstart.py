@@ -17,8 +17,10 @@ Three named steps on one smooth objective::
              satisfies, `sample`: a cross-entropy search over piecewise-constant sequences,
              and the gradient plan again from its best; with `calm_steps`, `calm`: the
              satisfying plans' effort lowered, most of their robustness kept.
-2. `imitate`: least squares of pi_theta(s_i[k], k) against a_i[k] on the planned states
-             (and, with `track_steps`, `track`: the closed loop pulled toward the plans' states).
+2. `imitate`: least squares of pi_theta(s_i[k], k) against a_i[k] on the planned states and,
+             with `teach_rollouts`, `teach`: against a time-varying LQR teacher's actions along
+             its noisy rollouts near the plans (with `track_steps`, `track`: the closed loop
+             pulled toward the plans' states).
 3. `climb`:  Adam on J_b, at the task's b, through the closed loop s[k+1] = f(s[k], pi_theta(s[k], k))
              from the training states and, for an initial box, fresh draws from it every step.
              The imitation is near the plans, so the climb is sharp from the start (annealed
@@ -63,6 +65,8 @@ FRESH_SEED = 7919  # imitate_from = "fresh": the fresh weights' seed is the warm
 PLAN_DRAWS_SEED = 104729  # plan_draws: drawn with seed * 100003 + this (not the climb's draws)
 ELITE = 0.1  # the sampled search's elite: this fraction of its rows, the most robust
 COLLAPSE = 1e-3  # ... restarts a state's search when its spread falls below this x sample_std
+TEACH_SEED = 15485863  # teach: its rollouts' noise is drawn with the warm start's seed + this
+IMITATE_CHECK = 500  # imitate: steps between closed-loop scores (the fit kept is the best scored)
 GAIN = 0.1  # ... progresses while some state's best rises by this x the objective's margin
 
 
@@ -390,22 +394,94 @@ def calm(p: _Problem, plans: torch.Tensor, planned: torch.Tensor,
                           "effort_before": first, "seconds": round(time.perf_counter() - t, 3)}
 
 
-def imitate(p: _Problem, ctrl: MLPController, planned: torch.Tensor, actions: torch.Tensor) -> dict:
-    """Step 2: fit `ctrl` (in place) to the plans' actions at the plans' states and times."""
+def _jacobians(dynamics, s: torch.Tensor, a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """d f / d s [B, n, n] and d f / d a [B, n, m] of the plant step at the rows of s, a."""
+    s, a = s.detach().requires_grad_(True), a.detach().requires_grad_(True)
+    out = dynamics.step(s, a)
+    A = s.new_zeros(len(s), s.shape[1], s.shape[1])
+    B = s.new_zeros(len(s), s.shape[1], a.shape[1])
+    for j in range(s.shape[1]):  # one row of both per state variable, for the whole batch at once
+        gs, ga = torch.autograd.grad(out[:, j].sum(), (s, a), retain_graph=True, allow_unused=True)
+        A[:, j] = 0.0 if gs is None else gs
+        B[:, j] = 0.0 if ga is None else ga
+    return A, B
+
+
+def teach(p: _Problem, planned: torch.Tensor, actions: torch.Tensor,
+          gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, dict]:
+    """Step 2a (`teach_rollouts` > 0): the imitation's data, states [B, K, n] and actions
+    [B, K, m]: the plans' own and those of a teacher along its rollouts under process noise,
+
+        a = a_i[k] - L_i[k] (s - s_i[k]),
+
+    L_i the time-varying LQR gains of the plant linearised along plan i (Riccati recursion with
+    state cost diag(1 / sd^2), sd the plans' spread per state variable, and action cost
+    diag(1 / sd_a^2), sd_a the actions' spread: both free of the user's units).
+
+    Why: fitted to the plans' actions at the plans' states alone, the controller's small errors
+    compound in closed loop and its trajectory leaves the plan, where it was taught nothing (zoo
+    two_doors, selection seed 2: plans at 0.21, their fit at -0.47 and 2 units off; the same fit
+    with the teacher's rollouts: 0.05 to 0.10).  The teacher's actions off the plan lead back to
+    it; guided policy search fits its policy to such local linear controllers for that reason."""
     t = time.perf_counter()
-    X = planned[:, :p.K]
+    N, K, n = len(planned), p.K, planned.shape[-1]
+    dynamics = p.task.dynamics()
+    A, B = _jacobians(dynamics, planned[:, :K].reshape(-1, n), actions.reshape(N * K, -1))
+    A, B = A.reshape(N, K, n, n), B.reshape(N, K, n, -1)
+    sd = planned.reshape(-1, n).std(dim=0).clamp_min(1e-6)
+    sd_a = actions.reshape(N * K, -1).std(dim=0).clamp_min(1e-3)
+    Q, R = torch.diag(1.0 / sd ** 2), torch.diag(1.0 / sd_a ** 2)
+    L = planned.new_zeros(N, K, actions.shape[-1], n)
+    P = Q.expand(N, n, n)
+    for k in reversed(range(K)):
+        BtP = B[:, k].transpose(1, 2) @ P
+        L[:, k] = torch.linalg.solve(R + BtP @ B[:, k], BtP @ A[:, k])
+        P = Q + A[:, k].transpose(1, 2) @ P @ (A[:, k] - B[:, k] @ L[:, k])
+        P = 0.5 * (P + P.transpose(1, 2))
+    reps = max(1, p.cfg.teach_rollouts // N)
+    plan_of = torch.arange(N, device=planned.device).repeat(reps)
+    s, X, U = planned[plan_of, 0], [], []
+    with torch.no_grad():
+        for k in range(K):
+            u = actions[plan_of, k] - (L[plan_of, k] @ (s - planned[plan_of, k])[..., None])[..., 0]
+            X.append(s)
+            U.append(u)
+            noise = torch.randn(s.shape, generator=gen, dtype=s.dtype).to(s.device)
+            s = dynamics.step(s, u) + p.cfg.teach_noise * sd * noise
+    X.append(s)
+    states, taught = torch.stack(X, dim=1), torch.stack(U, dim=1)
+    record = {"rollouts": len(plan_of), "robustness": p.robustness(states),
+              "seconds": round(time.perf_counter() - t, 3)}
+    if not (bool(torch.isfinite(states).all()) and bool(torch.isfinite(taught).all())):
+        return planned[:, :K], actions, {**record, "used": False}  # a teacher that diverged
+    return torch.cat([planned[:, :K], states[:, :K]]), torch.cat([actions, taught]), record
+
+
+def imitate(p: _Problem, ctrl: MLPController, X: torch.Tensor, U: torch.Tensor) -> dict:
+    """Step 2: fit `ctrl` (in place) to the actions U [B, K, m] at the states X [B, K, n] and
+    their times; every IMITATE_CHECK steps and at the end the closed loop is scored, and `ctrl`
+    keeps the fit that scored best (a longer fit is not always a better closed loop)."""
+    t = time.perf_counter()
     opt = torch.optim.Adam(ctrl.parameters(), lr=p.cfg.lr)
-    steps = 0
-    for i in range(p.cfg.imitate_steps):
-        if i % CHECK_EVERY == 0 and p.late():
+    steps, best = 0, (-math.inf, parameters_to_vector(ctrl.parameters()).detach().clone())
+    for i in range(p.cfg.imitate_steps + 1):
+        if (i % IMITATE_CHECK == 0 and i > 0) or i == p.cfg.imitate_steps:
+            theta = parameters_to_vector(ctrl.parameters()).detach()
+            rho = p.score(theta)
+            if rho > best[0]:
+                best = (rho, theta.clone())
+        if i == p.cfg.imitate_steps or (i % CHECK_EVERY == 0 and p.late()):
             break
-        loss = ((ctrl.forward_steps(X) - actions) ** 2).mean()
+        loss = ((ctrl.forward_steps(X) - U) ** 2).mean()
         opt.zero_grad()
         loss.backward()
         opt.step()
         steps = i + 1
-    theta = parameters_to_vector(ctrl.parameters()).detach()
-    return {"steps": steps, "robustness": p.score(theta), "seconds": round(time.perf_counter() - t, 3)}
+    if best[0] == -math.inf:  # stopped by the time limit before any score
+        theta = parameters_to_vector(ctrl.parameters()).detach()
+        best = (p.score(theta), theta.clone())
+    vector_to_parameters(best[1], ctrl.parameters())
+    return {"steps": steps, "robustness": best[0], "seconds": round(time.perf_counter() - t, 3)}
 
 
 def _closed_step(p: _Problem, opt: torch.optim.Optimizer, th: torch.Tensor, s0: torch.Tensor,
@@ -498,8 +574,8 @@ def hand_over(best: _Best, own: _Best, plan_rho: float, rho0: float, trust_plan:
     return best, False
 
 
-def _imitate_from(p: _Problem, ctrl: MLPController, theta0: torch.Tensor, planned: torch.Tensor,
-                  actions: torch.Tensor, start: str) -> tuple[torch.Tensor, dict]:
+def _imitate_from(p: _Problem, ctrl: MLPController, theta0: torch.Tensor, X: torch.Tensor,
+                  U: torch.Tensor, start: str) -> tuple[torch.Tensor, dict]:
     """Step 2 from the weights `start` names: the current ones (`theta0`), fresh random ones, or
     both, keeping the fit whose closed loop is more robust (the record then has both values)."""
     from ..artifacts import fresh_theta
@@ -509,7 +585,7 @@ def _imitate_from(p: _Problem, ctrl: MLPController, theta0: torch.Tensor, planne
     fits = []
     for theta in starts:
         vector_to_parameters(theta, ctrl.parameters())  # theta0: the weights ctrl already has
-        record = imitate(p, ctrl, planned, actions)
+        record = imitate(p, ctrl, X, U)
         fits.append((parameters_to_vector(ctrl.parameters()).detach().clone(), record))
     if len(fits) == 1:
         return fits[0]
@@ -564,7 +640,14 @@ def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b:
         if stages["calm"]["steps"]:
             tell(f"warm start: calm (the plans' effort lowered from {stages['calm']['effort_before']:.4g} "
                  f"to {stages['calm']['effort']:.4g}) keeps robustness {stages['calm']['robustness']:.4g}")
-    fitted, stages["imitate"] = _imitate_from(p, ctrl, theta0, planned, actions, settings.imitate_from)
+    X, U = planned[:, :p.K], actions
+    if settings.teach_rollouts > 0:
+        X, U, stages["teach"] = teach(p, planned, actions, torch.Generator().manual_seed(seed + TEACH_SEED))
+        taught = stages["teach"]
+        tell(f"warm start: teach (a tracking controller along the plans, {taught['rollouts']} noisy rollouts, "
+             f"robustness {taught['robustness']:.4g}) " + ("diverged; the fit has the plans alone"
+                                                         if taught.get("used") is False else "adds its actions to the fit"))
+    fitted, stages["imitate"] = _imitate_from(p, ctrl, theta0, X, U, settings.imitate_from)
     keep(fitted, stages["imitate"]["robustness"])
     tell(f"warm start: imitate (the controller fitted to the plans) gives robustness "
          f"{stages['imitate']['robustness']:.4g} in closed loop")
