@@ -52,7 +52,7 @@ def test_the_handed_over_weights_have_the_reported_robustness_and_are_never_wors
         assert abs(_exact(task, ctrl, S0) - result.robustness) < 1e-9  # a torch rollout of the weights
         # the curriculum climb runs exactly when the climb did not satisfy
         again = {"curriculum"} if result.stages["climb"]["robustness"] <= 0 else set()
-        assert set(result.stages) == {"plan", "calm", "imitate", "climb"} | again
+        assert set(result.stages) == {"plan", "calm", "teach", "imitate", "climb"} | again
         climb_line = [line for line in lines if line.startswith("warm start: climb")]
         assert len(climb_line) == 1 and ("(curriculum)" in climb_line[0]) == bool(again), lines
 
@@ -407,3 +407,57 @@ def test_the_sampled_search_returns_each_states_best_sequence_and_its_robustness
     states, _ = _rollouts(p.plans, sequences, p.P0)
     assert torch.allclose(robustness(p.cs, states, task.states), rho, atol=1e-9)
     assert record["robustness"] == float(rho.min()) and 1 <= record["steps"] <= 5
+
+
+def test_the_lqr_teacher_brings_a_perturbed_state_back_toward_its_plan():
+    from stlsynth.train.warmstart import _rollouts, lqr_gains, plan
+    task = load_task(DI)  # a double integrator: replaying the plan's actions keeps an offset forever
+    p = _problem(task, task.config.train.warm_start.model_copy(update={"plan_steps": 200}))
+    sequences, planned, actions, _ = plan(p, torch.Generator().manual_seed(1))
+    assert torch.equal(_rollouts(p.plans, sequences, p.P0)[0], planned)
+    L = lqr_gains(task.dynamics(), planned, actions)
+    assert L.shape == (len(planned), task.steps, len(task.model.actions), len(task.states))
+    dyn = task.dynamics()
+    offset = 0.3 * planned.reshape(-1, planned.shape[-1]).std(dim=0)
+    taught = replayed = planned[:, 0] + offset
+    with torch.no_grad():
+        for k in range(task.steps):
+            taught = dyn.step(taught, actions[:, k] - (L[:, k] @ (taught - planned[:, k])[..., None])[..., 0])
+            replayed = dyn.step(replayed, actions[:, k])
+    end = planned[:, -1]
+    assert float((taught - end).norm()) < 0.5 * float((replayed - end).norm())
+
+
+def test_without_noise_the_teachers_rollouts_are_the_plans():
+    from stlsynth.train.warmstart import plan, teach
+    task = load_task(KEY_DOOR)
+    cfg = task.config.train.warm_start.model_copy(update={"plan_steps": 50, "teach_rollouts": 3, "teach_noise": 0.0})
+    p = _problem(task, cfg)
+    _, planned, actions, _ = plan(p, torch.Generator().manual_seed(1))
+    X, U, record = teach(p, planned, actions, torch.Generator().manual_seed(2))
+    N, K = len(planned), task.steps
+    assert X.shape == (N + 3 * N, K, planned.shape[-1]) and U.shape == (N + 3 * N, K, actions.shape[-1])
+    assert torch.equal(X[:N], planned[:, :K]) and torch.equal(U[:N], actions)
+    for r in range(3):  # the teacher's action at a plan's state is the plan's action
+        assert torch.allclose(X[N * (r + 1):N * (r + 2)], planned[:, :K], atol=1e-9)
+        assert torch.allclose(U[N * (r + 1):N * (r + 2)], actions, atol=1e-9)
+    assert record["rollouts"] == 3 * N and abs(record["robustness"] - p.robustness(planned)) < 1e-9
+
+
+def test_imitate_keeps_the_fit_whose_closed_loop_scored_best():
+    from stlsynth.train.warmstart import imitate, plan
+    task = load_task(DI)
+    cfg = task.config.train.warm_start.model_copy(update={"plan_steps": 200, "imitate_steps": 1200})
+    p = _problem(task, cfg)
+    _, planned, actions, _ = plan(p, torch.Generator().manual_seed(1))
+    ctrl = build_controller_for(task, 1)
+    record = imitate(p, ctrl, planned[:, :task.steps], actions)
+    assert record["steps"] == 1200
+    # the controller holds the weights it reports: the best of the scores at 500, 1000 and 1200 steps
+    assert record["robustness"] == p.score(parameters_to_vector(ctrl.parameters()).detach())
+    shorter = []
+    for n in (500, 1000):  # the same fit, stopped sooner: its best can only be lower or equal
+        short = p.cfg.model_copy(update={"imitate_steps": n})
+        shorter.append(imitate(_problem(task, short), build_controller_for(task, 1), planned[:, :task.steps],
+                               actions)["robustness"])
+    assert shorter[0] <= shorter[1] <= record["robustness"]

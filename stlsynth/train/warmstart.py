@@ -407,25 +407,15 @@ def _jacobians(dynamics, s: torch.Tensor, a: torch.Tensor) -> tuple[torch.Tensor
     return A, B
 
 
-def teach(p: _Problem, planned: torch.Tensor, actions: torch.Tensor,
-          gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, dict]:
-    """Step 2a (`teach_rollouts` > 0): the imitation's data, states [B, K, n] and actions
-    [B, K, m]: the plans' own and those of a teacher along its rollouts under process noise,
+def lqr_gains(dynamics, planned: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    """The time-varying LQR gains L [N, K, m, n] along the plans (states [N, K+1, n], actions
+    [N, K, m]) of the plant linearised there: the Riccati recursion from P_K = Q,
 
-        a = a_i[k] - L_i[k] (s - s_i[k]),
+        L_k = (R + B_k' P_{k+1} B_k)^-1 B_k' P_{k+1} A_k,   P_k = Q + A_k' P_{k+1} (A_k - B_k L_k),
 
-    L_i the time-varying LQR gains of the plant linearised along plan i (Riccati recursion with
-    state cost diag(1 / sd^2), sd the plans' spread per state variable, and action cost
-    diag(1 / sd_a^2), sd_a the actions' spread: both free of the user's units).
-
-    Why: fitted to the plans' actions at the plans' states alone, the controller's small errors
-    compound in closed loop and its trajectory leaves the plan, where it was taught nothing (zoo
-    two_doors, selection seed 2: plans at 0.21, their fit at -0.47 and 2 units off; the same fit
-    with the teacher's rollouts: 0.05 to 0.10).  The teacher's actions off the plan lead back to
-    it; guided policy search fits its policy to such local linear controllers for that reason."""
-    t = time.perf_counter()
-    N, K, n = len(planned), p.K, planned.shape[-1]
-    dynamics = p.task.dynamics()
+    with Q = diag(1 / sd^2), R = diag(1 / sd_a^2), sd and sd_a the spreads of the plans' states
+    and actions per variable (so the costs are free of the user's units)."""
+    N, K, n = len(actions), actions.shape[1], planned.shape[-1]
     A, B = _jacobians(dynamics, planned[:, :K].reshape(-1, n), actions.reshape(N * K, -1))
     A, B = A.reshape(N, K, n, n), B.reshape(N, K, n, -1)
     sd = planned.reshape(-1, n).std(dim=0).clamp_min(1e-6)
@@ -438,6 +428,29 @@ def teach(p: _Problem, planned: torch.Tensor, actions: torch.Tensor,
         L[:, k] = torch.linalg.solve(R + BtP @ B[:, k], BtP @ A[:, k])
         P = Q + A[:, k].transpose(1, 2) @ P @ (A[:, k] - B[:, k] @ L[:, k])
         P = 0.5 * (P + P.transpose(1, 2))
+    return L
+
+
+def teach(p: _Problem, planned: torch.Tensor, actions: torch.Tensor,
+          gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, dict]:
+    """Step 2a (`teach_rollouts` > 0): the imitation's data, states [B, K, n] and actions
+    [B, K, m]: the plans' own and those of a teacher along its rollouts under process noise,
+
+        a = a_i[k] - L_i[k] (s - s_i[k]),
+
+    L_i the time-varying LQR gains of the plant linearised along plan i (`lqr_gains`), the noise
+    `teach_noise` x the plans' spread per state variable, added after every step.
+
+    Why: fitted to the plans' actions at the plans' states alone, the controller's small errors
+    compound in closed loop and its trajectory leaves the plan, where it was taught nothing (zoo
+    two_doors, selection seed 2: plans at 0.21, their fit at -0.47 and 2 units off; the same fit
+    with the teacher's rollouts: 0.05 to 0.10).  The teacher's actions off the plan lead back to
+    it; guided policy search fits its policy to such local linear controllers for that reason."""
+    t = time.perf_counter()
+    N, K = len(planned), p.K
+    dynamics = p.task.dynamics()
+    L = lqr_gains(dynamics, planned, actions)
+    sd = planned.reshape(-1, planned.shape[-1]).std(dim=0).clamp_min(1e-6)
     reps = max(1, p.cfg.teach_rollouts // N)
     plan_of = torch.arange(N, device=planned.device).repeat(reps)
     s, X, U = planned[plan_of, 0], [], []
