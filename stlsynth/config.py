@@ -303,13 +303,15 @@ class WarmStart(_Frozen):
     sample_knots: int = Field(20, ge=1)
     sample_std: float = Field(1.0, gt=0)
     sample_patience: int = Field(20, ge=1)
-    # the teacher: a time-varying LQR controller along each plan, rolled out `teach_rollouts`
-    # times in all under process noise (`teach_noise` x the plans' spread per state and step);
-    # the fit then learns the plans' actions and the teacher's along its rollouts, so that the
-    # controller knows how to return to a plan it has left (0 rollouts: the plans alone)
-    teach_rollouts: int = Field(16, ge=0)
+    imitate_steps: int = Field(1000, ge=0)      # Adam steps of the least-squares fit (from each start)
+    # where the plans satisfy, the fit goes on for `teach_steps` Adam steps on their actions and
+    # those of a teacher, a time-varying LQR controller along each plan, along its
+    # `teach_rollouts` rollouts (in all) under process noise (`teach_noise` x the plans' spread
+    # per state variable and step), so that the controller learns how to return to a plan it
+    # has left; the best fit by closed-loop robustness is kept (0 steps: no such stage)
+    teach_steps: int = Field(2000, ge=0)
+    teach_rollouts: int = Field(16, ge=1)
     teach_noise: float = Field(0.05, ge=0)
-    imitate_steps: int = Field(3000, ge=0)      # Adam steps of the least-squares fit (from each start)
     # closed-loop Adam steps on the distance to the plans' states between imitate and climb
     # (0: no such stage; stops early when satisfied)
     track_steps: int = Field(0, ge=0)

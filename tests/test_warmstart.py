@@ -20,7 +20,8 @@ DI = ROOT / "tests" / "data" / "double_integrator" / "task.toml"
 KEY_DOOR = ROOT / "specs" / "zoo" / "key_door" / "task.toml"
 BOX = ROOT / "specs" / "zoo" / "short_reach_box" / "task.toml"  # an initial box
 SHORT = ["--set", "train.warm_start.plan_steps=20", "--set", "train.warm_start.imitate_steps=20",
-         "--set", "train.warm_start.climb_steps=0"]
+         "--set", "train.warm_start.climb_steps=0", "--set", "train.warm_start.sample_steps=0",
+         "--set", "train.warm_start.teach_steps=0"]
 
 
 def _report(out) -> dict:
@@ -52,7 +53,8 @@ def test_the_handed_over_weights_have_the_reported_robustness_and_are_never_wors
         assert abs(_exact(task, ctrl, S0) - result.robustness) < 1e-9  # a torch rollout of the weights
         # the curriculum climb runs exactly when the climb did not satisfy
         again = {"curriculum"} if result.stages["climb"]["robustness"] <= 0 else set()
-        assert set(result.stages) == {"plan", "calm", "teach", "imitate", "climb"} | again
+        taught = {"teach"} if result.stages["plan"]["robustness"] > 0 else set()  # only satisfying plans
+        assert set(result.stages) == {"plan", "calm", "imitate", "climb"} | taught | again
         climb_line = [line for line in lines if line.startswith("warm start: climb")]
         assert len(climb_line) == 1 and ("(curriculum)" in climb_line[0]) == bool(again), lines
 
@@ -429,12 +431,12 @@ def test_the_lqr_teacher_brings_a_perturbed_state_back_toward_its_plan():
 
 
 def test_without_noise_the_teachers_rollouts_are_the_plans():
-    from stlsynth.train.warmstart import plan, teach
+    from stlsynth.train.warmstart import plan, taught
     task = load_task(KEY_DOOR)
     cfg = task.config.train.warm_start.model_copy(update={"plan_steps": 50, "teach_rollouts": 3, "teach_noise": 0.0})
     p = _problem(task, cfg)
     _, planned, actions, _ = plan(p, torch.Generator().manual_seed(1))
-    X, U, record = teach(p, planned, actions, torch.Generator().manual_seed(2))
+    X, U, record = taught(p, planned, actions, torch.Generator().manual_seed(2))
     N, K = len(planned), task.steps
     assert X.shape == (N + 3 * N, K, planned.shape[-1]) and U.shape == (N + 3 * N, K, actions.shape[-1])
     assert torch.equal(X[:N], planned[:, :K]) and torch.equal(U[:N], actions)
@@ -444,20 +446,40 @@ def test_without_noise_the_teachers_rollouts_are_the_plans():
     assert record["rollouts"] == 3 * N and abs(record["robustness"] - p.robustness(planned)) < 1e-9
 
 
-def test_imitate_keeps_the_fit_whose_closed_loop_scored_best():
-    from stlsynth.train.warmstart import imitate, plan
+def test_teach_keeps_the_best_scored_fit_and_never_loses_the_one_it_started_from():
+    from stlsynth.train.warmstart import imitate, plan, teach
     task = load_task(DI)
-    cfg = task.config.train.warm_start.model_copy(update={"plan_steps": 200, "imitate_steps": 1200})
+    cfg = task.config.train.warm_start.model_copy(update={"plan_steps": 200, "imitate_steps": 50, "teach_steps": 1200})
     p = _problem(task, cfg)
     _, planned, actions, _ = plan(p, torch.Generator().manual_seed(1))
     ctrl = build_controller_for(task, 1)
-    record = imitate(p, ctrl, planned[:, :task.steps], actions)
-    assert record["steps"] == 1200
-    # the controller holds the weights it reports: the best of the scores at 500, 1000 and 1200 steps
-    assert record["robustness"] == p.score(parameters_to_vector(ctrl.parameters()).detach())
+    fit = imitate(p, ctrl, planned[:, :task.steps], actions)  # a short fit
+    theta0 = parameters_to_vector(ctrl.parameters()).detach().clone()
+    theta, record = teach(p, ctrl, (fit["robustness"], theta0), planned, actions, torch.Generator().manual_seed(2))
+    assert record["steps"] == 1200 and record["rollouts"] == 16
+    assert record["robustness"] >= fit["robustness"] and record["robustness"] == p.score(theta)
     shorter = []
     for n in (500, 1000):  # the same fit, stopped sooner: its best can only be lower or equal
-        short = p.cfg.model_copy(update={"imitate_steps": n})
-        shorter.append(imitate(_problem(task, short), build_controller_for(task, 1), planned[:, :task.steps],
-                               actions)["robustness"])
-    assert shorter[0] <= shorter[1] <= record["robustness"]
+        vector_to_parameters(theta0, ctrl.parameters())
+        short = _problem(task, cfg.model_copy(update={"teach_steps": n}))
+        shorter.append(teach(short, ctrl, (fit["robustness"], theta0), planned, actions,
+                             torch.Generator().manual_seed(2))[1]["robustness"])
+    assert fit["robustness"] <= shorter[0] <= shorter[1] <= record["robustness"]
+
+
+def test_where_nothing_beats_them_the_weights_it_started_from_come_back_unchanged():
+    # regression: the fit from the current weights changed them in place (vector_to_parameters
+    # makes the parameters views of the vector), so they came back as the fit's, reported as
+    # the weights before
+    task = load_task(DI)  # from random weights its robustness is pinned at -6 (issue 17's fixed point)
+    S0 = task.train_states(1)
+    cfg = task.config.train.warm_start.model_copy(update={
+        "plan_steps": 0, "sample_steps": 0, "calm_steps": 0, "teach_steps": 0, "imitate_steps": 5,
+        "lr": 1e3, "climb_steps": 0, "imitate_from": "current"})  # a fit far worse than the weights
+    ctrl = build_controller_for(task, 1)
+    before = parameters_to_vector(ctrl.parameters()).detach().clone()
+    closed = make_engine(task, build_controller_for(task, 1), torch.float64, "cpu", "auto")
+    result = warm_start(task, ctrl, S0, cfg, task.config.train.b, 1, closed, plan_engine(task, torch.float64, "cpu", "auto"))
+    assert result.stages["imitate"]["robustness"] <= result.initial_robustness
+    assert result.robustness == result.initial_robustness
+    assert torch.equal(result.theta, before)

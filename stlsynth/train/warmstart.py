@@ -17,10 +17,10 @@ Three named steps on one smooth objective::
              satisfies, `sample`: a cross-entropy search over piecewise-constant sequences,
              and the gradient plan again from its best; with `calm_steps`, `calm`: the
              satisfying plans' effort lowered, most of their robustness kept.
-2. `imitate`: least squares of pi_theta(s_i[k], k) against a_i[k] on the planned states and,
-             with `teach_rollouts`, `teach`: against a time-varying LQR teacher's actions along
-             its noisy rollouts near the plans (with `track_steps`, `track`: the closed loop
-             pulled toward the plans' states).
+2. `imitate`: least squares of pi_theta(s_i[k], k) against a_i[k] on the planned states; where
+             the plans satisfy, `teach`: the fit goes on with a time-varying LQR teacher's
+             actions along its noisy rollouts near the plans added (with `track_steps`,
+             `track`: the closed loop pulled toward the plans' states).
 3. `climb`:  Adam on J_b, at the task's b, through the closed loop s[k+1] = f(s[k], pi_theta(s[k], k))
              from the training states and, for an initial box, fresh draws from it every step.
              The imitation is near the plans, so the climb is sharp from the start (annealed
@@ -66,7 +66,7 @@ PLAN_DRAWS_SEED = 104729  # plan_draws: drawn with seed * 100003 + this (not the
 ELITE = 0.1  # the sampled search's elite: this fraction of its rows, the most robust
 COLLAPSE = 1e-3  # ... restarts a state's search when its spread falls below this x sample_std
 TEACH_SEED = 15485863  # teach: its rollouts' noise is drawn with the warm start's seed + this
-IMITATE_CHECK = 500  # imitate: steps between closed-loop scores (the fit kept is the best scored)
+IMITATE_CHECK = 500  # teach: steps between closed-loop scores of the fit (the best scored is kept)
 GAIN = 0.1  # ... progresses while some state's best rises by this x the objective's margin
 
 
@@ -185,6 +185,14 @@ class _Problem:
 
     def late(self) -> bool:
         return self.deadline is not None and time.time() > self.deadline
+
+
+def _load(ctrl: torch.nn.Module, theta: torch.Tensor) -> None:
+    """Give `ctrl` the weights `theta`, a copy of them: `vector_to_parameters` makes the
+    parameters views of the vector, so a fit's Adam steps would change `theta` in place (the
+    weights a warm start began from were so overwritten by their own fit's, and handed back to
+    Algorithm 1 as if unchanged where nothing beat them)."""
+    vector_to_parameters(theta.detach().clone(), ctrl.parameters())
 
 
 def _rollouts(engine: Engine, thetas: torch.Tensor, S0: torch.Tensor):
@@ -431,10 +439,26 @@ def lqr_gains(dynamics, planned: torch.Tensor, actions: torch.Tensor) -> torch.T
     return L
 
 
-def teach(p: _Problem, planned: torch.Tensor, actions: torch.Tensor,
-          gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, dict]:
-    """Step 2a (`teach_rollouts` > 0): the imitation's data, states [B, K, n] and actions
-    [B, K, m]: the plans' own and those of a teacher along its rollouts under process noise,
+def teach(p: _Problem, ctrl: MLPController, fitted: tuple[float, torch.Tensor], planned: torch.Tensor,
+          actions: torch.Tensor, gen: torch.Generator) -> tuple[torch.Tensor, dict]:
+    """Step 2b (`teach_steps` > 0, where the plans satisfy): the fit `fitted` (its closed-loop
+    robustness, its weights) goes on for `teach_steps` steps on the plans' data and the teacher's
+    (`taught`); returns the best-scored weights, `fitted` included, and the stage record."""
+    t = time.perf_counter()
+    X, U, record = taught(p, planned, actions, gen)
+    if record.get("used") is False:
+        return fitted[1], {**record, "robustness": fitted[0], "steps": 0}
+    _load(ctrl, fitted[1])
+    fit = imitate(p, ctrl, X, U, steps=p.cfg.teach_steps, start=fitted[0])
+    return parameters_to_vector(ctrl.parameters()).detach().clone(), {
+        **record, "rollout_robustness": record["robustness"], "robustness": fit["robustness"],
+        "steps": fit["steps"], "seconds": round(time.perf_counter() - t, 3)}
+
+
+def taught(p: _Problem, planned: torch.Tensor, actions: torch.Tensor,
+           gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, dict]:
+    """The teach step's data, states [B, K, n] and actions [B, K, m]: the plans' own and those of
+    a teacher along its `teach_rollouts` rollouts under process noise,
 
         a = a_i[k] - L_i[k] (s - s_i[k]),
 
@@ -470,31 +494,36 @@ def teach(p: _Problem, planned: torch.Tensor, actions: torch.Tensor,
     return torch.cat([planned[:, :K], states[:, :K]]), torch.cat([actions, taught]), record
 
 
-def imitate(p: _Problem, ctrl: MLPController, X: torch.Tensor, U: torch.Tensor) -> dict:
+def imitate(p: _Problem, ctrl: MLPController, X: torch.Tensor, U: torch.Tensor, steps: int | None = None,
+            start: float | None = None) -> dict:
     """Step 2: fit `ctrl` (in place) to the actions U [B, K, m] at the states X [B, K, n] and
-    their times; every IMITATE_CHECK steps and at the end the closed loop is scored, and `ctrl`
-    keeps the fit that scored best (a longer fit is not always a better closed loop)."""
+    their times, `steps` Adam steps (default `imitate_steps`), and score the closed loop.  With
+    `start` (the closed-loop robustness of `ctrl`'s weights, as the teach step goes on from a
+    fit), every IMITATE_CHECK steps and at the end the closed loop is scored and `ctrl` keeps
+    the best-scored weights, those it started with included."""
     t = time.perf_counter()
+    n = p.cfg.imitate_steps if steps is None else steps
     opt = torch.optim.Adam(ctrl.parameters(), lr=p.cfg.lr)
-    steps, best = 0, (-math.inf, parameters_to_vector(ctrl.parameters()).detach().clone())
-    for i in range(p.cfg.imitate_steps + 1):
-        if (i % IMITATE_CHECK == 0 and i > 0) or i == p.cfg.imitate_steps:
-            theta = parameters_to_vector(ctrl.parameters()).detach()
-            rho = p.score(theta)
-            if rho > best[0]:
-                best = (rho, theta.clone())
-        if i == p.cfg.imitate_steps or (i % CHECK_EVERY == 0 and p.late()):
+    best = None if start is None else (start, parameters_to_vector(ctrl.parameters()).detach().clone())
+    done = 0
+    for i in range(1, n + 1):
+        if i % CHECK_EVERY == 1 and p.late():
             break
         loss = ((ctrl.forward_steps(X) - U) ** 2).mean()
         opt.zero_grad()
         loss.backward()
         opt.step()
-        steps = i + 1
-    if best[0] == -math.inf:  # stopped by the time limit before any score
-        theta = parameters_to_vector(ctrl.parameters()).detach()
-        best = (p.score(theta), theta.clone())
-    vector_to_parameters(best[1], ctrl.parameters())
-    return {"steps": steps, "robustness": best[0], "seconds": round(time.perf_counter() - t, 3)}
+        done = i
+        if best is not None and (i % IMITATE_CHECK == 0 or i == n):
+            theta = parameters_to_vector(ctrl.parameters()).detach()
+            rho = p.score(theta)
+            if rho > best[0]:
+                best = (rho, theta.clone())
+    if best is None:
+        return {"steps": done, "robustness": p.score(parameters_to_vector(ctrl.parameters()).detach()),
+                "seconds": round(time.perf_counter() - t, 3)}
+    _load(ctrl, best[1])
+    return {"steps": done, "robustness": best[0], "seconds": round(time.perf_counter() - t, 3)}
 
 
 def _closed_step(p: _Problem, opt: torch.optim.Optimizer, th: torch.Tensor, s0: torch.Tensor,
@@ -597,7 +626,7 @@ def _imitate_from(p: _Problem, ctrl: MLPController, theta0: torch.Tensor, X: tor
         starts.append(fresh_theta(p.task, p.seed + FRESH_SEED, theta0.dtype).to(theta0.device))
     fits = []
     for theta in starts:
-        vector_to_parameters(theta, ctrl.parameters())  # theta0: the weights ctrl already has
+        _load(ctrl, theta)
         record = imitate(p, ctrl, X, U)
         fits.append((parameters_to_vector(ctrl.parameters()).detach().clone(), record))
     if len(fits) == 1:
@@ -653,17 +682,18 @@ def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b:
         if stages["calm"]["steps"]:
             tell(f"warm start: calm (the plans' effort lowered from {stages['calm']['effort_before']:.4g} "
                  f"to {stages['calm']['effort']:.4g}) keeps robustness {stages['calm']['robustness']:.4g}")
-    X, U = planned[:, :p.K], actions
-    if settings.teach_rollouts > 0:
-        X, U, stages["teach"] = teach(p, planned, actions, torch.Generator().manual_seed(seed + TEACH_SEED))
-        taught = stages["teach"]
-        tell(f"warm start: teach (a tracking controller along the plans, {taught['rollouts']} noisy rollouts, "
-             f"robustness {taught['robustness']:.4g}) " + ("diverged; the fit has the plans alone"
-                                                         if taught.get("used") is False else "adds its actions to the fit"))
-    fitted, stages["imitate"] = _imitate_from(p, ctrl, theta0, X, U, settings.imitate_from)
+    fitted, stages["imitate"] = _imitate_from(p, ctrl, theta0, planned[:, :p.K], actions, settings.imitate_from)
     keep(fitted, stages["imitate"]["robustness"])
     tell(f"warm start: imitate (the controller fitted to the plans) gives robustness "
          f"{stages['imitate']['robustness']:.4g} in closed loop")
+    if settings.teach_steps > 0 and stages["plan"]["robustness"] > 0.0 and not p.late():
+        fitted, stages["teach"] = teach(p, ctrl, (stages["imitate"]["robustness"], fitted), planned, actions,
+                                        torch.Generator().manual_seed(seed + TEACH_SEED))
+        keep(fitted, stages["teach"]["robustness"])
+        t_ = stages["teach"]
+        tell(f"warm start: teach (the fit went on with a tracking controller's actions along "
+             f"{t_['rollouts']} noisy rollouts near the plans) gives robustness {t_['robustness']:.4g} "
+             f"in closed loop" + (" (the tracking controller diverged: not used)" if t_.get("used") is False else ""))
     if settings.track_steps > 0:
         fitted, stages["track"] = track(p, fitted, planned, keep)
         tell(f"warm start: track (closed loop near the plans' states) reached robustness "
