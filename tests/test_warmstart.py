@@ -446,8 +446,8 @@ def test_without_noise_the_teachers_rollouts_are_the_plans():
     assert record["rollouts"] == 3 * N and abs(record["robustness"] - p.robustness(planned)) < 1e-9
 
 
-def test_teach_keeps_the_best_scored_fit_and_never_loses_the_one_it_started_from():
-    from stlsynth.train.warmstart import imitate, plan, teach
+def test_teach_keeps_the_best_scored_fit_and_stops_once_it_satisfies():
+    from stlsynth.train.warmstart import IMITATE_CHECK, imitate, plan, teach
     task = load_task(DI)
     cfg = task.config.train.warm_start.model_copy(update={"plan_steps": 200, "imitate_steps": 50, "teach_steps": 1200})
     p = _problem(task, cfg)
@@ -456,15 +456,11 @@ def test_teach_keeps_the_best_scored_fit_and_never_loses_the_one_it_started_from
     fit = imitate(p, ctrl, planned[:, :task.steps], actions)  # a short fit
     theta0 = parameters_to_vector(ctrl.parameters()).detach().clone()
     theta, record = teach(p, ctrl, (fit["robustness"], theta0), planned, actions, torch.Generator().manual_seed(2))
-    assert record["steps"] == 1200 and record["rollouts"] == 16
-    assert record["robustness"] >= fit["robustness"] and record["robustness"] == p.score(theta)
-    shorter = []
-    for n in (500, 1000):  # the same fit, stopped sooner: its best can only be lower or equal
-        vector_to_parameters(theta0, ctrl.parameters())
-        short = _problem(task, cfg.model_copy(update={"teach_steps": n}))
-        shorter.append(teach(short, ctrl, (fit["robustness"], theta0), planned, actions,
-                             torch.Generator().manual_seed(2))[1]["robustness"])
-    assert fit["robustness"] <= shorter[0] <= shorter[1] <= record["robustness"]
+    assert record["rollouts"] == 16 and record["robustness"] == p.score(theta)
+    assert record["robustness"] >= fit["robustness"]
+    # the fit scores every IMITATE_CHECK steps; this one satisfies at its first score and stops there
+    assert record["robustness"] > 0 and record["steps"] == IMITATE_CHECK
+    assert torch.equal(parameters_to_vector(ctrl.parameters()).detach(), theta)
 
 
 def test_where_nothing_beats_them_the_weights_it_started_from_come_back_unchanged():

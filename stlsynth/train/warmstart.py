@@ -441,9 +441,10 @@ def lqr_gains(dynamics, planned: torch.Tensor, actions: torch.Tensor) -> torch.T
 
 def teach(p: _Problem, ctrl: MLPController, fitted: tuple[float, torch.Tensor], planned: torch.Tensor,
           actions: torch.Tensor, gen: torch.Generator) -> tuple[torch.Tensor, dict]:
-    """Step 2b (`teach_steps` > 0, where the plans satisfy): the fit `fitted` (its closed-loop
-    robustness, its weights) goes on for `teach_steps` steps on the plans' data and the teacher's
-    (`taught`); returns the best-scored weights, `fitted` included, and the stage record."""
+    """Step 2b (`teach_steps` > 0, where the plans satisfy and their fit does not): the fit
+    `fitted` (its closed-loop robustness, its weights) goes on for `teach_steps` steps on the
+    plans' data and the teacher's (`taught`); returns the best-scored weights, `fitted`
+    included, and the stage record."""
     t = time.perf_counter()
     X, U, record = taught(p, planned, actions, gen)
     if record.get("used") is False:
@@ -499,8 +500,8 @@ def imitate(p: _Problem, ctrl: MLPController, X: torch.Tensor, U: torch.Tensor, 
     """Step 2: fit `ctrl` (in place) to the actions U [B, K, m] at the states X [B, K, n] and
     their times, `steps` Adam steps (default `imitate_steps`), and score the closed loop.  With
     `start` (the closed-loop robustness of `ctrl`'s weights, as the teach step goes on from a
-    fit), every IMITATE_CHECK steps and at the end the closed loop is scored and `ctrl` keeps
-    the best-scored weights, those it started with included."""
+    fit), every IMITATE_CHECK steps and at the end the closed loop is scored, the fit stops once
+    it satisfies, and `ctrl` keeps the best-scored weights, those it started with included."""
     t = time.perf_counter()
     n = p.cfg.imitate_steps if steps is None else steps
     opt = torch.optim.Adam(ctrl.parameters(), lr=p.cfg.lr)
@@ -519,6 +520,8 @@ def imitate(p: _Problem, ctrl: MLPController, X: torch.Tensor, U: torch.Tensor, 
             rho = p.score(theta)
             if rho > best[0]:
                 best = (rho, theta.clone())
+            if rho > 0.0:  # satisfied: the climb would stop here too
+                break
     if best is None:
         return {"steps": done, "robustness": p.score(parameters_to_vector(ctrl.parameters()).detach()),
                 "seconds": round(time.perf_counter() - t, 3)}
@@ -539,7 +542,7 @@ def _closed_step(p: _Problem, opt: torch.optim.Optimizer, th: torch.Tensor, s0: 
 
 def track(p: _Problem, theta: torch.Tensor, planned: torch.Tensor,
           keep: Callable[[torch.Tensor, float], None]) -> tuple[torch.Tensor, dict]:
-    """Step 2b (`track_steps` > 0): Adam through the closed loop on the distance to the plans'
+    """Step 2c (`track_steps` > 0): Adam through the closed loop on the distance to the plans'
     states, each state variable in units of its spread along the plans,
 
         T(theta) = mean_{i,k,j} ((s_i[k]_j - plan_i[k]_j) / sd_j)^2.
@@ -686,7 +689,8 @@ def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b:
     keep(fitted, stages["imitate"]["robustness"])
     tell(f"warm start: imitate (the controller fitted to the plans) gives robustness "
          f"{stages['imitate']['robustness']:.4g} in closed loop")
-    if settings.teach_steps > 0 and stages["plan"]["robustness"] > 0.0 and not p.late():
+    if settings.teach_steps > 0 and stages["plan"]["robustness"] > 0.0 >= stages["imitate"]["robustness"] \
+            and not p.late():
         fitted, stages["teach"] = teach(p, ctrl, (stages["imitate"]["robustness"], fitted), planned, actions,
                                         torch.Generator().manual_seed(seed + TEACH_SEED))
         keep(fitted, stages["teach"]["robustness"])
