@@ -53,8 +53,11 @@ def test_the_handed_over_weights_have_the_reported_robustness_and_are_never_wors
         assert abs(_exact(task, ctrl, S0) - result.robustness) < 1e-9  # a torch rollout of the weights
         # the curriculum climb runs exactly when the climb did not satisfy
         again = {"curriculum"} if result.stages["climb"]["robustness"] <= 0 else set()
-        taught = {"teach"} if result.stages["plan"]["robustness"] > 0 else set()  # only satisfying plans
-        assert set(result.stages) == {"plan", "calm", "imitate", "climb"} | taught | again
+        # teach: satisfying plans whose fit and climbs did not satisfy (nor the weights before)
+        reached = max(result.initial_robustness, *(result.stages[k]["robustness"] for k in ("imitate", "climb", *again)))
+        taught = {"teach"} if result.stages["plan"]["robustness"] > 0 >= reached else set()
+        climbed = {"teach_climb"} if taught and result.stages["teach"]["robustness"] <= 0 else set()
+        assert set(result.stages) == {"plan", "calm", "imitate", "climb"} | again | taught | climbed
         climb_line = [line for line in lines if line.startswith("warm start: climb")]
         assert len(climb_line) == 1 and ("(curriculum)" in climb_line[0]) == bool(again), lines
 

@@ -7,7 +7,7 @@ is a far easier problem, without the controller's Jacobians: the plans find the 
 satisfying behaviour, and the controller is then taught it.  This is trajectory optimisation
 followed by imitation (as in guided policy search); Algorithm 1 takes over from the result.
 
-Three named steps on one smooth objective::
+Four named steps on one smooth objective::
 
     J_b(s) = mean_i min(LB4TL_b(s_i), margin)          (i over the training states)
 
@@ -17,10 +17,8 @@ Three named steps on one smooth objective::
              satisfies, `sample`: a cross-entropy search over piecewise-constant sequences,
              and the gradient plan again from its best; with `calm_steps`, `calm`: the
              satisfying plans' effort lowered, most of their robustness kept.
-2. `imitate`: least squares of pi_theta(s_i[k], k) against a_i[k] on the planned states; where
-             the plans satisfy, `teach`: the fit goes on with a time-varying LQR teacher's
-             actions along its noisy rollouts near the plans added (with `track_steps`,
-             `track`: the closed loop pulled toward the plans' states).
+2. `imitate`: least squares of pi_theta(s_i[k], k) against a_i[k] on the planned states (with
+             `track_steps`, `track`: the closed loop pulled toward the plans' states).
 3. `climb`:  Adam on J_b, at the task's b, through the closed loop s[k+1] = f(s[k], pi_theta(s[k], k))
              from the training states and, for an initial box, fresh draws from it every step.
              The imitation is near the plans, so the climb is sharp from the start (annealed
@@ -28,6 +26,9 @@ Three named steps on one smooth objective::
              after 90).  With `curriculum`, when the climb did not satisfy, `curriculum`: the
              climb again from the fit, on the first k steps of the trace, k growing (an unstable
              plant learned a few steps at a time).
+4. `teach`:  where the plans satisfied but the fit and its climbs did not, the fit goes on with
+             a time-varying LQR teacher's actions along its noisy rollouts near the plans added
+             to its data, then the climb from that fit.
 
 b_0 = sharpness / spread and margin = margin_fraction * spread, where spread is the standard
 deviation of the predicates' values along the first plan's rollout: both in the user's units.
@@ -441,8 +442,8 @@ def lqr_gains(dynamics, planned: torch.Tensor, actions: torch.Tensor) -> torch.T
 
 def teach(p: _Problem, ctrl: MLPController, fitted: tuple[float, torch.Tensor], planned: torch.Tensor,
           actions: torch.Tensor, gen: torch.Generator) -> tuple[torch.Tensor, dict]:
-    """Step 2b (`teach_steps` > 0, where the plans satisfy and their fit does not): the fit
-    `fitted` (its closed-loop robustness, its weights) goes on for `teach_steps` steps on the
+    """Step 4 (`teach_steps` > 0, where the plans satisfied and neither their fit nor its climbs
+    did): the fit `fitted` (its closed-loop robustness, its weights) goes on for `teach_steps` steps on the
     plans' data and the teacher's (`taught`); returns the best-scored weights, `fitted`
     included, and the stage record."""
     t = time.perf_counter()
@@ -542,7 +543,7 @@ def _closed_step(p: _Problem, opt: torch.optim.Optimizer, th: torch.Tensor, s0: 
 
 def track(p: _Problem, theta: torch.Tensor, planned: torch.Tensor,
           keep: Callable[[torch.Tensor, float], None]) -> tuple[torch.Tensor, dict]:
-    """Step 2c (`track_steps` > 0): Adam through the closed loop on the distance to the plans'
+    """Step 2b (`track_steps` > 0): Adam through the closed loop on the distance to the plans'
     states, each state variable in units of its spread along the plans,
 
         T(theta) = mean_{i,k,j} ((s_i[k]_j - plan_i[k]_j) / sd_j)^2.
@@ -641,6 +642,24 @@ def _imitate_from(p: _Problem, ctrl: MLPController, theta0: torch.Tensor, X: tor
                    "from": which, "tried": tried}
 
 
+def _teach_and_climb(p: _Problem, ctrl: MLPController, fitted: tuple[float, torch.Tensor], planned: torch.Tensor,
+                     actions: torch.Tensor, keep: Callable[[torch.Tensor, float], None],
+                     tell: Callable[[str], None]) -> dict:
+    """Step 4 from the fit `fitted` (robustness, weights), then the climb from the taught fit
+    where that does not satisfy yet: the stages' records, `teach` and `teach_climb`."""
+    theta, record = teach(p, ctrl, fitted, planned, actions, torch.Generator().manual_seed(p.seed + TEACH_SEED))
+    keep(theta, record["robustness"])
+    tell(f"warm start: teach (the fit went on with a tracking controller's actions along "
+         f"{record['rollouts']} noisy rollouts near the plans) gives robustness {record['robustness']:.4g} "
+         f"in closed loop" + (" (the tracking controller diverged: not used)" if record.get("used") is False else ""))
+    stages = {"teach": record}
+    if record["robustness"] <= 0.0 and record.get("used") is not False and not p.late():
+        stages["teach_climb"] = climb(p, theta, keep)
+        tell(f"warm start: climb from the taught fit reached robustness "
+             f"{stages['teach_climb']['robustness']:.4g} in {stages['teach_climb']['steps']} steps")
+    return stages
+
+
 def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b: float, seed: int,
                closed: Engine, plans: Engine, say: Callable[[str], None] | None = None,
                deadline: float | None = None, validation: torch.Tensor | None = None) -> WarmStartResult:
@@ -689,15 +708,6 @@ def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b:
     keep(fitted, stages["imitate"]["robustness"])
     tell(f"warm start: imitate (the controller fitted to the plans) gives robustness "
          f"{stages['imitate']['robustness']:.4g} in closed loop")
-    if settings.teach_steps > 0 and stages["plan"]["robustness"] > 0.0 >= stages["imitate"]["robustness"] \
-            and not p.late():
-        fitted, stages["teach"] = teach(p, ctrl, (stages["imitate"]["robustness"], fitted), planned, actions,
-                                        torch.Generator().manual_seed(seed + TEACH_SEED))
-        keep(fitted, stages["teach"]["robustness"])
-        t_ = stages["teach"]
-        tell(f"warm start: teach (the fit went on with a tracking controller's actions along "
-             f"{t_['rollouts']} noisy rollouts near the plans) gives robustness {t_['robustness']:.4g} "
-             f"in closed loop" + (" (the tracking controller diverged: not used)" if t_.get("used") is False else ""))
     if settings.track_steps > 0:
         fitted, stages["track"] = track(p, fitted, planned, keep)
         tell(f"warm start: track (closed loop near the plans' states) reached robustness "
@@ -706,6 +716,10 @@ def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b:
     if settings.curriculum and p.steps(settings.climb_steps) > 0 and stages["climb"]["robustness"] <= 0.0 \
             and not p.late():
         stages["curriculum"] = climb(p, fitted, keep, curriculum=True)
+    if settings.teach_steps > 0 and stages["plan"]["robustness"] > 0.0 >= best.rho and not p.late():
+        # satisfying plans, but neither their fit nor its climbs satisfied: teach, climb again
+        stages.update(_teach_and_climb(p, ctrl, (stages["imitate"]["robustness"], fitted), planned, actions,
+                                       keep, tell))
     chosen, trusted = hand_over(best, own, stages["plan"]["robustness"], rho0, settings.trust_plan)
     which = "the warm start's own best weights (the plans beat the weights before)" if trusted else "the best weights"
     again = ""
