@@ -400,6 +400,9 @@ def test_the_sampled_search_runs_only_where_no_gradient_plan_satisfies():
     assert "sample" in on and on["robustness"] >= off["robustness"]  # never worse than the gradient plans
     if "then" not in on["sample"]:  # not refined only where it did not beat them
         assert on["sample"]["robustness"] <= off["robustness"]
+    # the sampled plans replace the gradient plans only where they satisfy
+    replaced = "then" in on["sample"] and on["sample"]["then"] > 0
+    assert on["robustness"] == (on["sample"]["then"] if replaced else off["robustness"])
 
 
 def test_the_sampled_search_returns_each_states_best_sequence_and_its_robustness():

@@ -250,7 +250,10 @@ def plan(p: _Problem, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor,
             found = _plan_at(p, mixed, p.b, p.margin)
             steps += found[3]
             record["sample"]["then"] = found[0]
-            if found[0] > best[0]:
+            # only plans that satisfy replace the gradient plans: the cart-pole's, better but
+            # still fallen (-3.5 against -4.2 to -11), gave fits its curriculum climb could
+            # not take to balance (report seeds: 4/8 against 8/8)
+            if found[0] > 0.0:
                 best = found
     rho, plans, (states, actions), _ = best
     return plans, states, actions, {"steps": steps, "robustness": rho, "scales": len(scales), **record,
