@@ -305,8 +305,8 @@ class WarmStart(_Frozen):
     sample_patience: int = Field(20, ge=1)
     imitate_steps: int = Field(1000, ge=0)      # Adam steps of the least-squares fit (from each start)
     # where the plans satisfy, the fit goes on for `teach_steps` Adam steps on their actions and
-    # those of a teacher, a time-varying LQR controller along each plan, along its
-    # `teach_rollouts` rollouts (in all) under process noise (`teach_noise` x the plans' spread
+    # those of a teacher, a time-varying LQR controller along each plan, along its rollouts
+    # under process noise (max(1, `teach_rollouts` // N) per plan, N plans) (`teach_noise` x the plans' spread
     # per state variable and step), so that the controller learns how to return to a plan it
     # has left; the best fit by closed-loop robustness is kept (0 steps: no such stage)
     teach_steps: int = Field(2000, ge=0)

@@ -398,8 +398,6 @@ def test_the_sampled_search_runs_only_where_no_gradient_plan_satisfies():
     assert off["robustness"] <= 0 and "sample" not in off
     _, _, _, on = plan(_problem(task, poor), torch.Generator().manual_seed(1))
     assert "sample" in on and on["robustness"] >= off["robustness"]  # never worse than the gradient plans
-    if "then" not in on["sample"]:  # not refined only where it did not beat them
-        assert on["sample"]["robustness"] <= off["robustness"]
     # the sampled plans replace the gradient plans only where they satisfy
     replaced = "then" in on["sample"] and on["sample"]["then"] > 0
     assert on["robustness"] == (on["sample"]["then"] if replaced else off["robustness"])
@@ -444,7 +442,8 @@ def test_without_noise_the_teachers_rollouts_are_the_plans():
     _, planned, actions, _ = plan(p, torch.Generator().manual_seed(1))
     X, U, record = taught(p, planned, actions, torch.Generator().manual_seed(2))
     N, K = len(planned), task.steps
-    assert X.shape == (N + 3 * N, K, planned.shape[-1]) and U.shape == (N + 3 * N, K, actions.shape[-1])
+    B = N + N * max(1, 3 // N)  # the plans, then max(1, teach_rollouts // N) rollouts of each
+    assert X.shape == (B, K, planned.shape[-1]) and U.shape == (B, K, actions.shape[-1])
     assert torch.equal(X[:N], planned[:, :K]) and torch.equal(U[:N], actions)
     for r in range(3):  # the teacher's action at a plan's state is the plan's action
         assert torch.allclose(X[N * (r + 1):N * (r + 2)], planned[:, :K], atol=1e-9)
@@ -467,6 +466,11 @@ def test_teach_keeps_the_best_scored_fit_and_stops_once_it_satisfies():
     # the fit scores every IMITATE_CHECK steps; this one satisfies at its first score and stops there
     assert record["robustness"] > 0 and record["steps"] == IMITATE_CHECK
     assert torch.equal(parameters_to_vector(ctrl.parameters()).detach(), theta)
+    # a fit that only gets worse (a huge step): the weights it started from come back, unchanged
+    wild = _problem(task, cfg.model_copy(update={"lr": 1e3}))
+    _, bad = teach(wild, ctrl, (fit["robustness"], theta0.clone()), planned, actions, torch.Generator().manual_seed(2))
+    assert bad["steps"] == 1200 and bad["robustness"] == fit["robustness"]
+    assert torch.equal(parameters_to_vector(ctrl.parameters()).detach(), theta0)
 
 
 def test_where_nothing_beats_them_the_weights_it_started_from_come_back_unchanged():

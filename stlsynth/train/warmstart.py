@@ -287,9 +287,9 @@ def sample(p: _Problem, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tenso
     to a local optimum no step size leaves it (zoo pendulum_swingup: plans stuck at -0.24 for a
     thousand steps while a swing-up needs the torque's sign reversed twice; two_doors: -0.47,
     between the doors).  A population of whole sequences, scored by the exact robustness, needs
-    no slope: the next population is drawn around the most robust tenth of the last, and an
-    unsatisfied state whose spread collapsed or whose best stopped rising for `sample_patience`
-    iterations starts over from the first distribution.  A handful of
+    no slope: the next population is drawn around the most robust tenth of the last; a state
+    not done yet whose spread collapsed, or an unsatisfied one whose best stopped rising for
+    `sample_patience` iterations, starts over from the first distribution.  A handful of
     pieces keeps the search space small; the gradient plan then refines the best sequences
     step by step."""
     t = time.perf_counter()
@@ -314,7 +314,8 @@ def sample(p: _Problem, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tenso
         knots[:, 0] = best  # each state's best so far stays in the population
         with torch.no_grad():
             states, _ = rollout(dynamics, _Knots(knots.reshape(N * R, J, m), K), s0, K)
-            rho = robustness(p.cs, states, p.task.states).reshape(N, R)
+            # a diverged rollout's NaN would rank first in topk: it ranks last
+            rho = robustness(p.cs, states, p.task.states).reshape(N, R).nan_to_num(nan=-math.inf)
         steps += 1
         top = rho.topk(elite, dim=1)
         gained = top.values[:, 0] > best_rho + GAIN * p.margin
@@ -468,7 +469,8 @@ def taught(p: _Problem, planned: torch.Tensor, actions: torch.Tensor,
         a = a_i[k] - L_i[k] (s - s_i[k]),
 
     L_i the time-varying LQR gains of the plant linearised along plan i (`lqr_gains`), the noise
-    `teach_noise` x the plans' spread per state variable, added after every step.
+    `teach_noise` x the plans' spread per state variable, added after every step; each plan gets
+    max(1, teach_rollouts // N) rollouts (N plans).
 
     Why: fitted to the plans' actions at the plans' states alone, the controller's small errors
     compound in closed loop and its trajectory leaves the plan, where it was taught nothing (zoo
@@ -666,7 +668,7 @@ def _teach_and_climb(p: _Problem, ctrl: MLPController, fitted: tuple[float, torc
 def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b: float, seed: int,
                closed: Engine, plans: Engine, say: Callable[[str], None] | None = None,
                deadline: float | None = None, validation: torch.Tensor | None = None) -> WarmStartResult:
-    """Run the three steps from `controller`'s weights (left unchanged); `settings` is
+    """Run the four steps from `controller`'s weights (left unchanged); `settings` is
     `[train.warm_start]`, `b` the task's LB4TL sharpness, `closed` an engine of the controller,
     `plans` one of an open-loop controller (`plan_engine`); past `deadline` (time.time()) each
     step stops where it is (the time limit of the run)."""
@@ -721,8 +723,8 @@ def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b:
         stages["curriculum"] = climb(p, fitted, keep, curriculum=True)
     if settings.teach_steps > 0 and stages["plan"]["robustness"] > 0.0 >= best.rho and not p.late():
         # satisfying plans, but neither their fit nor its climbs satisfied: teach, climb again
-        stages.update(_teach_and_climb(p, ctrl, (stages["imitate"]["robustness"], fitted), planned, actions,
-                                       keep, tell))
+        stages.update(_teach_and_climb(p, ctrl, (stages.get("track", stages["imitate"])["robustness"], fitted),
+                                       planned, actions, keep, tell))
     chosen, trusted = hand_over(best, own, stages["plan"]["robustness"], rho0, settings.trust_plan)
     which = "the warm start's own best weights (the plans beat the weights before)" if trusted else "the best weights"
     again = ""
