@@ -43,6 +43,7 @@ LB4TL in torch.
 from __future__ import annotations
 
 import copy
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -145,6 +146,11 @@ class _Problem:
     @property
     def K(self) -> int:
         return self.task.steps
+
+    @functools.cached_property
+    def dynamics(self):
+        """The plant in eager torch (the sampled search's batched rollouts, the teacher's Jacobians)."""
+        return self.task.dynamics()
 
     def robustness(self, states: torch.Tensor) -> float:
         """Exact min robustness of `states` [B, K+1, n]."""
@@ -297,7 +303,7 @@ def sample(p: _Problem, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tenso
     m, J, R = len(p.task.model.actions), min(cfg.sample_knots, K), cfg.sample_rows
     elite = max(2, int(ELITE * R))
     dtype, device = p.P0.dtype, p.P0.device
-    dynamics = p.task.dynamics()
+    dynamics = p.dynamics
     s0 = p.P0.repeat_interleave(R, dim=0)                   # row r of state i: i * R + r
     mean = torch.zeros(N, J, m, dtype=dtype, device=device)
     std = torch.full((N, J, m), cfg.sample_std, dtype=dtype, device=device)
@@ -479,7 +485,7 @@ def taught(p: _Problem, planned: torch.Tensor, actions: torch.Tensor,
     it; guided policy search fits its policy to such local linear controllers for that reason."""
     t = time.perf_counter()
     N, K = len(planned), p.K
-    dynamics = p.task.dynamics()
+    dynamics = p.dynamics
     L = lqr_gains(dynamics, planned, actions)
     sd = planned.reshape(-1, planned.shape[-1]).std(dim=0).clamp_min(1e-6)
     reps = max(1, p.cfg.teach_rollouts // N)
