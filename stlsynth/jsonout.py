@@ -25,3 +25,18 @@ def _clean(x):
 def dumps(obj, **kw) -> str:
     """`json.dumps` that never writes Infinity/NaN (see the module docstring)."""
     return json.dumps(_clean(obj), allow_nan=False, **kw)
+
+
+_NON_FINITE = {"inf": math.inf, "-inf": -math.inf, "nan": math.nan}
+
+
+def restore(x):
+    """The inverse of `dumps`' cleaning for records whose strings are never "inf", "-inf" or
+    "nan" otherwise (the warm start's record in a checkpoint): those strings become floats."""
+    if isinstance(x, str):
+        return _NON_FINITE.get(x, x)
+    if isinstance(x, dict):
+        return {k: restore(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [restore(v) for v in x]
+    return x

@@ -448,7 +448,7 @@ def test_without_noise_the_teachers_rollouts_are_the_plans():
     for r in range(3):  # the teacher's action at a plan's state is the plan's action
         assert torch.allclose(X[N * (r + 1):N * (r + 2)], planned[:, :K], atol=1e-9)
         assert torch.allclose(U[N * (r + 1):N * (r + 2)], actions, atol=1e-9)
-    assert record["rollouts"] == 3 * N and abs(record["robustness"] - p.robustness(planned)) < 1e-9
+    assert record["rollouts"] == 3 * N and abs(record["rollout_robustness"] - p.robustness(planned)) < 1e-9
 
 
 def test_teach_keeps_the_best_scored_fit_and_stops_once_it_satisfies():

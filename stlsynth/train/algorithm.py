@@ -39,6 +39,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import torch
 
+from .. import jsonout
 from ..config import TrainConfig
 from ..errors import StlsynthError
 from .adam import Moments, adam_ascent
@@ -127,7 +128,7 @@ class State:
             "updates": dict(self.updates), "rejected_steps": self.rejected_steps, "done": self.done,
             "rejected_smooth": self.rejected_smooth, "restarts": self.restarts, "since_best": self.since_best,
             "stall_streak": self.stall_streak, "reinits": self.reinits, "stall_anchor": float(self.stall_anchor),
-            "warm_start": json.dumps(self.warm_start) if self.warm_start is not None else "",
+            "warm_start": jsonout.dumps(self.warm_start) if self.warm_start is not None else "",
             "elapsed_s": self.elapsed_s, "rng": json.dumps(self.rng.bit_generator.state),
         }
 
@@ -149,7 +150,7 @@ class State:
                    since_best=int(t.get("since_best", 0)), best_iteration=int(t.get("best_iteration", 0)),
                    stall_streak=int(t.get("stall_streak", 0)), reinits=int(t.get("reinits", 0)),
                    stall_anchor=float(t.get("stall_anchor", t["best_robustness"])),
-                   warm_start=json.loads(t["warm_start"]) if t.get("warm_start") else None)
+                   warm_start=jsonout.restore(json.loads(t["warm_start"])) if t.get("warm_start") else None)
 
 
 # --------------------------------------------------------------------------- one iteration's data

@@ -426,6 +426,12 @@ def _jacobians(dynamics, s: torch.Tensor, a: torch.Tensor) -> tuple[torch.Tensor
     return A, B
 
 
+def _spread(planned: torch.Tensor) -> torch.Tensor:
+    """The plans' spread per state variable [n] (the unit in which lqr_gains, taught and track
+    measure states, so they are free of the user's units)."""
+    return planned.reshape(-1, planned.shape[-1]).std(dim=0).clamp_min(1e-6)
+
+
 def lqr_gains(dynamics, planned: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
     """The time-varying LQR gains L [N, K, m, n] along the plans (states [N, K+1, n], actions
     [N, K, m]) of the plant linearised there: the Riccati recursion from P_K = Q,
@@ -437,7 +443,7 @@ def lqr_gains(dynamics, planned: torch.Tensor, actions: torch.Tensor) -> torch.T
     N, K, n = len(actions), actions.shape[1], planned.shape[-1]
     A, B = _jacobians(dynamics, planned[:, :K].reshape(-1, n), actions.reshape(N * K, -1))
     A, B = A.reshape(N, K, n, n), B.reshape(N, K, n, -1)
-    sd = planned.reshape(-1, n).std(dim=0).clamp_min(1e-6)
+    sd = _spread(planned)
     sd_a = actions.reshape(N * K, -1).std(dim=0).clamp_min(1e-3)
     Q, R = torch.diag(1.0 / sd ** 2), torch.diag(1.0 / sd_a ** 2)
     L = planned.new_zeros(N, K, actions.shape[-1], n)
@@ -463,7 +469,7 @@ def teach(p: _Problem, ctrl: MLPController, fitted: tuple[float, torch.Tensor], 
     _load(ctrl, fitted[1])
     fit = imitate(p, ctrl, X, U, steps=p.cfg.teach_steps, start=fitted[0])
     return parameters_to_vector(ctrl.parameters()).detach().clone(), {
-        **record, "rollout_robustness": record["robustness"], "robustness": fit["robustness"],
+        **record, "robustness": fit["robustness"],
         "steps": fit["steps"], "seconds": round(time.perf_counter() - t, 3)}
 
 
@@ -487,7 +493,7 @@ def taught(p: _Problem, planned: torch.Tensor, actions: torch.Tensor,
     N, K = len(planned), p.K
     dynamics = p.dynamics
     L = lqr_gains(dynamics, planned, actions)
-    sd = planned.reshape(-1, planned.shape[-1]).std(dim=0).clamp_min(1e-6)
+    sd = _spread(planned)
     reps = max(1, p.cfg.teach_rollouts // N)
     plan_of = torch.arange(N, device=planned.device).repeat(reps)
     s, X, U = planned[plan_of, 0], [], []
@@ -500,7 +506,7 @@ def taught(p: _Problem, planned: torch.Tensor, actions: torch.Tensor,
             s = dynamics.step(s, u) + p.cfg.teach_noise * sd * noise
     X.append(s)
     states, taught = torch.stack(X, dim=1), torch.stack(U, dim=1)
-    record = {"rollouts": len(plan_of), "robustness": p.robustness(states),
+    record = {"rollouts": len(plan_of), "rollout_robustness": p.robustness(states),
               "seconds": round(time.perf_counter() - t, 3)}
     if not (bool(torch.isfinite(states).all()) and bool(torch.isfinite(taught).all())):
         return planned[:, :K], actions, {**record, "used": False}  # a teacher that diverged
@@ -565,7 +571,7 @@ def track(p: _Problem, theta: torch.Tensor, planned: torch.Tensor,
     Returns the tracked weights most robust by the exact robustness (the start included) and the
     stage record; `keep(theta, rho)` at every check."""
     t = time.perf_counter()
-    sd = planned.reshape(-1, planned.shape[-1]).std(dim=0).clamp_min(1e-6)
+    sd = _spread(planned)
     th = theta.detach().clone().requires_grad_(True)
     opt = torch.optim.Adam([th], lr=p.cfg.lr)
     steps, n = 0, p.steps(p.cfg.track_steps)
