@@ -293,13 +293,13 @@ class WarmStart(_Frozen):
     calm_steps: int = Field(500, ge=0)
     calm_keep: float = Field(0.8, ge=0, le=1)
     # the sampled search, where no gradient plan satisfies: a cross-entropy search per training
-    # state over piecewise-constant action sequences (`sample_knots` pieces, `sample_rows`
-    # rollouts per iteration, the pieces' first spread `sample_std` in the actions' units), scored
+    # state over piecewise-linear action sequences (`sample_knots` knots, `sample_rows`
+    # rollouts per iteration, the knots' first spread `sample_std` in the actions' units), scored
     # by exact robustness, for at most `sample_steps` iterations and stopped after
     # `sample_patience` without progress; the gradient plan then starts again from its best
     # sequences (0 steps: no such search)
     sample_steps: int = Field(100, ge=0)
-    sample_rows: int = Field(256, ge=2)
+    sample_rows: int = Field(1024, ge=2)
     sample_knots: int = Field(20, ge=1)
     sample_std: float = Field(1.0, gt=0)
     sample_patience: int = Field(20, ge=1)
@@ -334,6 +334,9 @@ class WarmStart(_Frozen):
     # fit of plans from the box's corners and centre alone may not generalise over the box
     plan_draws: int = Field(0, ge=0)
     clip: float = Field(10.0, gt=0)             # gradient norm cap of the climb
+    # after the warm start, Algorithm 1's smooth phases may not lose robustness (backed off
+    # along, else refused; train/algorithm.py AFTER_WARM_START); stall escapes stay unguarded
+    guard: bool = True
     # the cost bound of long horizons: plan and climb take at most budget // K steps each (a step
     # back-propagates through K plant steps in torch); 240000 binds from K = 121 (plan) and
     # K = 481 (climb); below 400 plan steps (K > 600) the warm start is skipped

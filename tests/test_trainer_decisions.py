@@ -296,6 +296,31 @@ def test_a_satisfying_warm_start_ends_the_run_with_its_weights():
     assert st.best_theta[0] == 5.0 and st.theta[0] != 5.0  # the update moved on; the best is kept
 
 
+@pytest.mark.parametrize("guard", [True, False])
+def test_after_a_warm_start_a_smooth_phase_may_not_lose(guard):
+    """Regression: the paper's smooth phase, accepted as is, threw away the warm start's weights
+    (zoo two_doors, selection seeds 1, 3, 4, 6: -0.12 to -0.27 handed over, -3.4 to -5.8 one
+    smooth phase later).  Before the warm start the smooth phase is the paper's."""
+    t = trainer(lambda s0, th: -float(th[0] ** 2 + th[1] ** 2) - 1, stall={"iterations": 2},
+                warm_start={"guard": guard})
+
+    def warm(state):
+        state.theta = torch.zeros(2, dtype=F64)  # the optimum: every step from it loses
+        state.warm_start = {"robustness": -1.0}
+        return -1.0
+    t.warm_starter = warm
+    st = fresh()
+    records = [t.step(st) for _ in range(4)]  # the warm start at the stall of iteration 3
+    assert [r.warm_start is not None for r in records] == [False, False, True, False]
+    assert all(r.method == "smooth" for r in records[:2])  # unguarded before it
+    after = records[2:]
+    if guard:
+        assert all(r.method == "rejected" and r.rho_smooth < -1.0 for r in after)
+        assert torch.equal(st.theta, torch.zeros(2, dtype=F64))
+    else:
+        assert all(r.method == "smooth" for r in after) and not torch.equal(st.theta, torch.zeros(2, dtype=F64))
+
+
 # ----------------------------------------------------------------------- no silent fixed points
 
 def test_an_unchanged_robustness_is_progress_for_the_paper_only():

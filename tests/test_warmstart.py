@@ -356,7 +356,7 @@ def _problem(task, cfg, seed=1):
                     task.train_states(seed), cfg, task.config.train.b, seed, None)
 
 
-def test_piecewise_constant_sequences_are_the_plans_parameters_they_expand_to():
+def test_piecewise_linear_sequences_are_the_plans_parameters_they_expand_to():
     from stlsynth.train.warmstart import _expand, _Knots
     task = load_task(KEY_DOOR)
     S0 = task.train_states(1)
@@ -364,6 +364,10 @@ def test_piecewise_constant_sequences_are_the_plans_parameters_they_expand_to():
     knots = torch.randn(len(S0), 7, m, dtype=torch.float64, generator=torch.Generator().manual_seed(3))
     eager, acts = rollout(task.dynamics(), _Knots(knots, K), S0, K)
     assert torch.equal(acts[:, 0], knots[:, 0]) and torch.equal(acts[:, -1], knots[:, -1])
+    for k in range(K):  # between knots j and j+1 (at steps j (K-1) / 6 and (j+1) (K-1) / 6) linearly
+        t = k * 6 / (K - 1)
+        j = min(int(t), 5)
+        assert torch.allclose(acts[:, k], knots[:, j] + (t - j) * (knots[:, j + 1] - knots[:, j]), atol=1e-12)
     engine = plan_engine(task, torch.float64, "cpu", "auto")
     plans = _expand(knots, K)
     for i in range(len(S0)):

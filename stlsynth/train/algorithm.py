@@ -53,6 +53,12 @@ from .sampling import critical_times, live_steps, random_times, smooth_subsets
 VALIDATION_SEED = 1_000_003  # validation states are drawn with seed + this (not the training draws)
 PROGRESS_DELTA = 1e-6  # an improvement smaller than this does not count as progress (stall detection)
 METHODS = ("waypoint", "critical", "smooth")
+# `[train.warm_start] guard`: once a warm start ran, the smooth phases are reviewed by a guard
+# that allows no loss.  Why: the warm start's weights come out of an expensive search, near a
+# sharp optimum of the closed loop, and the paper's smooth phase, accepted as is, threw them away
+# (zoo two_doors, selection seeds 1, 3, 4 and 6: handed -0.12 to -0.27, one smooth phase later
+# -3.4 to -5.8, never that close again).  Stall escapes stay unguarded.
+AFTER_WARM_START = Guard(0.0)
 
 
 # ------------------------------------------------------------------------------ the run's state
@@ -190,6 +196,7 @@ class Iteration:
     tied: torch.Tensor | None = None  # tie mode: gradient starts of the tied states, s0* first
     escape: bool = False         # stall escape: the guard lets this smooth phase through
     b: float | None = None       # the smooth phase's LB4TL sharpness (None: the task's b)
+    guarded: bool = False        # a warm start ran: the smooth phase is reviewed by the guard
 
     @property
     def batch_noise(self) -> torch.Tensor | None:
@@ -360,6 +367,8 @@ class Trainer:
                 if satisfied:
                     return self._record(state, t0, Record(**head, warm_start=warm, method="done"))
         it, tied = self._iteration(state, j, states_all, worst, escape=escape, s0=start)
+        if state.warm_start is not None and self.cfg.warm_start.guard:
+            it = replace(it, guarded=True)
         update = self._standard(it) if cfg.algorithm == "standard" else self._algorithm1(it)
         state.theta, state.moments = update.theta, update.moments
         state.rejected_steps += it.adam.rejected
@@ -633,7 +642,8 @@ class Trainer:
         return None
 
     def _resmooth(self, it: Iteration) -> Update:
-        """Step 5: the smooth phase from theta_j, accepted as is (or reviewed by the guard); with
+        """Step 5: the smooth phase from theta_j, accepted as is (or reviewed by the guard, or
+        after a warm start by AFTER_WARM_START); with
         annealing on, its sharpness follows the distance to satisfaction (SoftObjective.annealed)."""
         b = None
         if self.soft is not None and self.soft.anneal:
@@ -641,8 +651,9 @@ class Trainer:
             it = replace(it, b=b)
         theta, mom = self._smooth_phase(it, it.theta, it.moments, it.start, it.tied)
         update = Update("smooth", theta, mom, soft_b=b)
-        if self.guard is not None and not it.escape:
-            return self.guard.review(it, update, self._backoff_along)
+        guard = self.guard if self.guard is not None else AFTER_WARM_START if it.guarded else None
+        if guard is not None and not it.escape:
+            return guard.review(it, update, self._backoff_along)
         return update
 
     def _soft_smooth(self, it: Iteration) -> Update:
