@@ -335,7 +335,9 @@ class WarmStart(_Frozen):
     plan_draws: int = Field(0, ge=0)
     clip: float = Field(10.0, gt=0)             # gradient norm cap of the climb
     # after the warm start, Algorithm 1's smooth phases may not lose robustness (backed off
-    # along, else refused; train/algorithm.py AFTER_WARM_START); stall escapes stay unguarded
+    # along, else refused; train/algorithm.py AFTER_WARM_START); stall escapes and the soft
+    # phase after a vanished critical gradient stay unguarded; an enabled [train.guard] reviews
+    # them with its own tolerance instead; no effect with algorithm = "standard"
     guard: bool = True
     # the cost bound of long horizons: plan and climb take at most budget // K steps each (a step
     # back-propagates through K plant steps in torch); 240000 binds from K = 121 (plan) and
@@ -469,7 +471,7 @@ class TrainConfig(_Frozen):
 def _paper_values() -> dict:
     """The beyond-the-paper keys at the paper's values."""
     return {"lr": PAPER_LR, "ties": Ties(), "guard": Guard(), "stall": Stall(iterations=0),
-            "strict_progress": False, "soft": Soft(enabled=False), "warm_start": WarmStart(when="never"),
+            "strict_progress": False, "soft": Soft(enabled=False), "warm_start": WarmStart(when="never", guard=False),
             "validate_n": 0,
             "gradient_backoff": False, "perturbation": 0.0}
 

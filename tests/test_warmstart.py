@@ -368,6 +368,12 @@ def test_piecewise_linear_sequences_are_the_plans_parameters_they_expand_to():
         t = k * 6 / (K - 1)
         j = min(int(t), 5)
         assert torch.allclose(acts[:, k], knots[:, j] + (t - j) * (knots[:, j + 1] - knots[:, j]), atol=1e-12)
+    # one knot: constant; as many knots as steps: the knots themselves; one step: the first knot
+    line = torch.arange(5, dtype=torch.float64)[None, :, None]  # knots 0, 1, 2, 3, 4
+    assert torch.equal(_expand(line[:, :1], 7), torch.zeros(1, 7))
+    assert torch.equal(_expand(line, 5), line.reshape(1, 5))
+    assert torch.equal(_expand(line, 9), torch.arange(9, dtype=torch.float64)[None] / 2)  # midpoints between knots
+    assert torch.equal(_expand(line, 1), torch.zeros(1, 1))
     engine = plan_engine(task, torch.float64, "cpu", "auto")
     plans = _expand(knots, K)
     for i in range(len(S0)):

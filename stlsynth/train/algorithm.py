@@ -57,7 +57,9 @@ METHODS = ("waypoint", "critical", "smooth")
 # that allows no loss.  Why: the warm start's weights come out of an expensive search, near a
 # sharp optimum of the closed loop, and the paper's smooth phase, accepted as is, threw them away
 # (zoo two_doors, selection seeds 1, 3, 4 and 6: handed -0.12 to -0.27, one smooth phase later
-# -3.4 to -5.8, never that close again).  Stall escapes stay unguarded.
+# -3.4 to -5.8, never that close again).  Stall escapes and the soft phase after a vanished
+# critical gradient (`_soft_smooth`: the way out when no step of the critical predicate can
+# improve) stay unguarded; an enabled `[train.guard]` reviews with its own tolerance instead.
 AFTER_WARM_START = Guard(0.0)
 
 

@@ -312,7 +312,7 @@ def sample(p: _Problem, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tenso
     knots keeps the search space small; the gradient plan then refines the best sequences
     step by step.  `sample_rows` = 1024 rather than 256 (zoo selection seeds, the four tasks
     that ran the search: 21/32 runs against 20/32; two_doors' sequences satisfied from 7 of 8
-    seeds against 4 of 8, the pendulum's from 8 against 7)."""
+    seeds against 3 of 8, the pendulum's from 8 against 7: bench/sampled_search.py)."""
     t = time.perf_counter()
     cfg, N, K = p.cfg, len(p.P0), p.K
     m, J, R = len(p.task.model.actions), min(cfg.sample_knots, K), cfg.sample_rows

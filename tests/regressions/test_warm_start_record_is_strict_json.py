@@ -33,3 +33,7 @@ def test_a_non_finite_warm_start_robustness_round_trips_as_strict_json():
     assert _strict(written)["stages"]["sample"]["robustness"] == "-inf"
     back = State.from_dict(state.to_dict(), torch.device("cpu"), torch.float32).warm_start
     assert back == record and back["stages"]["sample"]["robustness"] == -math.inf
+    # a checkpoint written before the fix (`-Infinity` in the string) still loads
+    old = {**state.to_dict(), "warm_start": json.dumps(record)}
+    assert "-Infinity" in old["warm_start"]
+    assert State.from_dict(old, torch.device("cpu"), torch.float32).warm_start == record
