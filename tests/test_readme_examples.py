@@ -119,3 +119,33 @@ def test_flags_the_readme_shows_exist(name):
     assert shown, f"the README shows no option of {name}"
     missing = shown - _options(name)
     assert not missing, f"README shows {name} {sorted(missing)}, which --help does not list"
+
+
+# the task-file listing's [train] values that are examples, not defaults
+EXAMPLE_VALUES = {"M", "stop.time_limit", "waypoints.coordinates", "waypoints.points", "waypoints.scale"}
+
+
+def _listing() -> dict:
+    import tomllib
+    start = README.index("## Task files")
+    block = README[README.index("```toml\n", start) + len("```toml\n"):]
+    return tomllib.loads(block[:block.index("```")])
+
+
+def test_the_task_file_listing_shows_the_defaults():
+    """Every [train] value of the README's task-file listing is the config's default (or named
+    an example above): a default changed in config.py and not in the README fails here."""
+    from stlsynth.config import TrainConfig
+
+    defaults = TrainConfig().model_dump(by_alias=True)
+    wrong = []
+
+    def walk(listed: dict, default: dict, path: str) -> None:
+        for key, value in listed.items():
+            if isinstance(value, dict):
+                walk(value, default[key], f"{path}{key}.")
+            elif f"{path}{key}" not in EXAMPLE_VALUES and default[key] != value:
+                wrong.append(f"{path}{key}: README {value!r}, default {default[key]!r}")
+
+    walk(_listing()["train"], defaults, "")
+    assert not wrong, wrong
