@@ -9,12 +9,17 @@ warm start runs them where no gradient plan satisfies; here they run whatever th
 would have reached, so a seed's row says what the search finds, not whether a run needs it.
 Prints one row per seed (the search's robustness, the refined plan's, iterations, restarts,
 seconds of each) and the count of seeds whose sequences satisfy.  `--set KEY=VALUE` overrides
-a `[train.warm_start]` key (e.g. sample_rows, sample_steps, sample_knots).
+a `[train.warm_start]` key (e.g. sample_rows, sample_steps, sample_knots).  `--stage plan` runs
+the warm start's whole first step instead (`warmstart.plan`: the gradient plans at both scales,
+then, where none satisfies, the search and the refinement), within the task's budget, and
+prints its record.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import time
 from pathlib import Path
 
@@ -30,7 +35,7 @@ def seeds_of(text: str) -> list[int]:
     return [int(s) for s in text.split(",")]
 
 
-def probe(name: str, seeds: list[int], overrides: dict[str, str]) -> tuple[int, int, int]:
+def probe(name: str, seeds: list[int], overrides: dict[str, str], stage: str) -> tuple[int, int, int]:
     from stlsynth.task import load_task
     from stlsynth.train import warmstart as ws
     task = load_task(ROOT / "specs" / "zoo" / name / "task.toml")
@@ -42,6 +47,14 @@ def probe(name: str, seeds: list[int], overrides: dict[str, str]) -> tuple[int, 
         p = ws._Problem(task, task.compiled_spec(), plans, None, task.train_states(seed), cfg,
                         task.config.train.b, seed, None)
         gen = torch.Generator().manual_seed(seed)
+        if stage == "plan":
+            t = time.perf_counter()
+            record = ws.plan(p, gen)[3]
+            found += record.get("sample", {}).get("robustness", -math.inf) > 0
+            refined += record["robustness"] > 0
+            print(f"{name:18s} seed {seed:4d}  plan {record['robustness']:9.4f}  "
+                  f"{time.perf_counter() - t:6.1f} s  {json.dumps(record)}", flush=True)
+            continue
         init = cfg.plan_init_std * torch.randn(len(p.P0), p.K * len(task.model.actions), generator=gen,
                                                dtype=p.P0.dtype)
         states, _ = ws._rollouts(p.plans, init, p.P0)
@@ -66,10 +79,12 @@ def main() -> None:
     ap.add_argument("--tasks", default="two_doors,pendulum_swingup,cartpole_balance,patrol_500")
     ap.add_argument("--seeds", default="0-7")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--stage", choices=["sample", "plan"], default="sample",
+                    help="sample: the search and its refinement alone; plan: the whole plan step")
     args = ap.parse_args()
     overrides = dict(a.split("=", 1) for a in args.set)
     for name in args.tasks.split(","):
-        found, refined, n = probe(name, seeds_of(args.seeds), overrides)
+        found, refined, n = probe(name, seeds_of(args.seeds), overrides, args.stage)
         print(f"{name}: sequences satisfy from {found}/{n} seeds, refined plans from {refined}/{n}"
               + (f" ({', '.join(args.set)})" if args.set else ""))
 

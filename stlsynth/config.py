@@ -325,6 +325,10 @@ class WarmStart(_Frozen):
     curriculum: bool = True
     grow: Annotated[int, Field(ge=1)] | Literal["auto"] = "auto"
     plan_lr: float = Field(0.05, gt=0)
+    # the gradient plan from the sampled search's sequences: a finer step, as they are near
+    # (zoo patrol_500, K = 500, selection seeds 0-3: 2 of 4 refined plans satisfied at 0.005,
+    # none at 0.05, which moved every action of a long sequence too far at once)
+    refine_lr: float = Field(0.005, gt=0)
     lr: float = Field(0.01, gt=0)               # imitate and climb
     plan_init_std: float = Field(0.1, gt=0)     # the plans start as small random actions
     sharpness: float = Field(2.0, gt=0)         # b_0 * spread (then annealed to the task's b)

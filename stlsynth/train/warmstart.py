@@ -15,7 +15,7 @@ Four named steps on one smooth objective::
              sharpness annealed geometrically from soft (b_0: every step gets gradient far from
              satisfaction) to the task's b (the bound tightens near it); where no plan
              satisfies, `sample`: a cross-entropy search over piecewise-linear sequences,
-             and the gradient plan again from its best; with `calm_steps`, `calm`: the
+             and the gradient plan again from its best, at a finer step (`refine_lr`); with `calm_steps`, `calm`: the
              satisfying plans' effort lowered, most of their robustness kept.
 2. `imitate`: least squares of pi_theta(s_i[k], k) against a_i[k] on the planned states (with
              `track_steps`, `track`: the closed loop pulled toward the plans' states).
@@ -246,21 +246,22 @@ def plan(p: _Problem, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor,
     record: dict = {}
     if best[0] <= 0.0 and p.cfg.sample_steps > 0 and not p.late():
         sequences, sampled, record["sample"] = sample(p, gen)
-        # per state the better of the sampled sequence and the gradient plan; where that beats
-        # the gradient plans, the gradient plan again from them, sharp from the start as they
-        # are near (two_doors seed 1: from -0.087 to 0.24 in 60 steps; annealed from soft, no
-        # step improved on -0.087)
+        # per state the better of the sampled sequence and the gradient plan, then the gradient
+        # plan again from them, sharp from the start as they are near (two_doors seed 1: from
+        # -0.087 to 0.24 in 60 steps; annealed from soft, no step improved on -0.087), and at
+        # refine_lr, a tenth of plan_lr: Adam moves every action by about its step at once,
+        # which a long sequence near satisfaction does not survive (patrol_500, K = 500, seed
+        # 0: from the search's -2.03 to 0.23 at refine_lr; at plan_lr it ended at -0.47)
         planned = robustness(p.cs, best[2][0], p.task.states)
         mixed = torch.where((sampled > planned)[:, None], sequences, best[1])
-        if float(torch.maximum(sampled, planned).min()) > best[0]:
-            found = _plan_at(p, mixed, p.b, p.margin)
-            steps += found[3]
-            record["sample"]["then"] = found[0]
-            # only plans that satisfy replace the gradient plans: the cart-pole's, better but
-            # still fallen (-3.5 against -4.2 to -11), gave fits its curriculum climb could
-            # not take to balance (report seeds: 4/8 against 8/8)
-            if found[0] > 0.0:
-                best = found
+        found = _plan_at(p, mixed, p.b, p.margin, lr=p.cfg.refine_lr)
+        steps += found[3]
+        record["sample"]["then"] = found[0]
+        # only plans that satisfy replace the gradient plans: the cart-pole's, better but
+        # still fallen (-3.5 against -4.2 to -11), gave fits its curriculum climb could
+        # not take to balance (report seeds: 4/8 against 8/8)
+        if found[0] > 0.0:
+            best = found
     rho, plans, (states, actions), _ = best
     return plans, states, actions, {"steps": steps, "robustness": rho, "scales": len(scales), **record,
                                     "seconds": round(time.perf_counter() - t, 3)}
@@ -363,12 +364,12 @@ def _plan_gradient(p: _Problem, P: torch.Tensor, actions: torch.Tensor, cot: tor
     return torch.stack([p.pull(p.plans, P[j], p.P0[j], actions[j], cot[j]) for j in range(len(p.P0))])
 
 
-def _plan_at(p: _Problem, init: torch.Tensor, b0: float, margin: float):
-    """Adam on the plans from `init` at sharpness b0 -> b and cap `margin`: (best exact
-    robustness, its plans, (states, actions), steps taken)."""
+def _plan_at(p: _Problem, init: torch.Tensor, b0: float, margin: float, lr: float | None = None):
+    """Adam on the plans from `init` at sharpness b0 -> b, cap `margin` and step `lr` (default
+    plan_lr): (best exact robustness, its plans, (states, actions), steps taken)."""
     P = init.clone().requires_grad_(True)
     states, actions = _rollouts(p.plans, P.detach(), p.P0)
-    opt = torch.optim.Adam([P], lr=p.cfg.plan_lr)
+    opt = torch.optim.Adam([P], lr=p.cfg.plan_lr if lr is None else lr)
     best_rho, steps, n = -math.inf, 0, p.steps(p.cfg.plan_steps)
     best = (P.detach().clone(), (states, actions))
     since = 0  # steps since the best plans improved
