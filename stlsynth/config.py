@@ -338,8 +338,8 @@ class WarmStart(_Frozen):
     # fit of plans from the box's corners and centre alone may not generalise over the box
     plan_draws: int = Field(0, ge=0)
     clip: float = Field(10.0, gt=0)             # gradient norm cap of the climb
-    # after the warm start, Algorithm 1's smooth phases may not lose robustness (backed off
-    # along, else refused; train/algorithm.py AFTER_WARM_START); stall escapes and the soft
+    # after the warm start, until the next stall, Algorithm 1's smooth phases may not lose
+    # robustness (backed off along, else refused; train/algorithm.py AFTER_WARM_START); stall escapes and the soft
     # phase after a vanished critical gradient stay unguarded; an enabled [train.guard] reviews
     # them with its own tolerance instead; no effect with algorithm = "standard"
     guard: bool = True

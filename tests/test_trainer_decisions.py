@@ -321,6 +321,26 @@ def test_after_a_warm_start_a_smooth_phase_may_not_lose(guard):
         assert all(r.method == "smooth" for r in after) and not torch.equal(st.theta, torch.zeros(2, dtype=F64))
 
 
+def test_the_guard_after_a_warm_start_holds_until_the_next_stall():
+    """Regression: guarded to the end of the run, multi_dubins10 seed 0 refused smooth phase
+    after smooth phase and ended its 5000 iterations unsatisfied (-0.073)."""
+    t = trainer(lambda s0, th: -float(th[0] ** 2 + th[1] ** 2) - 1, stall={"iterations": 2})
+
+    def warm(state):
+        state.theta = torch.zeros(2, dtype=F64)
+        state.warm_start = {"robustness": -1.0}
+        return -1.0
+    t.warm_starter = warm
+    st = fresh()
+    records = [t.step(st) for _ in range(8)]  # the warm start at iteration 3, the next stall after
+    stalls = [i for i, r in enumerate(records) if r.escape]
+    assert records[2].warm_start is not None and stalls and stalls[0] > 2
+    assert all(r.method == "rejected" for r in records[2:stalls[0]])
+    assert all(r.method == "smooth" for r in records[stalls[0]:])  # the escape, then the paper's
+    resumed = type(st).from_dict(st.to_dict(), "cpu", F64)
+    assert resumed.warm_start_restarts == st.warm_start_restarts >= 1
+
+
 # ----------------------------------------------------------------------- no silent fixed points
 
 def test_an_unchanged_robustness_is_progress_for_the_paper_only():

@@ -53,13 +53,16 @@ from .sampling import critical_times, live_steps, random_times, smooth_subsets
 VALIDATION_SEED = 1_000_003  # validation states are drawn with seed + this (not the training draws)
 PROGRESS_DELTA = 1e-6  # an improvement smaller than this does not count as progress (stall detection)
 METHODS = ("waypoint", "critical", "smooth")
-# `[train.warm_start] guard`: once a warm start ran, the smooth phases are reviewed by a guard
-# that allows no loss.  Why: the warm start's weights come out of an expensive search, near a
-# sharp optimum of the closed loop, and the paper's smooth phase, accepted as is, threw them away
-# (zoo two_doors, selection seeds 1, 3, 4 and 6: handed -0.12 to -0.27, one smooth phase later
-# -3.4 to -5.8, never that close again).  Stall escapes and the soft phase after a vanished
-# critical gradient (`_soft_smooth`: the way out when no step of the critical predicate can
-# improve) stay unguarded; an enabled `[train.guard]` reviews with its own tolerance instead.
+# `[train.warm_start] guard`: once a warm start ran, and until the next stall action, the smooth
+# phases are reviewed by a guard that allows no loss.  Why: the warm start's weights come out of
+# an expensive search, near a sharp optimum of the closed loop, and the paper's smooth phase,
+# accepted as is, threw them away (zoo two_doors, selection seeds 1, 3, 4 and 6: handed -0.12 to
+# -0.27, one smooth phase later -3.4 to -5.8, never that close again).  Why only until the next
+# stall: guarded to the end, multi_dubins10 seed 0 (its shipped task) refused smooth phase after
+# smooth phase and ended 5000 iterations at -0.073, as the smooth guard trapped it before.
+# Stall escapes and the soft phase after a vanished critical gradient (`_soft_smooth`: the way
+# out when no step of the critical predicate can improve) stay unguarded; an enabled
+# `[train.guard]` reviews with its own tolerance instead.
 AFTER_WARM_START = Guard(0.0)
 
 
@@ -86,6 +89,7 @@ class State:
     stall_streak: int = 0                    # stall actions since the best robustness improved
     reinits: int = 0                         # fresh initial weights drawn (stall.reinit)
     warm_start: dict | None = None           # what the warm start did (train/warmstart.py), if it ran
+    warm_start_restarts: int = -1            # stall actions taken when it ran (its guard holds until the next)
     done: bool = False                       # the target was reached
     elapsed_s: float = 0.0
     rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))
@@ -137,6 +141,7 @@ class State:
             "rejected_smooth": self.rejected_smooth, "restarts": self.restarts, "since_best": self.since_best,
             "stall_streak": self.stall_streak, "reinits": self.reinits, "stall_anchor": float(self.stall_anchor),
             "warm_start": jsonout.dumps(self.warm_start) if self.warm_start is not None else "",
+            "warm_start_restarts": self.warm_start_restarts,
             "elapsed_s": self.elapsed_s, "rng": json.dumps(self.rng.bit_generator.state),
         }
 
@@ -158,6 +163,7 @@ class State:
                    since_best=int(t.get("since_best", 0)), best_iteration=int(t.get("best_iteration", 0)),
                    stall_streak=int(t.get("stall_streak", 0)), reinits=int(t.get("reinits", 0)),
                    stall_anchor=float(t.get("stall_anchor", t["best_robustness"])),
+                   warm_start_restarts=int(t.get("warm_start_restarts", -1)),
                    warm_start=jsonout.restore(json.loads(t["warm_start"])) if t.get("warm_start") else None)
 
 
@@ -198,7 +204,7 @@ class Iteration:
     tied: torch.Tensor | None = None  # tie mode: gradient starts of the tied states, s0* first
     escape: bool = False         # stall escape: the guard lets this smooth phase through
     b: float | None = None       # the smooth phase's LB4TL sharpness (None: the task's b)
-    guarded: bool = False        # a warm start ran: the smooth phase is reviewed by the guard
+    guarded: bool = False        # a warm start ran, no stall since: the smooth phase is reviewed by the guard
 
     @property
     def batch_noise(self) -> torch.Tensor | None:
@@ -365,12 +371,13 @@ class Trainer:
             rho_new = self.obj.exact(states_all)
             worst = int(torch.argmin(rho_new))
             if stalled == "warm_start":
+                state.warm_start_restarts = state.restarts
                 satisfied, start = self._warm_start_satisfies(state, j, float(rho_new[worst]))
                 if satisfied:
                     return self._record(state, t0, Record(**head, warm_start=warm, method="done"))
         it, tied = self._iteration(state, j, states_all, worst, escape=escape, s0=start)
-        if state.warm_start is not None and self.cfg.warm_start.guard:
-            it = replace(it, guarded=True)
+        if state.warm_start is not None and self.cfg.warm_start.guard and state.restarts == state.warm_start_restarts:
+            it = replace(it, guarded=True)  # until the next stall action
         update = self._standard(it) if cfg.algorithm == "standard" else self._algorithm1(it)
         state.theta, state.moments = update.theta, update.moments
         state.rejected_steps += it.adam.rejected
