@@ -57,9 +57,44 @@ def test_the_handed_over_weights_have_the_reported_robustness_and_are_never_wors
         reached = max(result.initial_robustness, *(result.stages[k]["robustness"] for k in ("imitate", "climb", *again)))
         taught = {"teach"} if result.stages["plan"]["robustness"] > 0 >= reached else set()
         climbed = {"teach_climb"} if taught and result.stages["teach"]["robustness"] <= 0 else set()
-        assert set(result.stages) == {"plan", "calm", "imitate", "climb"} | again | taught | climbed
+        # the sampled search: only where neither the gradient plans nor anything fitted to them satisfied
+        fitted = max([reached, *(result.stages[k]["robustness"] for k in taught | climbed)])
+        searched = {"search"} if result.stages["plan"]["robustness"] <= 0 and fitted <= 0 else set()
+        again_on_them = {"sampled"} if searched and result.stages["search"]["then"] > 0 else set()
+        assert set(result.stages) == {"plan", "calm", "imitate", "climb"} | again | taught | climbed | searched \
+            | again_on_them
         climb_line = [line for line in lines if line.startswith("warm start: climb")]
         assert len(climb_line) == 1 and ("(curriculum)" in climb_line[0]) == bool(again), lines
+
+
+def test_the_sampled_search_runs_only_after_the_fit_of_the_gradient_plans_failed():
+    """The search is the costliest step (zoo cartpole_balance: 42 of its warm start's 67 s) and
+    its plans were not needed where the fit of the gradient plans satisfies."""
+    from stlsynth.train.reports import warm_start_line
+    task = load_task(DI)
+    S0 = task.train_states(1)
+    runs = {}
+    for plan_steps, climb_steps in ((3, 100), (0, 300)):
+        cfg = task.config.train.warm_start.model_copy(update={"plan_steps": plan_steps, "imitate_steps": 50,
+                                                               "climb_steps": climb_steps})
+        lines: list[str] = []
+        closed = make_engine(task, build_controller_for(task, 1), torch.float64, "cpu", "auto")
+        result = warm_start(task, build_controller_for(task, 1), S0, cfg, task.config.train.b, 1, closed,
+                            plan_engine(task, torch.float64, "cpu", "auto"), say=lines.append)
+        runs[plan_steps] = result, lines
+    # poor plans (3 steps), but their fit climbs to satisfaction: no search
+    result, lines = runs[3]
+    assert result.stages["plan"]["robustness"] < 0 < result.stages["climb"]["robustness"] == result.robustness
+    assert "search" not in result.stages and not any("sampled search" in line for line in lines)
+    # no plan steps and a fit that fails: the search, and the fit again on its plans, which satisfy
+    result, lines = runs[0]
+    assert max(result.stages[k]["robustness"] for k in ("imitate", "climb", "curriculum")) <= 0
+    assert result.stages["search"]["then"] > 0 and {"imitate", "climb"} <= set(result.stages["sampled"])
+    assert result.robustness == max(result.stages["sampled"][k]["robustness"] for k in result.stages["sampled"]
+                                    if k != "calm") > 0
+    assert any(line.startswith("warm start, the sampled plans: imitate") for line in lines), lines
+    line = warm_start_line(result.to_dict())  # report.md says both rounds
+    assert "sampled search" in line and "from the sampled plans: calm" in line and line.count("imitate") == 2
 
 
 def test_imitating_from_fresh_weights_still_hands_over_weights_no_worse_than_before():

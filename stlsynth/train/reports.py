@@ -130,8 +130,14 @@ def _last_success_rate(hist: list[dict]) -> float | None:
 def warm_start_line(w: dict) -> str:
     """report.md's line about the warm start (train/warmstart.py)."""
     st = w["stages"]
-    parts = [f"{name} {st[name]['robustness']:.4g} ({st[name]['steps']} steps)" for name in ("plan", "calm", "imitate", "track", "climb", "curriculum")
-             if name in st]
+    names = ("plan", "calm", "imitate", "track", "climb", "curriculum", "teach", "teach_climb")
+    parts = [f"{name} {st[name]['robustness']:.4g} ({st[name]['steps']} steps)" for name in names if name in st]
+    if "search" in st:
+        parts.append(f"sampled search {st['search']['robustness']:.4g}, refined {st['search']['then']:.4g}")
+    if "sampled" in st:
+        again = st["sampled"]
+        parts.append("from the sampled plans: " + ", ".join(
+            f"{name} {again[name]['robustness']:.4g} ({again[name]['steps']} steps)" for name in names if name in again))
     return (f"- warm start at iteration {w.get('iteration', 0)} ({w['seconds']:.1f} s, included in the runtime): "
             f"robustness of the weights before it {w['initial_robustness']:.4g}; " + ", ".join(parts) + f"; handed to Algorithm 1: {w['robustness']:.4g}")
 

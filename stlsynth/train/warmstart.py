@@ -7,16 +7,14 @@ is a far easier problem, without the controller's Jacobians: the plans find the 
 satisfying behaviour, and the controller is then taught it.  This is trajectory optimisation
 followed by imitation (as in guided policy search); Algorithm 1 takes over from the result.
 
-Four named steps on one smooth objective::
+Five named steps on one smooth objective::
 
     J_b(s) = mean_i min(LB4TL_b(s_i), margin)          (i over the training states)
 
 1. `plan`:   one action sequence a_i[0..K-1] per training state s_i, Adam on J_b with the
              sharpness annealed geometrically from soft (b_0: every step gets gradient far from
-             satisfaction) to the task's b (the bound tightens near it); where no plan
-             satisfies, `sample`: a cross-entropy search over piecewise-linear sequences,
-             and the gradient plan again from its best, at a finer step (`refine_lr`); with `calm_steps`, `calm`: the
-             satisfying plans' effort lowered, most of their robustness kept.
+             satisfaction) to the task's b (the bound tightens near it); with `calm_steps`,
+             `calm`: the satisfying plans' effort lowered, most of their robustness kept.
 2. `imitate`: least squares of pi_theta(s_i[k], k) against a_i[k] on the planned states (with
              `track_steps`, `track`: the closed loop pulled toward the plans' states).
 3. `climb`:  Adam on J_b, at the task's b, through the closed loop s[k+1] = f(s[k], pi_theta(s[k], k))
@@ -29,6 +27,12 @@ Four named steps on one smooth objective::
 4. `teach`:  where the plans satisfied but the fit and its climbs did not, the fit goes on with
              a time-varying LQR teacher's actions along its noisy rollouts near the plans added
              to its data, then the climb from that fit.
+5. `search`: where neither the plans nor anything fitted to them satisfied, a cross-entropy
+             search over piecewise-linear sequences (`sample`), and the gradient plan again from
+             its best, at a finer step (`refine_lr`); where those plans satisfy, steps 1b-4 again
+             on them.  It runs last because it is the costliest step and often not needed:
+             zoo cartpole_balance's plans never balance the pole, yet the curriculum climb from
+             their fit does; before the fit, its search took 42 of the warm start's 67 s.
 
 b_0 = sharpness / spread and margin = margin_fraction * spread, where spread is the standard
 deviation of the predicates' values along the first plan's rollout: both in the user's units.
@@ -208,9 +212,11 @@ def _rollouts(engine: Engine, thetas: torch.Tensor, S0: torch.Tensor):
     return torch.cat([st for st, _ in sims]), torch.cat([a for _, a in sims])
 
 
-def plan(p: _Problem, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict]:
+def plan(p: _Problem, gen: torch.Generator, search: bool = True) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict]:
     """Step 1: the best plans (parameters [N, K m]) found by exact robustness, their states and
-    actions, and the stage record.
+    actions, and the stage record; with `search`, where no gradient plan satisfies, also the
+    sampled search and its refinement (`search_plans`; the warm start runs that later, only where
+    the fit of the gradient plans did not satisfy either).
 
     The objective's scale is not known in advance, so the plans are tried at two: the spread of
     the predicates' values along the first (small, random) actions' rollout, and the distance to
@@ -243,28 +249,43 @@ def plan(p: _Problem, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor,
         if best[0] >= margin or p.late():
             break
     assert best is not None
-    record: dict = {}
-    if best[0] <= 0.0 and p.cfg.sample_steps > 0 and not p.late():
-        sequences, sampled, record["sample"] = sample(p, gen)
-        # per state the better of the sampled sequence and the gradient plan, then the gradient
-        # plan again from them, sharp from the start as they are near (two_doors seed 1: from
-        # -0.087 to 0.24 in 60 steps; annealed from soft, no step improved on -0.087), and at
-        # refine_lr, a tenth of plan_lr: Adam moves every action by about its step at once,
-        # which a long sequence near satisfaction does not survive (patrol_500, K = 500, seed
-        # 0: from the search's -2.03 to 0.23 at refine_lr; at plan_lr it ended at -0.47)
-        planned = robustness(p.cs, best[2][0], p.task.states)
-        mixed = torch.where((sampled > planned)[:, None], sequences, best[1])
-        found = _plan_at(p, mixed, p.b, p.margin, lr=p.cfg.refine_lr)
-        steps += found[3]
-        record["sample"]["then"] = found[0]
-        # only plans that satisfy replace the gradient plans: the cart-pole's, better but
-        # still fallen (-3.5 against -4.2 to -11), gave fits its curriculum climb could
-        # not take to balance (report seeds: 4/8 against 8/8)
-        if found[0] > 0.0:
-            best = found
     rho, plans, (states, actions), _ = best
-    return plans, states, actions, {"steps": steps, "robustness": rho, "scales": len(scales), **record,
-                                    "seconds": round(time.perf_counter() - t, 3)}
+    record = {"steps": steps, "robustness": rho, "scales": len(scales), "seconds": round(time.perf_counter() - t, 3)}
+    if not search:
+        return plans, states, actions, record
+    sequences, states, actions, searched = search_plans(p, gen, plans, states, actions)
+    if not searched:
+        return plans, states, actions, record
+    return sequences, states, actions, {**record, "steps": steps + searched["refine_steps"],
+                                        "robustness": p.robustness(states), "sample": searched,
+                                        "seconds": round(time.perf_counter() - t, 3)}
+
+
+def search_plans(p: _Problem, gen: torch.Generator, plans: torch.Tensor, states: torch.Tensor,
+                 actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict]:
+    """Step 1c, where the gradient plans (parameters `plans`, their `states` and `actions`) do
+    not satisfy: the sampled search (`sample`), then per state the better of its sequence and the
+    gradient plan, refined by the gradient plan.  Returns the plans then (the gradient plans
+    unless the refined ones satisfy), their states and actions, and the record ({} where the
+    search did not run: satisfying plans, `sample_steps` = 0, or past the deadline).
+
+    The refinement is sharp from the start, as the sequences are near (two_doors seed 1: from
+    -0.087 to 0.24 in 60 steps; annealed from soft, no step improved on -0.087), and at
+    refine_lr, a tenth of plan_lr: Adam moves every action by about its step at once, which a
+    long sequence near satisfaction does not survive (patrol_500, K = 500, seed 0: from the
+    search's -2.03 to 0.23 at refine_lr; at plan_lr it ended at -0.47).  Only plans that satisfy
+    replace the gradient plans: the cart-pole's, better but still fallen (-3.5 against -4.2 to
+    -11), gave fits its curriculum climb could not take to balance (report seeds: 4/8 against
+    8/8)."""
+    if p.robustness(states) > 0.0 or p.cfg.sample_steps == 0 or p.late():
+        return plans, states, actions, {}
+    sequences, sampled, record = sample(p, gen)
+    mixed = torch.where((sampled > robustness(p.cs, states, p.task.states))[:, None], sequences, plans)
+    found = _plan_at(p, mixed, p.b, p.margin, lr=p.cfg.refine_lr)
+    record = {**record, "then": found[0], "refine_steps": found[3]}
+    if found[0] > 0.0:
+        plans, (states, actions) = found[1], found[2]
+    return plans, states, actions, record
 
 
 class _Knots(torch.nn.Module):
@@ -677,19 +698,58 @@ def _imitate_from(p: _Problem, ctrl: MLPController, theta0: torch.Tensor, X: tor
 
 def _teach_and_climb(p: _Problem, ctrl: MLPController, fitted: tuple[float, torch.Tensor], planned: torch.Tensor,
                      actions: torch.Tensor, keep: Callable[[torch.Tensor, float], None],
-                     tell: Callable[[str], None]) -> dict:
+                     tell: Callable[[str], None], lead: str = "warm start: ") -> dict:
     """Step 4 from the fit `fitted` (robustness, weights), then the climb from the taught fit
     where that does not satisfy yet: the stages' records, `teach` and `teach_climb`."""
     theta, record = teach(p, ctrl, fitted, planned, actions, torch.Generator().manual_seed(p.seed + TEACH_SEED))
     keep(theta, record["robustness"])
-    tell(f"warm start: teach (the fit went on with a tracking controller's actions along "
+    tell(f"{lead}teach (the fit went on with a tracking controller's actions along "
          f"{record['rollouts']} noisy rollouts near the plans) gives robustness {record['robustness']:.4g} "
          f"in closed loop" + (" (the tracking controller diverged: not used)" if record.get("used") is False else ""))
     stages = {"teach": record}
     if record["robustness"] <= 0.0 and record.get("used") is not False and not p.late():
         stages["teach_climb"] = climb(p, theta, keep)
-        tell(f"warm start: climb from the taught fit reached robustness "
+        tell(f"{lead}climb from the taught fit reached robustness "
              f"{stages['teach_climb']['robustness']:.4g} in {stages['teach_climb']['steps']} steps")
+    return stages
+
+
+def _fit_plans(p: _Problem, ctrl: MLPController, theta0: torch.Tensor, sequences: torch.Tensor,
+               planned: torch.Tensor, actions: torch.Tensor, plan_rho: float, best: _Best,
+               keep: Callable[[torch.Tensor, float], None], tell: Callable[[str], None], lead: str) -> dict:
+    """Steps 1b-4 on one set of plans (parameters `sequences`, their states and actions, exact
+    robustness `plan_rho`): calm, imitate, track, climb, curriculum, teach, each where it
+    applies; `keep` records every weights scored, `best` is the best of them so far.  Returns
+    the stages' records; `tell` says what each reached, its lines starting with `lead`."""
+    cfg = p.cfg
+    stages: dict = {}
+    if cfg.calm_steps > 0:
+        planned, actions, stages["calm"] = calm(p, sequences, planned, actions)
+        if stages["calm"]["steps"]:
+            tell(f"{lead}calm (the plans' effort lowered from {stages['calm']['effort_before']:.4g} "
+                 f"to {stages['calm']['effort']:.4g}) keeps robustness {stages['calm']['robustness']:.4g}")
+    fitted, stages["imitate"] = _imitate_from(p, ctrl, theta0, planned[:, :p.K], actions, cfg.imitate_from)
+    keep(fitted, stages["imitate"]["robustness"])
+    tell(f"{lead}imitate (the controller fitted to the plans) gives robustness "
+         f"{stages['imitate']['robustness']:.4g} in closed loop")
+    if cfg.track_steps > 0:
+        fitted, stages["track"] = track(p, fitted, planned, keep)
+        tell(f"{lead}track (closed loop near the plans' states) reached robustness "
+             f"{stages['track']['robustness']:.4g} in {stages['track']['steps']} steps")
+    stages["climb"] = climb(p, fitted, keep)
+    if cfg.curriculum and p.steps(cfg.climb_steps) > 0 and stages["climb"]["robustness"] <= 0.0 and not p.late():
+        stages["curriculum"] = climb(p, fitted, keep, curriculum=True)
+    again = ""
+    if "curriculum" in stages:
+        c = stages["curriculum"]
+        again = (f", then from the fit over the first k steps, k growing (curriculum), {c['robustness']:.4g} in "
+                 f"{c['steps']} steps with k = {c['known']} of {p.K + 1}")
+    tell(f"{lead}climb (closed loop) reached robustness {stages['climb']['robustness']:.4g} in "
+         f"{stages['climb']['steps']} steps{again}")
+    if cfg.teach_steps > 0 and plan_rho > 0.0 >= best.rho and not p.late():
+        # satisfying plans, but neither their fit nor its climbs satisfied: teach, climb again
+        stages.update(_teach_and_climb(p, ctrl, (stages.get("track", stages["imitate"])["robustness"], fitted),
+                                       planned, actions, keep, tell, lead))
     return stages
 
 
@@ -724,45 +784,29 @@ def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b:
             say(line)
 
     stages: dict = {}
-    sequences, planned, actions, stages["plan"] = plan(p, torch.Generator().manual_seed(seed))
-    if "sample" in stages["plan"]:
-        sampled = stages["plan"]["sample"]
-        tell(f"warm start: no plan satisfied; a sampled search ({sampled['steps']} x {sampled['rows']} "
-             f"piecewise-linear sequences per training state) reached robustness {sampled['robustness']:.4g}"
-             + (f", the plan from it {sampled['then']:.4g}" if "then" in sampled else ""))
+    gen = torch.Generator().manual_seed(seed)
+    sequences, planned, actions, stages["plan"] = plan(p, gen, search=False)
     tell(f"warm start: plan (one action sequence per training state) reached robustness "
          f"{stages['plan']['robustness']:.4g} in {stages['plan']['steps']} steps")
-    if settings.calm_steps > 0:
-        planned, actions, stages["calm"] = calm(p, sequences, planned, actions)
-        if stages["calm"]["steps"]:
-            tell(f"warm start: calm (the plans' effort lowered from {stages['calm']['effort_before']:.4g} "
-                 f"to {stages['calm']['effort']:.4g}) keeps robustness {stages['calm']['robustness']:.4g}")
-    fitted, stages["imitate"] = _imitate_from(p, ctrl, theta0, planned[:, :p.K], actions, settings.imitate_from)
-    keep(fitted, stages["imitate"]["robustness"])
-    tell(f"warm start: imitate (the controller fitted to the plans) gives robustness "
-         f"{stages['imitate']['robustness']:.4g} in closed loop")
-    if settings.track_steps > 0:
-        fitted, stages["track"] = track(p, fitted, planned, keep)
-        tell(f"warm start: track (closed loop near the plans' states) reached robustness "
-             f"{stages['track']['robustness']:.4g} in {stages['track']['steps']} steps")
-    stages["climb"] = climb(p, fitted, keep)
-    if settings.curriculum and p.steps(settings.climb_steps) > 0 and stages["climb"]["robustness"] <= 0.0 \
-            and not p.late():
-        stages["curriculum"] = climb(p, fitted, keep, curriculum=True)
-    if settings.teach_steps > 0 and stages["plan"]["robustness"] > 0.0 >= best.rho and not p.late():
-        # satisfying plans, but neither their fit nor its climbs satisfied: teach, climb again
-        stages.update(_teach_and_climb(p, ctrl, (stages.get("track", stages["imitate"])["robustness"], fitted),
-                                       planned, actions, keep, tell))
-    chosen, trusted = hand_over(best, own, stages["plan"]["robustness"], rho0, settings.trust_plan)
+    stages.update(_fit_plans(p, ctrl, theta0, sequences, planned, actions, stages["plan"]["robustness"], best,
+                             keep, tell, "warm start: "))
+    if best.rho <= 0.0 and not p.late():
+        # the fit of the gradient plans did not satisfy: search where they do not satisfy either
+        sequences, planned, actions, searched = search_plans(p, gen, sequences, planned, actions)
+        if searched:
+            stages["search"] = searched
+            tell(f"warm start: a sampled search ({searched['steps']} x {searched['rows']} piecewise-linear "
+                 f"sequences per training state, where no plan satisfied) reached robustness "
+                 f"{searched['robustness']:.4g}, the plan from it {searched['then']:.4g}"
+                 + ("" if searched["then"] > 0.0 else " (not used: it does not satisfy)"))
+            if searched["then"] > 0.0 and not p.late():
+                stages["sampled"] = _fit_plans(p, ctrl, theta0, sequences, planned, actions, searched["then"], best,
+                                               keep, tell, "warm start, the sampled plans: ")
+    plan_rho = stages["search"]["then"] if "sampled" in stages else stages["plan"]["robustness"]
+    chosen, trusted = hand_over(best, own, plan_rho, rho0, settings.trust_plan)
     which = "the warm start's own best weights (the plans beat the weights before)" if trusted else "the best weights"
-    again = ""
-    if "curriculum" in stages:
-        c = stages["curriculum"]
-        again = (f", then from the fit over the first k steps, k growing (curriculum), {c['robustness']:.4g} in "
-                 f"{c['steps']} steps with k = {c['known']} of {p.K + 1}")
-    tell(f"warm start: climb (closed loop) reached robustness {stages['climb']['robustness']:.4g} in "
-         f"{stages['climb']['steps']} steps{again}; Algorithm 1 goes on from {which}, robustness "
-         f"{chosen.rho:.4g} (the weights before the warm start: {rho0:.4g})")
+    tell(f"warm start: Algorithm 1 goes on from {which}, robustness {chosen.rho:.4g} (the weights before "
+         f"the warm start: {rho0:.4g})")
     return WarmStartResult(chosen.theta.clone(), chosen.rho, rho0, stages, time.perf_counter() - t_start,
                            trusted)
 
