@@ -796,7 +796,7 @@ def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b:
         if searched:
             stages["search"] = searched
             tell(f"warm start: a sampled search ({searched['steps']} x {searched['rows']} piecewise-linear "
-                 f"sequences per training state, where no plan satisfied) reached robustness "
+                 f"sequences per training state: neither the plans nor their fit satisfied) reached robustness "
                  f"{searched['robustness']:.4g}, the plan from it {searched['then']:.4g}"
                  + ("" if searched["then"] > 0.0 else " (not used: it does not satisfy)"))
             if searched["then"] > 0.0 and not p.late():
