@@ -279,10 +279,12 @@ def search_plans(p: _Problem, gen: torch.Generator, plans: torch.Tensor, states:
     8/8)."""
     if p.robustness(states) > 0.0 or p.cfg.sample_steps == 0 or p.late():
         return plans, states, actions, {}
+    t = time.perf_counter()
     sequences, sampled, record = sample(p, gen)
     mixed = torch.where((sampled > robustness(p.cs, states, p.task.states))[:, None], sequences, plans)
     found = _plan_at(p, mixed, p.b, p.margin, lr=p.cfg.refine_lr)
-    record = {**record, "then": found[0], "refine_steps": found[3]}
+    # seconds: the search and the refinement
+    record = {**record, "then": found[0], "refine_steps": found[3], "seconds": round(time.perf_counter() - t, 3)}
     if found[0] > 0.0:
         plans, (states, actions) = found[1], found[2]
     return plans, states, actions, record
