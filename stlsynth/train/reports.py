@@ -127,17 +127,20 @@ def _last_success_rate(hist: list[dict]) -> float | None:
     return rates[-1] if rates else None
 
 
+def _stage_parts(stages: dict) -> list[str]:
+    """`name robustness (steps)` of each fitting stage the warm start ran, in their order."""
+    names = ("plan", "calm", "imitate", "track", "climb", "curriculum", "teach", "teach_climb")
+    return [f"{n} {stages[n]['robustness']:.4g} ({stages[n]['steps']} steps)" for n in names if n in stages]
+
+
 def warm_start_line(w: dict) -> str:
     """report.md's line about the warm start (train/warmstart.py)."""
     st = w["stages"]
-    names = ("plan", "calm", "imitate", "track", "climb", "curriculum", "teach", "teach_climb")
-    parts = [f"{name} {st[name]['robustness']:.4g} ({st[name]['steps']} steps)" for name in names if name in st]
+    parts = _stage_parts(st)
     if "search" in st:
         parts.append(f"sampled search {st['search']['robustness']:.4g}, refined {st['search']['then']:.4g}")
     if "sampled" in st:
-        again = st["sampled"]
-        parts.append("from the sampled plans: " + ", ".join(
-            f"{name} {again[name]['robustness']:.4g} ({again[name]['steps']} steps)" for name in names if name in again))
+        parts.append("from the sampled plans: " + ", ".join(_stage_parts(st["sampled"])))
     return (f"- warm start at iteration {w.get('iteration', 0)} ({w['seconds']:.1f} s, included in the runtime): "
             f"robustness of the weights before it {w['initial_robustness']:.4g}; " + ", ".join(parts) + f"; handed to Algorithm 1: {w['robustness']:.4g}")
 

@@ -257,7 +257,7 @@ def plan(p: _Problem, gen: torch.Generator, search: bool = True) -> tuple[torch.
     if not searched:
         return plans, states, actions, record
     return sequences, states, actions, {**record, "steps": steps + searched["refine_steps"],
-                                        "robustness": p.robustness(states), "sample": searched,
+                                        "robustness": searched["then"] if searched["then"] > 0.0 else rho, "sample": searched,
                                         "seconds": round(time.perf_counter() - t, 3)}
 
 
@@ -277,11 +277,14 @@ def search_plans(p: _Problem, gen: torch.Generator, plans: torch.Tensor, states:
     replace the gradient plans: the cart-pole's, better but still fallen (-3.5 against -4.2 to
     -11), gave fits its curriculum climb could not take to balance (report seeds: 4/8 against
     8/8)."""
-    if p.robustness(states) > 0.0 or p.cfg.sample_steps == 0 or p.late():
+    if p.cfg.sample_steps == 0 or p.late():
+        return plans, states, actions, {}
+    planned = robustness(p.cs, states, p.task.states)  # per state
+    if float(planned.min()) > 0.0:
         return plans, states, actions, {}
     t = time.perf_counter()
     sequences, sampled, record = sample(p, gen)
-    mixed = torch.where((sampled > robustness(p.cs, states, p.task.states))[:, None], sequences, plans)
+    mixed = torch.where((sampled > planned)[:, None], sequences, plans)
     found = _plan_at(p, mixed, p.b, p.margin, lr=p.cfg.refine_lr)
     # seconds: the search and the refinement
     record = {**record, "then": found[0], "refine_steps": found[3], "seconds": round(time.perf_counter() - t, 3)}
