@@ -534,3 +534,23 @@ def test_where_nothing_beats_them_the_weights_it_started_from_come_back_unchange
     assert result.stages["imitate"]["robustness"] <= result.initial_robustness
     assert result.robustness == result.initial_robustness
     assert torch.equal(result.theta, before)
+
+
+def test_the_sampled_search_stays_within_its_budget_of_plant_evaluations():
+    from stlsynth.config import Integrator
+    from stlsynth.train.warmstart import plan, sample, sample_iterations
+    cfg = load_task(DI).config.train.warm_start
+    rows = cfg.sample_rows
+    assert sample_iterations(cfg, 1, 15, Integrator()) == cfg.sample_steps  # well within the default
+    # quad12_hoops: 9 states, K = 45, 100 Euler sub-steps per step: 4.1e9 evaluations for 100 iterations
+    assert sample_iterations(cfg, 9, 45, Integrator(substeps=100)) == 256_000_000 // (9 * rows * 45 * 100) == 6
+    assert sample_iterations(cfg, 1, 10, Integrator(method="rk4", substeps=2)) == min(
+        cfg.sample_steps, 256_000_000 // (rows * 10 * 8))
+    task = load_task(DI)
+    tight = cfg.model_copy(update={"plan_steps": 0, "sample_budget": 3 * rows * task.steps})
+    p = _problem(task, tight)
+    plan(p, torch.Generator().manual_seed(1), search=False)  # sets the objective's margin
+    assert sample(p, torch.Generator().manual_seed(2))[2]["steps"] <= 3
+    # a budget below one iteration: no search at all
+    none = cfg.model_copy(update={"plan_steps": 0, "sample_budget": rows * task.steps - 1})
+    assert "sample" not in plan(_problem(task, none), torch.Generator().manual_seed(1))[3]

@@ -56,7 +56,7 @@ from dataclasses import dataclass, field
 import torch
 from torch.nn.utils import parameters_to_vector, vector_to_parameters
 
-from ..config import WarmStart
+from ..config import Integrator, WarmStart
 from ..dynamics.controller import MLPController, OpenLoopController
 from ..dynamics.rollout import rollout
 from ..semantics import CompiledSpec, robustness
@@ -267,7 +267,8 @@ def search_plans(p: _Problem, gen: torch.Generator, plans: torch.Tensor, states:
     not satisfy: the sampled search (`sample`), then per state the better of its sequence and the
     gradient plan, refined by the gradient plan.  Returns the plans then (the gradient plans
     unless the refined ones satisfy), their states and actions, and the record ({} where the
-    search did not run: satisfying plans, `sample_steps` = 0, or past the deadline).
+    search did not run: satisfying plans, no iteration within `sample_steps` and `sample_budget`,
+    or past the deadline).
 
     The refinement is sharp from the start, as the sequences are near (two_doors seed 1: from
     -0.087 to 0.24 in 60 steps; annealed from soft, no step improved on -0.087), and at
@@ -277,7 +278,7 @@ def search_plans(p: _Problem, gen: torch.Generator, plans: torch.Tensor, states:
     replace the gradient plans: the cart-pole's, better but still fallen (-3.5 against -4.2 to
     -11), gave fits its curriculum climb could not take to balance (report seeds: 4/8 against
     8/8)."""
-    if p.cfg.sample_steps == 0 or p.late():
+    if sample_iterations(p.cfg, len(p.P0), p.K, p.task.model.integrator) == 0 or p.late():
         return plans, states, actions, {}
     planned = robustness(p.cs, states, p.task.states)  # per state
     if float(planned.min()) > 0.0:
@@ -337,12 +338,14 @@ def sample(p: _Problem, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tenso
     not done yet whose spread collapsed, or an unsatisfied one whose best stopped rising for
     `sample_patience` iterations, starts over from the first distribution.  A handful of
     knots keeps the search space small; the gradient plan then refines the best sequences
-    step by step.  `sample_rows` = 1024 rather than 256 (zoo selection seeds, the four tasks
+    step by step.  At most `sample_steps` iterations, fewer where `sample_budget` binds
+    (`sample_iterations`).  `sample_rows` = 1024 rather than 256 (zoo selection seeds, the four tasks
     that ran the search: 21/32 runs against 20/32; two_doors' sequences satisfied from 7 of 8
     seeds against 3 of 8, the pendulum's from 8 against 7: bench/sampled_search.py)."""
     t = time.perf_counter()
     cfg, N, K = p.cfg, len(p.P0), p.K
     m, J, R = len(p.task.model.actions), min(cfg.sample_knots, K), cfg.sample_rows
+    iterations = sample_iterations(cfg, N, K, p.task.model.integrator)
     elite = max(2, int(ELITE * R))
     dtype, device = p.P0.dtype, p.P0.device
     dynamics = p.dynamics
@@ -354,7 +357,7 @@ def sample(p: _Problem, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tenso
     since = torch.zeros(N, dtype=torch.long, device=device)  # iterations without progress, per state
     restarts = steps = 0
     rows = torch.arange(N, device=device)[:, None]
-    for _ in range(cfg.sample_steps):
+    for _ in range(iterations):
         if p.late():
             break
         noise = torch.randn((N, R, J, m), generator=gen, dtype=dtype).to(device)
@@ -383,6 +386,17 @@ def sample(p: _Problem, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tenso
             mean[again], std[again], since[again] = 0.0, cfg.sample_std, 0
     return _expand(best, K), best_rho, {"steps": steps, "rows": R, "robustness": float(best_rho.min()),
                               "restarts": restarts, "seconds": round(time.perf_counter() - t, 3)}
+
+
+def sample_iterations(cfg: WarmStart, states: int, K: int, integrator: Integrator) -> int:
+    """The sampled search's iterations within `sample_budget` plant evaluations: each iteration
+    simulates `sample_rows` sequences of K steps from each of `states` states, a step costing
+    `substeps` evaluations of the plant (4 x that for RK4).  Why: the search's rollouts are
+    batched eager torch, and a step's cost is its sub-steps' (quad12_hoops: 100 per step; its
+    search took 932 s of a 1203 s warm start, and found nothing the climb had not)."""
+    per_step = integrator.substeps * (4 if integrator.method == "rk4" else 1)
+    per_iteration = states * cfg.sample_rows * K * per_step
+    return min(cfg.sample_steps, cfg.sample_budget // max(1, per_iteration))
 
 
 def _plan_gradient(p: _Problem, P: torch.Tensor, actions: torch.Tensor, cot: torch.Tensor) -> torch.Tensor:
