@@ -305,9 +305,10 @@ class WarmStart(_Frozen):
     sample_patience: int = Field(20, ge=1)
     # the search's cost bound, in plant evaluations (one evaluation of the derivatives or the
     # update: substeps per step, 4 x that for RK4): at most sample_budget // (states x rows x K x
-    # evaluations per step) iterations, none below one.  Above every zoo task's whole search (the
-    # cart-pole's 100 iterations: 2.0e8 evaluations, 16-22 s); quad12_hoops' 100 sub-steps per step
-    # make its 100 iterations 4.1e9, and 85 of them took 932 s of a warm start (twenty-third session)
+    # evaluations per step) iterations, no search where not one fits.  Above every zoo task's
+    # whole search (the cart-pole's 100 iterations: 2.0e8 evaluations, 16-22 s); quad12_hoops'
+    # 100 sub-steps per step make its 100 iterations 4.1e9, and 85 of them took 932 s of a warm
+    # start (twenty-third session)
     sample_budget: int = Field(256_000_000, ge=0)
     imitate_steps: int = Field(1000, ge=0)      # Adam steps of the least-squares fit (from each start)
     # where the plans satisfy, the fit goes on for `teach_steps` Adam steps on their actions and
