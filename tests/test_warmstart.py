@@ -537,15 +537,17 @@ def test_where_nothing_beats_them_the_weights_it_started_from_come_back_unchange
 
 
 def test_the_sampled_search_stays_within_its_budget_of_plant_evaluations():
-    from stlsynth.config import Integrator
     from stlsynth.train.warmstart import plan, sample, sample_iterations
     cfg = load_task(DI).config.train.warm_start
     rows = cfg.sample_rows
-    assert sample_iterations(cfg, 1, 15, Integrator()) == cfg.sample_steps  # well within the default
+    assert sample_iterations(cfg, 1, 15, 1) == cfg.sample_steps  # well within the default
     # quad12_hoops: 9 states, K = 45, 100 Euler sub-steps per step: 4.1e9 evaluations for 100 iterations
-    assert sample_iterations(cfg, 9, 45, Integrator(substeps=100)) == 256_000_000 // (9 * rows * 45 * 100) == 6
-    assert sample_iterations(cfg, 1, 10, Integrator(method="rk4", substeps=2)) == min(
-        cfg.sample_steps, 256_000_000 // (rows * 10 * 8))
+    quad = load_task(ROOT / "specs" / "quad12_hoops" / "task.toml").dynamics()
+    assert quad.evaluations_per_step == 100
+    assert sample_iterations(cfg, 9, 45, quad.evaluations_per_step) == 256_000_000 // (9 * rows * 45 * 100) == 6
+    assert load_task(PENDULUM).dynamics().evaluations_per_step == 4  # RK4, one sub-step
+    assert load_task(ROOT / "specs" / "quad_landing" / "task.toml").dynamics().evaluations_per_step == 1  # an update
+    assert sample_iterations(cfg, 1, 10, 8) == min(cfg.sample_steps, 256_000_000 // (rows * 10 * 8))
     task = load_task(DI)
     tight = cfg.model_copy(update={"plan_steps": 0, "sample_budget": 3 * rows * task.steps})
     p = _problem(task, tight)

@@ -41,6 +41,12 @@ class Dynamics:
         self.method = model.integrator.method
         self.substeps = model.integrator.substeps if self.continuous else 1
 
+    @property
+    def evaluations_per_step(self) -> int:
+        """Evaluations of the equations per step: 1 for an update, the substeps (x 4 for RK4) for
+        derivatives (the cost bound of the warm start's sampled search)."""
+        return self.substeps * (4 if self.continuous and self.method == "rk4" else 1)
+
     def _parse(self, section, name, src, names, file, text):
         try:
             return parse_expression(src, constants=self.model.parameters, names=names)

@@ -56,7 +56,7 @@ from dataclasses import dataclass, field
 import torch
 from torch.nn.utils import parameters_to_vector, vector_to_parameters
 
-from ..config import Integrator, WarmStart
+from ..config import WarmStart
 from ..dynamics.controller import MLPController, OpenLoopController
 from ..dynamics.rollout import rollout
 from ..semantics import CompiledSpec, robustness
@@ -190,6 +190,11 @@ class _Problem:
         live = torch.ones(1, self.K, dtype=torch.bool, device=s0.device)
         return engine.vjp(theta, s0, actions, live, cot[None])
 
+    @property
+    def search_iterations(self) -> int:
+        """The sampled search's iterations from the plans' states (`sample_iterations`)."""
+        return sample_iterations(self.cfg, len(self.P0), self.K, self.dynamics.evaluations_per_step)
+
     def steps(self, wanted: int) -> int:
         """`wanted` steps, within the budget of simulated plant steps."""
         return min(wanted, self.cfg.budget // max(1, self.K))
@@ -278,7 +283,7 @@ def search_plans(p: _Problem, gen: torch.Generator, plans: torch.Tensor, states:
     replace the gradient plans: the cart-pole's, better but still fallen (-3.5 against -4.2 to
     -11), gave fits its curriculum climb could not take to balance (report seeds: 4/8 against
     8/8)."""
-    if sample_iterations(p.cfg, len(p.P0), p.K, p.task.model.integrator) == 0 or p.late():
+    if p.search_iterations == 0 or p.late():
         return plans, states, actions, {}
     planned = robustness(p.cs, states, p.task.states)  # per state
     if float(planned.min()) > 0.0:
@@ -345,7 +350,6 @@ def sample(p: _Problem, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tenso
     t = time.perf_counter()
     cfg, N, K = p.cfg, len(p.P0), p.K
     m, J, R = len(p.task.model.actions), min(cfg.sample_knots, K), cfg.sample_rows
-    iterations = sample_iterations(cfg, N, K, p.task.model.integrator)
     elite = max(2, int(ELITE * R))
     dtype, device = p.P0.dtype, p.P0.device
     dynamics = p.dynamics
@@ -357,7 +361,7 @@ def sample(p: _Problem, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tenso
     since = torch.zeros(N, dtype=torch.long, device=device)  # iterations without progress, per state
     restarts = steps = 0
     rows = torch.arange(N, device=device)[:, None]
-    for _ in range(iterations):
+    for _ in range(p.search_iterations):
         if p.late():
             break
         noise = torch.randn((N, R, J, m), generator=gen, dtype=dtype).to(device)
@@ -388,13 +392,12 @@ def sample(p: _Problem, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tenso
                               "restarts": restarts, "seconds": round(time.perf_counter() - t, 3)}
 
 
-def sample_iterations(cfg: WarmStart, states: int, K: int, integrator: Integrator) -> int:
+def sample_iterations(cfg: WarmStart, states: int, K: int, per_step: int) -> int:
     """The sampled search's iterations within `sample_budget` plant evaluations: each iteration
     simulates `sample_rows` sequences of K steps from each of `states` states, a step costing
-    `substeps` evaluations of the plant (4 x that for RK4).  Why: the search's rollouts are
-    batched eager torch, and a step's cost is its sub-steps' (quad12_hoops: 100 per step; its
-    search took 932 s of a 1203 s warm start, and found nothing the climb had not)."""
-    per_step = integrator.substeps * (4 if integrator.method == "rk4" else 1)
+    `per_step` evaluations of the plant (`Dynamics.evaluations_per_step`).  Why: the search's
+    rollouts are batched eager torch, and a step's cost is its sub-steps' (quad12_hoops: 100 per
+    step; its search took 932 s of a 1203 s warm start, and found nothing the climb had not)."""
     per_iteration = states * cfg.sample_rows * K * per_step
     return min(cfg.sample_steps, cfg.sample_budget // max(1, per_iteration))
 
