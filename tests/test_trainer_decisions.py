@@ -488,8 +488,9 @@ def test_repeated_stalls_start_again_from_fresh_weights_and_keep_the_best():
     st = fresh()
     records = [t.step(st) for _ in range(8)]
     # stalls every 2 iterations without progress: 3 (escape), 5 (the second in a row without a
-    # new best: fresh weights), 7 (escape again: the streak starts over)
-    assert [r.iteration for r in records if r.escape] == [3, 7]
+    # new best: fresh weights), 8 (escape again: the streak starts over, and the fresh attempt's
+    # progress counts from its own first iterate, 6)
+    assert [r.iteration for r in records if r.escape] == [3, 8]
     assert [(r.iteration, r.reinit) for r in records if r.reinit] == [(5, 1)] and draws == [0]
     assert st.reinits == 1 and torch.equal(st.theta, torch.tensor([5.0, 0.0], dtype=F64))
     assert torch.equal(st.best_theta, torch.zeros(2, dtype=F64))  # the best iterate is kept
@@ -497,3 +498,42 @@ def test_repeated_stalls_start_again_from_fresh_weights_and_keep_the_best():
                       FakeObjectives(lambda s0, th: -1.0), cfg, torch.zeros(1, 1, dtype=F64))
     st = fresh()
     assert not any(no_init.step(st).reinit for _ in range(8)) and st.reinits == 0
+
+
+def test_a_fresh_draw_is_an_attempt_of_its_own_with_its_own_warm_start():
+    """Regression: a fresh draw (stall.reinit) was judged against the run's best and never warm
+    started, so it met a stall 200 iterations in, before it could climb (zoo two_doors seed 103:
+    eleven draws in 5000 iterations, none past -2).  Its first stall warm-starts it, and its
+    progress counts from its own start; a resumed run does the same."""
+    cfg = TrainConfig(N1=5, N2=2, M=2, N=3, epsilon=1e-6, stall={"iterations": 2, "reinit": 1})
+
+    def make():
+        t = Trainer(SimpleNamespace(steps=K), FakeEngine({1: [0.0, 0.0], 3: [0.0, 0.0], 4: [0.0, 0.0]}),
+                    FakeObjectives(lambda s0, th: -1.0), cfg,
+                    torch.zeros(1, 1, dtype=F64), initializer=lambda k: torch.tensor([5.0 + k, 0.0], dtype=F64))
+        starts = []
+
+        def warm(state):
+            starts.append(state.iteration)
+            state.warm_start = {"robustness": -1.0}
+            return -1.0
+        t.warm_starter = warm
+        return t, starts
+    t, starts = make()
+    st = fresh()
+    records = [t.step(st) for _ in range(12)]
+    reinits = [r.iteration for r in records if r.reinit]
+    warm = [r.iteration for r in records if r.warm_start is not None]
+    # 3: warm start (the first stall), 5: fresh draw (the second stall in a row without a new
+    # best), 6: its first iterate (progress), 8: its own warm start, 10: the next draw
+    assert warm == [3, 8] and reinits == [5, 10] and starts == [3, 8]
+    assert st.warm_start_attempt == 1 and st.reinits == 2 and st.warm_start_due()
+    # the same run resumed after the first draw (iteration 5) takes the same decisions
+    t2, starts2 = make()
+    st2 = fresh()
+    for _ in range(5):
+        t2.step(st2)
+    st2 = type(st2).from_dict(st2.to_dict(), "cpu", F64)
+    assert st2.warm_start_due() and st2.stall_anchor == -math.inf
+    rest = [t2.step(st2) for _ in range(7)]
+    assert [r.iteration for r in rest if r.warm_start is not None] == [8] and starts2 == [3, 8]

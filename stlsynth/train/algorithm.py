@@ -90,6 +90,7 @@ class State:
     reinits: int = 0                         # fresh initial weights drawn (stall.reinit)
     warm_start: dict | None = None           # what the warm start did (train/warmstart.py), if it ran
     warm_start_restarts: int = -1            # stall actions taken when it ran (its guard holds until the next)
+    warm_start_attempt: int = -1             # `reinits` when it ran: each fresh draw is an attempt of its own
     done: bool = False                       # the target was reached
     elapsed_s: float = 0.0
     rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))
@@ -104,7 +105,9 @@ class State:
         self.iteration, self.robustness = j, rho
         if self.initial_robustness is None:
             self.initial_robustness = rho
-        if min_progress > 0:
+        if self.stall_anchor == -math.inf:  # a fresh attempt (stall.reinit): its first iterate
+            progress = True
+        elif min_progress > 0:
             progress = rho > self.stall_anchor + max(PROGRESS_DELTA, min_progress * abs(self.stall_anchor))
         else:
             progress = rho > self.best_robustness + PROGRESS_DELTA
@@ -121,6 +124,10 @@ class State:
         return replace(self, theta=self.theta.clone(), moments=Moments(self.moments.m.clone(), self.moments.v.clone()),
                        best_theta=None if self.best_theta is None else self.best_theta.clone(),
                        updates=dict(self.updates), rng=copy.deepcopy(self.rng))
+
+    def warm_start_due(self) -> bool:
+        """Whether this attempt (the initial weights or the latest fresh draw) has no warm start yet."""
+        return self.warm_start_attempt != self.reinits
 
     def is_finite(self) -> bool:
         """Whether every tensor is finite (a checkpoint may hold no NaN or infinity)."""
@@ -141,7 +148,7 @@ class State:
             "rejected_smooth": self.rejected_smooth, "restarts": self.restarts, "since_best": self.since_best,
             "stall_streak": self.stall_streak, "reinits": self.reinits, "stall_anchor": float(self.stall_anchor),
             "warm_start": jsonout.dumps(self.warm_start) if self.warm_start is not None else "",
-            "warm_start_restarts": self.warm_start_restarts,
+            "warm_start_restarts": self.warm_start_restarts, "warm_start_attempt": self.warm_start_attempt,
             "elapsed_s": self.elapsed_s, "rng": json.dumps(self.rng.bit_generator.state),
         }
 
@@ -164,6 +171,7 @@ class State:
                    stall_streak=int(t.get("stall_streak", 0)), reinits=int(t.get("reinits", 0)),
                    stall_anchor=float(t.get("stall_anchor", t["best_robustness"])),
                    warm_start_restarts=int(t.get("warm_start_restarts", -1)),
+                   warm_start_attempt=int(t.get("warm_start_attempt", 0 if t.get("warm_start") else -1)),
                    warm_start=jsonout.restore(json.loads(t["warm_start"])) if t.get("warm_start") else None)
 
 
@@ -358,13 +366,19 @@ class Trainer:
 
         stalled = self.stall.act(state) if self.stall is not None else None
         warm = None
-        if stalled is not None and self.warm_starter is not None and state.warm_start is None:
-            stalled, warm = "warm_start", self.warm_starter(state)  # the first stall's action
+        if stalled is not None and self.warm_starter is not None and state.warm_start_due():
+            stalled, warm = "warm_start", self.warm_starter(state)  # each attempt's first stall's action
+            state.warm_start_attempt = state.reinits
         if stalled == "reinit":
             assert self.initializer is not None  # StallPolicy reinitialises only with one
             state.theta = self.initializer(state.reinits).to(state.theta.device, state.theta.dtype)
             state.moments = Moments.zeros_like(state.theta)
             state.reinits += 1
+            # a fresh attempt: its progress is measured from its own start, not against the run's
+            # best (else every draw met a stall 200 iterations in, before it could climb: zoo
+            # two_doors seed 103, eleven draws in 5000 iterations, none past -2), and its first
+            # stall warm-starts it as the first stall did the initial weights
+            state.stall_anchor = -math.inf
         escape = stalled in ("escape", "best_escape")
         if stalled in ("restart", "reinit", "warm_start", "best_escape"):
             states_all, _ = self.engine.simulate(state.theta, self.S0)

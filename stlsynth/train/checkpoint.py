@@ -166,6 +166,7 @@ class Training(_Model):
     stall_anchor: NotNaN = -math.inf
     warm_start: str = ""  # JSON of the warm start's summary ("" for none)
     warm_start_restarts: Annotated[int, Field(ge=-1)] = -1  # stall actions when it ran (-1: none)
+    warm_start_attempt: Annotated[int, Field(ge=-1)] = -1   # `reinits` when it ran (-1: none)
     done: bool
     elapsed_s: Annotated[Finite, Field(ge=0)]
     rng: Annotated[str, AfterValidator(_rng_text)]

@@ -4,7 +4,7 @@ per iteration.
 The events are those a history record (train.history.Record) marks: a stall (`escape`: the
 soft smooth phase, or an unguarded one, from the best iterate if the current one is worse
 (`from_best`); `restart`: back to the best iterate; `reinit`: fresh
-random weights; `warm_start`: the warm start, at the first stall) and a vanished
+random weights, a fresh attempt; `warm_start`: the warm start, at each attempt's first stall) and a vanished
 critical gradient (`zero_gradient`: theta_c climbed the best reachable critical predicate,
 `reachable`, or none had a gradient and the soft smooth phase ran, `soft_b`).  A stall happens at
 most once per stall window; a vanished gradient may recur every iteration, so after its line the
@@ -57,7 +57,8 @@ class Events:
         if record.restart:
             return "back to the best iterate with fresh Adam moments (stall restart)"
         if record.reinit:
-            return f"fresh random initial weights, draw {record.reinit} (stall reinit; the best iterate is kept)"
+            return (f"fresh random initial weights, draw {record.reinit}: a fresh attempt, with its own "
+                    f"stall window and warm start (stall reinit; the best iterate is kept)")
         start = " from the best iterate (fresh Adam moments)" if record.from_best else ""
         if record.soft_b is not None:
             return _soft(record) + f"{start} this iteration, unguarded (stall escape)"

@@ -184,15 +184,16 @@ def _check_satisfiable(run: Run) -> str | None:
 
 def warm_start_mode(run: Run) -> str | None:
     """When this run's warm start is due (train/warmstart.py): "start" (a fresh run from random
-    weights), "stall" (at the first stall), or None (off, done already, not an MLP, too long)."""
+    weights), "stall" (at the first stall of each attempt: the initial weights and every fresh draw of
+    `[train.stall] reinit`), or None (off, done already, not an MLP, too long)."""
     cfg = run.task.config
     when = cfg.train.warm_start.when
-    if (when == "never" or run.state.warm_start is not None or cfg.controller.kind != "mlp"
+    if (when == "never" or cfg.controller.kind != "mlp"
             or not affordable(cfg.train.warm_start, run.task.steps)):
         return None
     if when == "start":
         return "start" if run.state.iteration == 0 and not cfg.controller.weights else None
-    return "stall"
+    return "stall"  # the trainer asks State.warm_start_due (once per attempt, a resumed run too)
 
 
 def _warm_starter(run: Run, on_event, deadline: float | None):
@@ -215,6 +216,7 @@ def _warm_starter(run: Run, on_event, deadline: float | None):
         state.theta = result.theta.to(state.theta.device, state.theta.dtype)
         state.moments = Moments.zeros_like(state.theta)
         state.warm_start = {"iteration": state.iteration, **result.to_dict()}
+        state.warm_start_attempt = state.reinits
         if not inside_step:  # the trainer's step times itself, the warm start in it included
             state.elapsed_s += result.seconds
         return result.robustness
