@@ -246,11 +246,14 @@ class Stall(_Frozen):
     # costs the tasks that progress nothing; shorter windows are unmeasured on the long tasks
     iterations: int = Field(200, ge=0)
     action: Literal["escape", "restart"] = "escape"  # one unguarded smooth phase | back to the best iterate
-    # after this many stall actions in a row without a new best iterate, the next one starts
-    # again from fresh random initial weights (the best iterate is kept); 0: never
-    # Measured (seeds 0-3, 2000-iteration cap): reinit = 1 solved narrow_passage 3/4 (4/4 without),
-    # key_door 0/2 either way: not a default
-    reinit: int = Field(0, ge=0)
+    # after this many stall actions in a row without a new best of the attempt, once it has gone
+    # without one at least as long as it took to reach its best, the next stall action starts a
+    # fresh attempt: fresh random initial weights, its own stall window and warm start (the best
+    # iterate is kept for the final controller); 0: never.  Measured (docs/results.md, "Fresh
+    # attempts"): zoo two_doors seeds 8-23, 300 s cap, 16/16 with fresh attempts against 12/16;
+    # the saved histories of multi_dubins10, quad_landing, the noise experiment and the
+    # portfolio meet the rule nowhere (a slow climber keeps its attempt)
+    reinit: int = Field(2, ge=0)
     # progress that resets the window: the robustness rising by more than this fraction of its
     # distance |rho| since the window's last progress (0: any rise above the best by 1e-6, which
     # a creep of 1e-4 per iteration passes for ever: bicycle_parking seed 2 at -2.36)

@@ -537,3 +537,29 @@ def test_a_fresh_draw_is_an_attempt_of_its_own_with_its_own_warm_start():
     assert st2.warm_start_due() and st2.stall_anchor == -math.inf
     rest = [t2.step(st2) for _ in range(7)]
     assert [r.iteration for r in rest if r.warm_start is not None] == [8] and starts2 == [3, 8]
+
+
+@pytest.mark.parametrize("climb, actions", [
+    # best at 300 after 300 iterations of climbing: stalls at 500 (escape), 700 (stuck 400 >= 299)
+    (300, [(500, "escape"), (700, "reinit")]),
+    # best at 450: at 850 it has been stuck 400 < 449 iterations, so it escapes again
+    (450, [(650, "escape"), (850, "escape"), (1050, "reinit")]),
+])
+def test_a_fresh_attempt_waits_until_the_attempt_is_stuck_as_long_as_it_climbed(climb, actions):
+    """A run that took long to climb keeps its attempt as long again before a fresh draw
+    (multi_dubins10's report seeds climb for thousands of iterations between stalls and satisfy;
+    two_doors' stuck seeds sit at -0.25 from iteration ~350 on)."""
+    from stlsynth.config import Stall
+    from stlsynth.train.extensions import StallPolicy
+    policy = StallPolicy.of(Stall(iterations=200, reinit=1), can_reinit=True)
+    st, seen = fresh(), []
+    for j in range(1, 1101):
+        st.observe(j, -3.0 + 0.01 * min(j, climb), 0.01)
+        if st.best_theta is None:
+            st.best_theta = st.theta.clone()
+        act = policy.act(st)
+        if act is not None:
+            seen.append((j, act))
+        if act == "reinit":
+            break
+    assert seen == actions

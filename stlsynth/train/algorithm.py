@@ -86,7 +86,10 @@ class State:
     restarts: int = 0                        # stall actions taken
     since_best: int = 0                      # iterations since the last progress (the stall window)
     stall_anchor: float = -math.inf          # the robustness at the last progress
-    stall_streak: int = 0                    # stall actions since the best robustness improved
+    stall_streak: int = 0                    # stall actions since the attempt's best improved
+    attempt_start: int = 1                   # the first iteration of this attempt (stall.reinit)
+    attempt_best: float = -math.inf          # this attempt's best robustness ...
+    attempt_best_iteration: int = 0          # ... and the iteration that reached it
     reinits: int = 0                         # fresh initial weights drawn (stall.reinit)
     warm_start: dict | None = None           # what the warm start did (train/warmstart.py), if it ran
     warm_start_restarts: int = -1            # stall actions taken when it ran (its guard holds until the next)
@@ -112,10 +115,12 @@ class State:
         else:
             progress = rho > self.best_robustness + PROGRESS_DELTA
         if progress or self.best_theta is None:
-            self.since_best = self.stall_streak = 0
+            self.since_best = 0
             self.stall_anchor = rho
         else:
             self.since_best += 1
+        if rho > self.attempt_best + PROGRESS_DELTA:
+            self.attempt_best, self.attempt_best_iteration, self.stall_streak = rho, j, 0
         if rho > self.best_robustness or self.best_theta is None:
             self.best_robustness, self.best_theta, self.best_iteration = rho, self.theta.clone(), j
 
@@ -124,6 +129,11 @@ class State:
         return replace(self, theta=self.theta.clone(), moments=Moments(self.moments.m.clone(), self.moments.v.clone()),
                        best_theta=None if self.best_theta is None else self.best_theta.clone(),
                        updates=dict(self.updates), rng=copy.deepcopy(self.rng))
+
+    def stuck(self) -> bool:
+        """Whether this attempt has gone without a new best at least as long as it took to reach
+        its best: a run that climbs slowly and keeps climbing is not given up on."""
+        return self.iteration - self.attempt_best_iteration >= self.attempt_best_iteration - self.attempt_start
 
     def warm_start_due(self) -> bool:
         """Whether this attempt (the initial weights or the latest fresh draw) has no warm start yet."""
@@ -147,6 +157,8 @@ class State:
             "updates": dict(self.updates), "rejected_steps": self.rejected_steps, "done": self.done,
             "rejected_smooth": self.rejected_smooth, "restarts": self.restarts, "since_best": self.since_best,
             "stall_streak": self.stall_streak, "reinits": self.reinits, "stall_anchor": float(self.stall_anchor),
+            "attempt_start": self.attempt_start, "attempt_best": float(self.attempt_best),
+            "attempt_best_iteration": self.attempt_best_iteration,
             "warm_start": jsonout.dumps(self.warm_start) if self.warm_start is not None else "",
             "warm_start_restarts": self.warm_start_restarts, "warm_start_attempt": self.warm_start_attempt,
             "elapsed_s": self.elapsed_s, "rng": json.dumps(self.rng.bit_generator.state),
@@ -169,6 +181,9 @@ class State:
                    rejected_smooth=int(t.get("rejected_smooth", 0)), restarts=int(t.get("restarts", 0)),
                    since_best=int(t.get("since_best", 0)), best_iteration=int(t.get("best_iteration", 0)),
                    stall_streak=int(t.get("stall_streak", 0)), reinits=int(t.get("reinits", 0)),
+                   attempt_start=int(t.get("attempt_start", 1)),
+                   attempt_best=float(t.get("attempt_best", t["best_robustness"])),
+                   attempt_best_iteration=int(t.get("attempt_best_iteration", t.get("best_iteration", 0))),
                    stall_anchor=float(t.get("stall_anchor", t["best_robustness"])),
                    warm_start_restarts=int(t.get("warm_start_restarts", -1)),
                    warm_start_attempt=int(t.get("warm_start_attempt", 0 if t.get("warm_start") else -1)),
@@ -378,7 +393,8 @@ class Trainer:
             # best (else every draw met a stall 200 iterations in, before it could climb: zoo
             # two_doors seed 103, eleven draws in 5000 iterations, none past -2), and its first
             # stall warm-starts it as the first stall did the initial weights
-            state.stall_anchor = -math.inf
+            state.stall_anchor = state.attempt_best = -math.inf
+            state.attempt_start = j + 1
         escape = stalled in ("escape", "best_escape")
         if stalled in ("restart", "reinit", "warm_start", "best_escape"):
             states_all, _ = self.engine.simulate(state.theta, self.S0)

@@ -164,6 +164,9 @@ class Training(_Model):
     stall_streak: NonNegative = 0
     reinits: NonNegative = 0
     stall_anchor: NotNaN = -math.inf
+    attempt_start: NonNegative = 1
+    attempt_best: NotNaN = -math.inf
+    attempt_best_iteration: NonNegative = 0
     warm_start: str = ""  # JSON of the warm start's summary ("" for none)
     warm_start_restarts: Annotated[int, Field(ge=-1)] = -1  # stall actions when it ran (-1: none)
     warm_start_attempt: Annotated[int, Field(ge=-1)] = -1   # `reinits` when it ran (-1: none)

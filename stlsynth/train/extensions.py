@@ -121,9 +121,11 @@ class StallPolicy:
     """After `iterations` iterations without significant progress: `escape` replaces this
     iteration by the soft smooth phase (SoftObjective, or the plain one where it is off),
     unchecked by the guard; `restart` goes back to the best iterate with fresh Adam moments.
-    With `reinit` = r > 0, the stall action after r in a row without a new best iterate starts
-    again from fresh random weights instead (a run's time to success is heavy-tailed over its
-    initial weights; sequential restarts cut the tail).  The best iterate is kept for the final
+    With `reinit` = r > 0, the stall action after r in a row without a new best of the attempt
+    starts a fresh attempt from fresh random weights instead, once the attempt has gone without
+    a new best at least as long as it took to reach its best (`State.stuck`: a run's time to
+    success is heavy-tailed over its initial weights, and sequential restarts cut the tail, but
+    a slow climber that still climbs keeps its attempt).  The best iterate is kept for the final
     controller."""
 
     iterations: int
@@ -143,7 +145,7 @@ class StallPolicy:
             return None
         state.restarts += 1
         state.since_best = 0
-        if self.reinit and state.stall_streak >= self.reinit:
+        if self.reinit and state.stall_streak >= self.reinit and state.stuck():
             state.stall_streak = 0
             return "reinit"  # the trainer draws the weights
         state.stall_streak += 1
