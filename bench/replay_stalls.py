@@ -29,7 +29,7 @@ from stlsynth.train.adam import Moments  # noqa: E402
 from stlsynth.train.algorithm import State  # noqa: E402
 from stlsynth.train.extensions import StallPolicy  # noqa: E402
 
-STALL_KEYS = ("escape", "restart", "reinit", "warm_start")
+STALL_FLAGS = ("escape", "restart", "reinit")  # and a warm start: `warm_start` not None
 
 
 def replay(records: list[dict], policy: StallPolicy, min_progress: float) -> list[tuple[int, str]]:
@@ -59,8 +59,8 @@ def main() -> None:
     changed = 0
     for h in args.histories:
         records = [json.loads(line) for line in Path(h).read_text().splitlines() if line.strip()]
-        recorded = [r["iteration"] for r in records if any(r.get(k) for k in STALL_KEYS[:3])
-                    or r.get("warm_start") is not None]
+        recorded = [r["iteration"] for r in records
+                    if any(r.get(k) for k in STALL_FLAGS) or r.get("warm_start") is not None]
         first_reinit = next((r["iteration"] for r in records if r.get("reinit")), None)
         until = [j for j in recorded if first_reinit is None or j < first_reinit]
         mine = [j for j, _ in replay(records, plain, args.min_progress)]

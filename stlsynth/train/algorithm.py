@@ -93,7 +93,7 @@ class State:
     reinits: int = 0                         # fresh initial weights drawn (stall.reinit)
     warm_start: dict | None = None           # what the warm start did (train/warmstart.py), if it ran
     warm_start_restarts: int = -1            # stall actions taken when it ran (its guard holds until the next)
-    warm_start_attempt: int = -1             # `reinits` when it ran: each fresh draw is an attempt of its own
+    warm_start_attempt: int = -1             # `reinits` when the trainer ran it at a stall: once per attempt
     done: bool = False                       # the target was reached
     elapsed_s: float = 0.0
     rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))

@@ -185,7 +185,8 @@ def _check_satisfiable(run: Run) -> str | None:
 def warm_start_mode(run: Run) -> str | None:
     """When this run's warm start is due (train/warmstart.py): "start" (a fresh run from random
     weights), "stall" (at the first stall of each attempt: the initial weights and every fresh draw of
-    `[train.stall] reinit`), or None (off, done already, not an MLP, too long)."""
+    `[train.stall] reinit`; the trainer keeps it to once per attempt), or None (off, not an MLP,
+    too long, or "start" on a resumed run)."""
     cfg = run.task.config
     when = cfg.train.warm_start.when
     if (when == "never" or cfg.controller.kind != "mlp"
@@ -216,7 +217,6 @@ def _warm_starter(run: Run, on_event, deadline: float | None):
         state.theta = result.theta.to(state.theta.device, state.theta.dtype)
         state.moments = Moments.zeros_like(state.theta)
         state.warm_start = {"iteration": state.iteration, **result.to_dict()}
-        state.warm_start_attempt = state.reinits
         if not inside_step:  # the trainer's step times itself, the warm start in it included
             state.elapsed_s += result.seconds
         return result.robustness
