@@ -22,7 +22,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # Settings `--faithful` must produce (the paper's Algorithm 1); a report that differs is flagged.
 PAPER_ALGORITHM = {"lr": 1e-3, "guard.enabled": False, "stall.iterations": 0, "ties.tolerance": 0.0,
-                   "gradient_backoff": False, "perturbation": 0.0}
+                   "gradient_backoff": False, "bundle": False,
+                   "perturbation": 0.0}
 
 
 # ------------------------------------------------------------------ machine and seeds

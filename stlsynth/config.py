@@ -246,8 +246,9 @@ class Stall(_Frozen):
     # costs the tasks that progress nothing; shorter windows are unmeasured on the long tasks
     iterations: int = Field(200, ge=0)
     action: Literal["escape", "restart"] = "escape"  # one unguarded smooth phase | back to the best iterate
-    # after this many stall actions in a row without a new best of the attempt, once it has gone
-    # without one at least as long as it took to reach its best, the next stall action starts a
+    # after this many stall actions in a row without a new best of the attempt (a rise above its
+    # best by more than `min_progress` of |best|, as progress), once it has gone without one at
+    # least as long as it took to reach its best, the next stall action starts a
     # fresh attempt: fresh random initial weights, its own stall window and warm start (the best
     # iterate is kept for the final controller); 0: never.  Measured (docs/results.md, "Fresh
     # attempts"): zoo two_doors seeds 8-23, 300 s cap, 16/16 with fresh attempts against 12/16;
@@ -430,6 +431,10 @@ class TrainConfig(_Frozen):
     # when the back-off along the critical candidate fails, back off along the critical gradient
     # at theta_j itself (an ascent direction there; the candidate's carries old Adam momentum)
     gradient_backoff: bool = False
+    # where a guard refused the smooth phase (the iteration would leave theta_j as it is, and the
+    # next one try the same again: a fixed point), climb the critical predicates that take over
+    # from one another at once instead (`PieceBundle`); false: the iteration is rejected
+    bundle: bool = True
     perturbation: float = Field(0.0, ge=0)  # gradients from s0 + U[-p, p]^n each iteration (the reference's multi-agent case)
 
     _ignored: tuple[str, ...] = PrivateAttr(default=())
@@ -487,7 +492,7 @@ def _paper_values() -> dict:
     return {"lr": PAPER_LR, "ties": Ties(), "guard": Guard(), "stall": Stall(iterations=0),
             "strict_progress": False, "soft": Soft(enabled=False), "warm_start": WarmStart(when="never", guard=False),
             "validate_n": 0,
-            "gradient_backoff": False, "perturbation": 0.0}
+            "gradient_backoff": False, "bundle": False, "perturbation": 0.0}
 
 
 #: the [controller] keys beyond the paper, at the paper's values (`faithful` resets them)

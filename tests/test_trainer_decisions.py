@@ -193,6 +193,51 @@ def test_gradient_backoff_uses_the_gradient_when_the_candidate_direction_fails()
     assert st.theta[0] == 0 and st.theta[1] > 0
 
 
+@pytest.mark.parametrize("bundle", [True, False])
+def test_a_refused_smooth_phase_climbs_the_critical_pieces_instead_of_standing_still(bundle):
+    """Regression: after their warm starts the guard refused smooth phase after smooth phase,
+    the candidate's back-off failed too, and theta stood still for up to 200 iterations, to the
+    next stall (zoo patrol_500, every report seed; two_doors; multi_dubins10).  By default such
+    an iteration takes the bundle step (here one piece: a step along the critical gradient at
+    theta_j); `bundle = false` keeps it rejected."""
+    # the candidate carries old momentum along theta[0] and loses, so does the smooth phase
+    # (along theta[0]); only a short step along the critical gradient (theta[1]) improves
+    settings = {} if bundle else {"bundle": False}
+    t = trainer(lambda s0, th: float(th[1] - 1e3 * th[1] ** 2 - th[0]) - 1,
+                gradients={1: [0.0, 1.0], 3: [1.0, 0.0]}, guard={"enabled": True}, **settings)
+    st = fresh()
+    st.moments = Moments(torch.tensor([1.0, -1.0], dtype=F64), torch.tensor([1.0, 1.0], dtype=F64))  # old momentum
+    r = t.step(st)
+    assert r.rho_smooth is not None and r.rho_smooth < r.robustness  # the guard refused the smooth phase
+    if bundle:
+        assert r.method == "critical" and r.backoff_scale is None and r.bundle == 1
+        assert st.theta[0] == 0 and st.theta[1] > 0 and st.rejected_smooth == 0 and st.updates["critical"] == 1
+    else:
+        assert r.method == "rejected" and r.bundle is None and torch.equal(st.theta, torch.zeros(2, dtype=F64))
+
+
+def test_the_bundle_step_raises_two_tied_pieces_where_each_gradient_alone_loses():
+    """rho = min(p1, p2) with p1 = th1 + 3 th0, p2 = th1 - 3 th0, tied at 0: g1 = (3, 1) lowers p2
+    and g2 = (-3, 1) lowers p1, so no step along either gains; the min-norm point of their hull,
+    (0, 1), raises both (PieceBundle)."""
+    from stlsynth.train.extensions import PieceBundle
+    pieces = {1: lambda th: float(th[1] + 3 * th[0]), 2: lambda th: float(th[1] - 3 * th[0])}
+    grads = {1: [3.0, 1.0], 2: [-3.0, 1.0]}
+
+    def gradient_at(th):
+        k = 1 if pieces[1](th) <= pieces[2](th) else 2
+        return (k, 0), torch.tensor(grads[k], dtype=F64)
+    judge = lambda th: (min(pieces[1](th), pieces[2](th)), None)  # noqa: E731
+    theta = torch.zeros(2, dtype=F64)
+    it = SimpleNamespace(theta=theta, moments=Moments.zeros_like(theta), judge=judge, rho=0.0)
+    for one in ([3.0, 1.0], [-3.0, 1.0]):  # each gradient alone: no step gains
+        assert Trainer._backoff_along(it, torch.tensor(one, dtype=F64), 20) is None
+    up = PieceBundle().try_(it, 0.1, 10, gradient_at, Trainer._backoff_along)
+    assert up is not None and up.method == "critical" and up.bundle == 2
+    assert judge(up.theta)[0] > 0 and abs(float(up.theta[0])) < 1e-12
+    assert PieceBundle(rounds=1).try_(it, 0.1, 10, gradient_at, Trainer._backoff_along) is None
+
+
 # ----------------------------------------------------------------------- the guard
 
 def test_guard_refuses_a_smooth_phase_that_loses():
@@ -563,3 +608,29 @@ def test_a_fresh_attempt_waits_until_the_attempt_is_stuck_as_long_as_it_climbed(
         if act == "reinit":
             break
     assert seen == actions
+
+
+def test_a_creep_of_tiny_new_bests_does_not_keep_a_parked_attempt_alive():
+    """Regression: zoo patrol_500 seed 2 (selection) crept from -3.509 to -3.502 over 3600
+    iterations in 74 new bests of 1e-6 to 1e-4, each of which reset the stall streak and the
+    age, so no fresh attempt came.  A new best of the attempt must be as significant as
+    progress (min_progress, 1 % of |rho|)."""
+    from stlsynth.config import Stall
+    from stlsynth.train.extensions import StallPolicy
+    policy = StallPolicy.of(Stall(iterations=200, reinit=2), can_reinit=True)
+    st, seen = fresh(), []
+    for j in range(1, 2001):
+        creep = 1e-5 * (j // 50)  # a new best of 1e-5 every 50 iterations
+        st.observe(j, -4.0 + 0.005 * min(j, 100) + creep, 0.01)  # climbs to -3.5 by 100, then creeps
+        if st.best_theta is None:
+            st.best_theta = st.theta.clone()
+        act = policy.act(st)
+        if act is not None:
+            seen.append((j, act))
+        if act == "reinit":
+            break
+    # the climb's last 1 % step is at iteration 97; stalls every 200 iterations from there
+    # (each creep is < 1 % of |rho|); at the third the streak is 2 and the attempt stuck (600 >= 96).
+    # Counting every creep as a new best, no fresh attempt came in the 2000 iterations.
+    assert seen == [(297, "escape"), (497, "escape"), (697, "reinit")]
+    assert st.attempt_best_iteration == 97

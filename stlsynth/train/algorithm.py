@@ -45,7 +45,17 @@ from ..errors import StlsynthError
 from .adam import Moments, adam_ascent
 from .checkpoint import rng_from_state
 from .engine import Engine, Vjp
-from .extensions import GradientBackoff, Guard, Perturbation, SoftObjective, StallPolicy, TieMode, combine, vanished
+from .extensions import (
+    GradientBackoff,
+    Guard,
+    Perturbation,
+    PieceBundle,
+    SoftObjective,
+    StallPolicy,
+    TieMode,
+    combine,
+    vanished,
+)
 from .history import Record
 from .objectives import Objectives
 from .sampling import critical_times, live_steps, random_times, smooth_subsets
@@ -119,7 +129,11 @@ class State:
             self.stall_anchor = rho
         else:
             self.since_best += 1
-        if rho > self.attempt_best + PROGRESS_DELTA:
+        # a new best of the attempt (which resets the streak and the age of `stuck`) is as
+        # significant as progress: else a creep of 1e-6 now and then kept a parked attempt alive
+        # (zoo patrol_500 seed 2: 74 such bests from -3.509 to -3.502 over 3600 iterations)
+        if self.attempt_best == -math.inf or rho > self.attempt_best + max(
+                PROGRESS_DELTA, min_progress * abs(self.attempt_best)):
             self.attempt_best, self.attempt_best_iteration, self.stall_streak = rho, j, 0
         if rho > self.best_robustness or self.best_theta is None:
             self.best_robustness, self.best_theta, self.best_iteration = rho, self.theta.clone(), j
@@ -245,6 +259,7 @@ class Update:
     rho_waypoint: float | None = None
     backoff_scale: float | None = None
     gradient_backoff_scale: float | None = None
+    bundle: int | None = None
     rho_smooth: float | None = None
     smooth_backoff_scale: float | None = None
     zero_gradient: bool | None = None  # the critical gradient at theta_j vanished
@@ -292,6 +307,7 @@ class Trainer:
         self.stall = StallPolicy.of(settings.stall, initializer is not None)
         self.perturbation = Perturbation.of(settings.perturbation)
         self.gradient_backoff = GradientBackoff() if settings.gradient_backoff else None
+        self.bundle = PieceBundle() if settings.bundle else None
         self.soft = SoftObjective.of(settings.soft)
         # "auto" is resolved with the task (TaskConfig); settings without one have no box to draw from
         n_validate = settings.validate_n if isinstance(settings.validate_n, int) else 0
@@ -416,7 +432,7 @@ class Trainer:
         else:
             state.updates[update.method] += 1
         notes = {k: getattr(update, k) for k in ("rho_critical", "rho_waypoint", "backoff_scale",
-                                                 "gradient_backoff_scale", "rho_smooth", "smooth_backoff_scale",
+                                                 "gradient_backoff_scale", "bundle", "rho_smooth", "smooth_backoff_scale",
                                                  "zero_gradient", "reachable", "soft_b")}
         return self._record(state, t0, Record(**head, escape=True if escape else None,
                                               from_best=True if stalled == "best_escape" else None,
@@ -513,6 +529,8 @@ class Trainer:
             update = self._back_off(it, cand)
         if update is None:
             update = self._soft_smooth(it) if cand.vanished else self._resmooth(it)
+        if update.method == "rejected" and critical and self.bundle is not None:
+            update = self._unstick(it, cand, update)
         return replace(update, rho_critical=rho_c if critical else None,
                        rho_waypoint=rho_w if self.waypoints else None,
                        zero_gradient=True if cand.reach is not None else None,
@@ -666,6 +684,30 @@ class Trainer:
         if self.gradient_backoff is not None:
             return self.gradient_backoff.try_(it, cand.gradient, size, halvings, self._backoff_along)
         return None
+
+    def _unstick(self, it: Iteration, cand: Candidates, refused: Update) -> Update:
+        """Step 5b: the guard refused the smooth phase, so this iteration would leave theta_j as
+        it is and the next one would try the same again (zoo patrol_500 stood still up to 200
+        iterations, to its next stall, after its warm starts): the bundle step (PieceBundle)."""
+        assert self.bundle is not None
+        delta = cand.critical[0] - it.theta
+        size = float(delta.abs().max()) if delta.numel() else 0.0
+        found = self.bundle.try_(it, size, paper_halvings(size, self.cfg.epsilon), self._piece_gradient(it),
+                                 self._backoff_along)
+        return refused if found is None else replace(found, rho_smooth=refused.rho_smooth)
+
+    def _piece_gradient(self, it: Iteration):
+        """theta -> ((predicate, time) of the critical piece from it.start, its gradient with every
+        controller call before it live: a direction for a short step, not the sampled estimate)."""
+        start = it.start.reshape(1, -1)
+
+        def gradient_at(theta):
+            states, actions = self.engine.simulate(theta, start, it.batch_noise)
+            crit = self.obj.critical(states)
+            G = self.obj.critical_cotangent(states, crit)
+            times = np.arange(1, max(crit.time, 0) + 1)
+            return (crit.pred, crit.time), self.engine.vjp_many([self._request(theta, it.start, actions[0], times, G, it)])[0]
+        return gradient_at
 
     @staticmethod
     def _backoff_along(it: Iteration, delta, halvings: int) -> tuple[torch.Tensor, float] | None:

@@ -5,6 +5,7 @@
 | `TieMode`        | [train.ties]        | the critical gradient and how candidates are judged  |
 | `GradientBackoff`| gradient_backoff    | after the paper's back-off fails                     |
 | `Guard`          | [train.guard]       | the acceptance of the smooth phase                   |
+| `PieceBundle`    | bundle              | a smooth phase the guard refused                     |
 | `StallPolicy`    | [train.stall]       | the start of an iteration                            |
 | `Perturbation`   | perturbation        | the start where gradients are taken                  |
 | `SoftObjective`  | [train.soft]        | a vanished critical gradient, a stall escape         |
@@ -86,6 +87,50 @@ class GradientBackoff:
             return None
         theta, scale = found
         return Update("critical", theta, it.moments, gradient_backoff_scale=scale)
+
+
+@dataclass(frozen=True)
+class PieceBundle:
+    """A step for the exact robustness at a kink, where the guard refused the smooth phase and
+    the candidate's back-off failed: the iteration would leave theta_j as it is.
+
+    The exact robustness is a max-min of predicate pieces; near a kink the critical piece's
+    gradient g_1 raises it but lowers a piece that takes over within a tiny step, so no step
+    along g_1 or the candidate gains.  The bundle collects the pieces that take over: step
+    along d = the min-norm point of conv{g_1..g_r} (`combine`: g_i . d >= |d|^2 > 0, so a short
+    step raises every collected piece), backed off as the candidate's step (`size`, `halvings`);
+    where every try loses, the critical piece at the shortest try joins the bundle, at most
+    `rounds` times (Kiwiel's bundle and Burke, Lewis and Overton's gradient sampling for
+    nonsmooth maximisation work the same way).  Measured on zoo patrol_500 seed 101 at its
+    fixed point (-0.0436): g_1 alone gains only for steps up to 1e-6 (+0.0017); three pieces
+    gain +0.0064 with a step of 1e-3."""
+
+    rounds: int = 4
+
+    def try_(self, it: Iteration, size: float, halvings: int, gradient_at, backoff) -> Update | None:
+        from .algorithm import Update
+        if not (halvings and math.isfinite(size) and size > 0):
+            return None
+        grads: list[torch.Tensor] = []
+        seen: set = set()
+        probe = it.theta
+        for _ in range(self.rounds):
+            piece, g = gradient_at(probe)
+            if piece in seen or not bool(torch.isfinite(g).all()) or not float(g.abs().max()) > 0:
+                return None
+            seen.add(piece)
+            grads.append(g)
+            d = combine(grads)
+            dmax = float(d.abs().max())
+            if not (math.isfinite(dmax) and dmax > 0):
+                return None
+            delta = d * (2 * size / dmax)  # the first try is `size`, as the candidate's first halving
+            found = backoff(it, delta, halvings)
+            if found is not None:
+                theta, scale = found
+                return Update("critical", theta, it.moments, gradient_backoff_scale=scale / 2, bundle=len(grads))
+            probe = it.theta + delta / 2 ** halvings  # the shortest try: whose piece took over there
+        return None
 
 
 SMOOTH_BACKOFF_HALVINGS = 10  # guarded smooth phase: try steps 1/2 .. 1/1024 before refusing it

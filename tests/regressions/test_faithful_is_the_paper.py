@@ -30,6 +30,7 @@ scale = 1.0
 EVERY_EXTENSION = """\
 lr = 0.01
 gradient_backoff = true
+bundle = true
 perturbation = 0.01
 [train.ties]
 tolerance = 100.0
@@ -61,7 +62,7 @@ def test_faithful_ignores_every_beyond_the_paper_key(tmp_path):
     assert "faithful" not in quiet
     lines = [l for l in warned.splitlines() if "faithful" in l]
     assert len(lines) == 1 and "warning" in lines[0], warned
-    for key in ("train.lr", "train.gradient_backoff", "train.perturbation", "train.ties.tolerance",
+    for key in ("train.lr", "train.gradient_backoff", "train.bundle", "train.perturbation", "train.ties.tolerance",
                 "train.ties.limit", "train.guard.enabled", "train.guard.tolerance", "train.stall.iterations",
                 "train.stall.action"):
         assert key in lines[0], lines[0]
