@@ -26,8 +26,9 @@ class Record:
     rho_critical: float | None = None   # rho of the critical candidate theta_c
     rho_waypoint: float | None = None   # rho of the waypoint candidate theta_w
     backoff_scale: float | None = None  # accepted back-off theta_j + (theta_c - theta_j) / scale
-    gradient_backoff_scale: float | None = None  # accepted back-off along the critical gradient
-    bundle: int | None = None           # guard refused the smooth phase: the critical predicates the accepted bundle step climbed
+    gradient_backoff_scale: float | None = None  # accepted back-off along the critical gradient (with `bundle`: along
+                                                 #   the bundle's direction, the candidate's step size / scale)
+    bundle: int | None = None           # the guard refused the smooth phase: the critical predicates the bundle step climbed
     rho_smooth: float | None = None     # guard: rho after the smooth phase
     smooth_backoff_scale: float | None = None    # guard: accepted back-off along the smooth step
     zero_gradient: bool | None = None   # the critical gradient at theta_j vanished (its predicate reads an unreachable state)
