@@ -594,12 +594,18 @@ def test_a_fresh_attempt_waits_until_the_attempt_is_stuck_as_long_as_it_climbed(
     """A run that took long to climb keeps its attempt as long again before a fresh draw
     (multi_dubins10's report seeds climb for thousands of iterations between stalls and satisfy;
     two_doors' stuck seeds sit at -0.25 from iteration ~350 on)."""
+    seen, _ = _stall_actions(lambda j: -3.0 + 0.01 * min(j, climb), 1100, reinit=1)
+    assert seen == actions
+
+
+def _stall_actions(rho, n: int, reinit: int):
+    """The stall policy's actions on the robustness curve rho(j), j = 1..n, up to a fresh attempt."""
     from stlsynth.config import Stall
     from stlsynth.train.extensions import StallPolicy
-    policy = StallPolicy.of(Stall(iterations=200, reinit=1), can_reinit=True)
+    policy = StallPolicy.of(Stall(iterations=200, reinit=reinit), can_reinit=True)
     st, seen = fresh(), []
-    for j in range(1, 1101):
-        st.observe(j, -3.0 + 0.01 * min(j, climb), 0.01)
+    for j in range(1, n + 1):
+        st.observe(j, rho(j), 0.01)
         if st.best_theta is None:
             st.best_theta = st.theta.clone()
         act = policy.act(st)
@@ -607,7 +613,7 @@ def test_a_fresh_attempt_waits_until_the_attempt_is_stuck_as_long_as_it_climbed(
             seen.append((j, act))
         if act == "reinit":
             break
-    assert seen == actions
+    return seen, st
 
 
 def test_a_creep_of_tiny_new_bests_does_not_keep_a_parked_attempt_alive():
@@ -615,20 +621,8 @@ def test_a_creep_of_tiny_new_bests_does_not_keep_a_parked_attempt_alive():
     iterations in 74 new bests of 1e-6 to 1e-4, each of which reset the stall streak and the
     age, so no fresh attempt came.  A new best of the attempt must be as significant as
     progress (min_progress, 1 % of |rho|)."""
-    from stlsynth.config import Stall
-    from stlsynth.train.extensions import StallPolicy
-    policy = StallPolicy.of(Stall(iterations=200, reinit=2), can_reinit=True)
-    st, seen = fresh(), []
-    for j in range(1, 2001):
-        creep = 1e-5 * (j // 50)  # a new best of 1e-5 every 50 iterations
-        st.observe(j, -4.0 + 0.005 * min(j, 100) + creep, 0.01)  # climbs to -3.5 by 100, then creeps
-        if st.best_theta is None:
-            st.best_theta = st.theta.clone()
-        act = policy.act(st)
-        if act is not None:
-            seen.append((j, act))
-        if act == "reinit":
-            break
+    # climbs to -3.5 by iteration 100, then creeps: a new best of 1e-5 every 50 iterations
+    seen, st = _stall_actions(lambda j: -4.0 + 0.005 * min(j, 100) + 1e-5 * (j // 50), 2000, reinit=2)
     # the climb's last 1 % step is at iteration 97; stalls every 200 iterations from there
     # (each creep is < 1 % of |rho|); at the third the streak is 2 and the attempt stuck (600 >= 96).
     # Counting every creep as a new best, no fresh attempt came in the 2000 iterations.
