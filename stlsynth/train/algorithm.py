@@ -675,8 +675,7 @@ class Trainer:
         epsilon; the first that strictly improves is taken, its moments blended by 1 / 2^k."""
         th_c, m_c = cand.critical
         delta = th_c - it.theta
-        size = float(delta.abs().max()) if delta.numel() else 0.0
-        halvings = paper_halvings(size, self.cfg.epsilon)
+        size, halvings = self._step_size(delta)
         found = self._backoff_along(it, delta, halvings)
         if found is not None:
             theta, scale = found
@@ -685,15 +684,18 @@ class Trainer:
             return self.gradient_backoff.try_(it, cand.gradient, size, halvings, self._backoff_along)
         return None
 
+    def _step_size(self, delta: torch.Tensor) -> tuple[float, int]:
+        """(inf-norm of the candidate's step, the paper's number of back-off tries for it)."""
+        size = float(delta.abs().max()) if delta.numel() else 0.0
+        return size, paper_halvings(size, self.cfg.epsilon)
+
     def _unstick(self, it: Iteration, cand: Candidates, refused: Update) -> Update:
         """Step 5b: the guard refused the smooth phase, so this iteration would leave theta_j as
         it is and the next one would try the same again (zoo patrol_500 stood still up to 200
         iterations, to its next stall, after its warm starts): the bundle step (PieceBundle)."""
         assert self.bundle is not None
-        delta = cand.critical[0] - it.theta
-        size = float(delta.abs().max()) if delta.numel() else 0.0
-        found = self.bundle.try_(it, size, paper_halvings(size, self.cfg.epsilon), self._piece_gradient(it),
-                                 self._backoff_along)
+        size, halvings = self._step_size(cand.critical[0] - it.theta)
+        found = self.bundle.try_(it, size, halvings, self._piece_gradient(it), self._backoff_along)
         return refused if found is None else replace(found, rho_smooth=refused.rho_smooth)
 
     def _piece_gradient(self, it: Iteration):

@@ -124,7 +124,7 @@ class PieceBundle:
             dmax = float(d.abs().max())
             if not (math.isfinite(dmax) and dmax > 0):
                 return None
-            delta = d * (2 * size / dmax)  # the first try is `size`, as the candidate's first halving
+            delta = d * (2 * size / dmax)  # `backoff` halves first: its first try is a step of `size`
             found = backoff(it, delta, halvings)
             if found is not None:
                 theta, scale = found
