@@ -370,6 +370,13 @@ class WarmStart(_Frozen):
     # "both": fit from each, go on from the fit whose closed loop is more robust (zoo selection
     # seeds 0-7: 101/136 runs against "current"'s 95/136; pendulum_swingup 6/8 against 0/8)
     imitate_from: Literal["current", "fresh", "both"] = "both"
+    # at a stall of an attempt whose warm start ran, when the run's best iterate has risen (by
+    # `[train.stall] min_progress`) since the last polish: polish it (train/warmstart.py
+    # `polish`): plan from its own closed-loop actions, fit from its weights (scored often);
+    # Algorithm 1 goes on from the best of those (never worse than the best iterate), in place of
+    # the stall's escape or restart.  Zoo patrol_500 selection seeds 0-7 (300 s protocol): 6/8,
+    # median 137 s, against 4/8, 299 s (docs/results.md, "The polish")
+    polish: bool = True
 
 
 class StopRule(_Frozen):
@@ -490,7 +497,7 @@ class TrainConfig(_Frozen):
 def _paper_values() -> dict:
     """The beyond-the-paper keys at the paper's values."""
     return {"lr": PAPER_LR, "ties": Ties(), "guard": Guard(), "stall": Stall(iterations=0),
-            "strict_progress": False, "soft": Soft(enabled=False), "warm_start": WarmStart(when="never", guard=False),
+            "strict_progress": False, "soft": Soft(enabled=False), "warm_start": WarmStart(when="never", guard=False, polish=False),
             "validate_n": 0,
             "gradient_backoff": False, "bundle": False, "perturbation": 0.0}
 

@@ -386,6 +386,42 @@ def test_the_guard_after_a_warm_start_holds_until_the_next_stall():
     assert resumed.warm_start_restarts == st.warm_start_restarts >= 1
 
 
+def test_a_stall_after_the_warm_start_polishes_the_best_iterate_once_per_significant_best():
+    """The polish (warm_start.polish) replaces the stall's escape once the attempt had its warm
+    start, from the best iterate; it runs again only when the best rose by min_progress since,
+    its weights satisfying end the run as a warm start's, and a resumed run decides the same."""
+    gains = {"next": -0.5}
+
+    def rho(s0, th):  # the polish's weights are marked by theta[0] = 7: their robustness is theta[1] - 1
+        return float(th[1]) - 1.0 if float(th[0]) == 7.0 else -1.0
+    t = trainer(rho, stall={"iterations": 2, "reinit": 0})
+    t.warm_starter = lambda state: (setattr(state, "warm_start", {"robustness": -1.0}), -1.0)[1]
+    polished = []
+
+    def polisher(state):
+        polished.append((state.iteration, state.best_robustness))
+        state.theta = torch.tensor([7.0, 1.0 + gains["next"]], dtype=F64)
+        return gains["next"]
+    t.polisher = polisher
+    st = fresh()
+    records = [t.step(st) for _ in range(9)]
+    marks = [(r.iteration, "warm" if r.warm_start is not None else "polish" if r.polish is not None else "escape")
+             for r in records if r.warm_start is not None or r.polish is not None or r.escape]
+    # 3: warm start; 5: polish (best -1.0); 8: the best is -0.5 since the polish: polish again
+    assert marks == [(3, "warm"), (5, "polish"), (8, "polish")] and polished == [(5, -1.0), (8, -0.5)]
+    assert st.polishes == 2 and records[4].polish == -0.5
+    records = [t.step(st) for _ in range(3)]  # the second polish handed -0.5 again: no new best
+    assert [bool(r.escape) for r in records] == [True, False, True] and st.polishes == 2  # 10, 12
+    resumed = type(st).from_dict(st.to_dict(), "cpu", F64)
+    assert (resumed.polished_best, resumed.polishes) == (st.polished_best, 2)
+    gains["next"] = 0.5  # a polish whose weights satisfy: the run ends with them
+    t2 = trainer(rho, stall={"iterations": 2, "reinit": 0})
+    t2.warm_starter, t2.polisher = t.warm_starter, polisher
+    st = fresh()
+    last = [t2.step(st) for _ in range(5)][-1]  # 3: warm start, 5: the polish
+    assert last.polish == 0.5 and last.method == "done" and st.done and st.robustness == 0.5
+
+
 # ----------------------------------------------------------------------- no silent fixed points
 
 def test_an_unchanged_robustness_is_progress_for_the_paper_only():

@@ -13,7 +13,7 @@ from stlsynth.artifacts import build_controller_for, make_engine
 from stlsynth.dynamics.rollout import rollout
 from stlsynth.semantics import robustness
 from stlsynth.task import load_task
-from stlsynth.train.warmstart import plan_engine, warm_start
+from stlsynth.train.warmstart import plan_engine, polish, warm_start
 
 ROOT = Path(__file__).resolve().parents[1]
 DI = ROOT / "tests" / "data" / "double_integrator" / "task.toml"
@@ -65,6 +65,36 @@ def test_the_handed_over_weights_have_the_reported_robustness_and_are_never_wors
             | again_on_them
         climb_line = [line for line in lines if line.startswith("warm start: climb")]
         assert len(climb_line) == 1 and ("(curriculum)" in climb_line[0]) == bool(again), lines
+
+
+def test_the_polish_plans_from_the_controllers_own_actions_and_is_never_worse():
+    task = load_task(DI)
+    S0 = task.train_states(1)
+    closed = make_engine(task, build_controller_for(task, 1), torch.float64, "cpu", "auto")
+    plans = plan_engine(task, torch.float64, "cpu", "auto")
+    cfg = task.config.train.warm_start.model_copy(update={"plan_steps": 200, "imitate_steps": 200,
+                                                           "climb_steps": 20, "teach_steps": 0})
+    near = build_controller_for(task, 1)  # a short warm start's fit: near the goal, not in it
+    short = cfg.model_copy(update={"plan_steps": 30, "imitate_steps": 50, "climb_steps": 0, "sample_steps": 0,
+                                   "calm_steps": 0, "imitate_from": "current"})
+    vector_to_parameters(warm_start(task, near, S0, short, task.config.train.b, 1, closed, plans).theta,
+                         near.parameters())
+    # random weights (pinned at -6: issue 17's fixed point, the sharp plan has no gradient), then near ones
+    for ctrl in (build_controller_for(task, 1), near):
+        before = _exact(task, ctrl, S0)
+        lines: list[str] = []
+        result = polish(task, ctrl, S0, cfg, task.config.train.b, 1, closed, plans, say=lines.append)
+        assert _exact(task, ctrl, S0) == before  # the caller's controller is left alone
+        plan = result.stages["plan"]
+        # one initial state: the plans start as the closed loop's own actions, at its robustness
+        assert abs(plan["from"] - before) < 1e-9 and plan["robustness"] >= plan["from"]
+        assert abs(result.initial_robustness - before) < 1e-9 and result.robustness >= result.initial_robustness
+        vector_to_parameters(result.theta, ctrl.parameters())
+        assert abs(_exact(task, ctrl, S0) - result.robustness) < 1e-9
+        assert ("imitate" in result.stages) == (plan["robustness"] > plan["from"])  # a fit only of better plans
+        assert lines[0].startswith("polish: plan from the best iterate's own actions")
+        assert lines[-1].startswith("polish: Algorithm 1 goes on from the best weights")
+    assert -2 < before < 0 < result.robustness  # the near weights: polished to satisfaction
 
 
 def test_the_sampled_search_runs_only_after_the_fit_of_the_gradient_plans_failed():
@@ -275,15 +305,21 @@ def test_key_door_leaves_its_saturated_local_optimum_at_the_first_stall(tmp_path
 
 def test_once_per_run_at_the_first_stall_then_the_usual_stall_action(tmp_path):
     still = [*SHORT, "--set", "train.warm_start.lr=1e-12", "--set", "train.lr=1e-12",
-             "--set", "train.stall.iterations=3"]  # nothing improves: a stall every 3 iterations
-    r = invoke("train", DI, "--out", tmp_path / "s", "--max-iterations", "12", "--quiet", *still)
-    assert r.exit_code == 2, r.stderr
-    h = history(tmp_path / "s")
-    marks = [(rec["iteration"], "warm_start" in rec, bool(rec.get("escape"))) for rec in h
-             if "warm_start" in rec or rec.get("escape")]
-    assert marks[0][1] and not marks[0][2] and len(marks) >= 2
-    assert all(escape and not warm for _, warm, escape in marks[1:])
-    assert r.stderr.count("warm start: plan") == 1
+             "--set", "train.stall.iterations=3", "--set", "train.stall.reinit=0"]  # nothing improves: a stall every 3 iterations
+    for on in ("true", "false"):
+        out = tmp_path / on
+        r = invoke("train", DI, "--out", out, "--max-iterations", "12", "--quiet", *still,
+                   "--set", f"train.warm_start.polish={on}")
+        assert r.exit_code == 2, r.stderr
+        marks = [("warm" if "warm_start" in rec else "polish" if "polish" in rec else "escape")
+                 for rec in history(out) if "warm_start" in rec or "polish" in rec or rec.get("escape")]
+        # the polish of the best iterate: at the stall after the warm start, then only once the
+        # best has moved (it cannot here), so the later stalls escape as before
+        assert marks[0] == "warm" and len(marks) >= 3, marks
+        assert marks[1:] == (["polish"] if on == "true" else []) + ["escape"] * (len(marks) - 1 - (on == "true"))
+        assert r.stderr.count("warm start: plan") == 1
+        assert r.stderr.count("polish: plan from the best iterate's own actions") == (on == "true")
+        assert _report(out)["polishes"] == (on == "true")
 
 
 def test_off_in_faithful_mode_with_given_weights_and_when_disabled(tmp_path):

@@ -104,6 +104,8 @@ class State:
     warm_start: dict | None = None           # what the warm start did (train/warmstart.py), if it ran
     warm_start_restarts: int = -1            # stall actions taken when it ran (its guard holds until the next)
     warm_start_attempt: int = -1             # `reinits` when the trainer ran it at a stall: once per attempt
+    polished_best: float = -math.inf         # best_robustness when the latest polish ran (warm_start.polish)
+    polishes: int = 0                        # polishes run
     done: bool = False                       # the target was reached
     elapsed_s: float = 0.0
     rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))
@@ -153,6 +155,15 @@ class State:
         """Whether this attempt (the initial weights or the latest fresh draw) has no warm start yet."""
         return self.warm_start_attempt != self.reinits
 
+    def polish_due(self, min_progress: float = 0.0) -> bool:
+        """Whether a stall polishes the best iterate: this attempt had its warm start, and the
+        best has risen since the latest polish ran as significantly as progress (a polish that
+        did not beat it is not repeated until the best moves)."""
+        if self.warm_start_due():
+            return False
+        return self.polished_best == -math.inf or self.best_robustness > self.polished_best + max(
+            PROGRESS_DELTA, min_progress * abs(self.polished_best))
+
     def is_finite(self) -> bool:
         """Whether every tensor is finite (a checkpoint may hold no NaN or infinity)."""
         ts = [self.theta, self.moments.m, self.moments.v, self.best_theta]
@@ -175,6 +186,7 @@ class State:
             "attempt_best_iteration": self.attempt_best_iteration,
             "warm_start": jsonout.dumps(self.warm_start) if self.warm_start is not None else "",
             "warm_start_restarts": self.warm_start_restarts, "warm_start_attempt": self.warm_start_attempt,
+            "polished_best": float(self.polished_best), "polishes": self.polishes,
             "elapsed_s": self.elapsed_s, "rng": json.dumps(self.rng.bit_generator.state),
         }
 
@@ -201,6 +213,7 @@ class State:
                    stall_anchor=float(t.get("stall_anchor", t["best_robustness"])),
                    warm_start_restarts=int(t.get("warm_start_restarts", -1)),
                    warm_start_attempt=int(t.get("warm_start_attempt", 0 if t.get("warm_start") else -1)),
+                   polished_best=float(t.get("polished_best", -math.inf)), polishes=int(t.get("polishes", 0)),
                    warm_start=jsonout.restore(json.loads(t["warm_start"])) if t.get("warm_start") else None)
 
 
@@ -302,6 +315,8 @@ class Trainer:
         self.initializer = initializer          # k -> the k-th fresh initial theta (stall.reinit)
         # state -> robustness: the warm start from state.theta, once, at the first stall (set by run.py)
         self.warm_starter: Callable[[State], float] | None = None
+        # state -> robustness: the polish of state.best_theta, at a later stall (set by run.py)
+        self.polisher: Callable[[State], float] | None = None
         self.ties = TieMode.of(settings.ties)
         self.guard = Guard.of(settings.guard)
         self.stall = StallPolicy.of(settings.stall, initializer is not None)
@@ -396,10 +411,14 @@ class Trainer:
             return self._record(state, t0, Record(**head, method="done"))
 
         stalled = self.stall.act(state) if self.stall is not None else None
-        warm = None
+        warm = polished = None
         if stalled is not None and self.warm_starter is not None and state.warm_start_due():
             stalled, warm = "warm_start", self.warm_starter(state)  # each attempt's first stall's action
             state.warm_start_attempt = state.reinits
+        elif stalled in ("escape", "best_escape", "restart") and self.polisher is not None and state.polish_due(
+                cfg.stall.min_progress):
+            state.polished_best, state.polishes = state.best_robustness, state.polishes + 1
+            stalled, polished = "polish", self.polisher(state)  # in place of the escape or restart
         if stalled == "reinit":
             assert self.initializer is not None  # StallPolicy reinitialises only with one
             state.theta = self.initializer(state.reinits).to(state.theta.device, state.theta.dtype)
@@ -412,15 +431,15 @@ class Trainer:
             state.stall_anchor = state.attempt_best = -math.inf
             state.attempt_start = j + 1
         escape = stalled in ("escape", "best_escape")
-        if stalled in ("restart", "reinit", "warm_start", "best_escape"):
+        if stalled in ("restart", "reinit", "warm_start", "polish", "best_escape"):
             states_all, _ = self.engine.simulate(state.theta, self.S0)
             rho_new = self.obj.exact(states_all)
             worst = int(torch.argmin(rho_new))
-            if stalled == "warm_start":
-                state.warm_start_restarts = state.restarts
+            if stalled in ("warm_start", "polish"):
+                state.warm_start_restarts = state.restarts  # its guard holds until the next stall
                 satisfied, start = self._warm_start_satisfies(state, j, float(rho_new[worst]))
                 if satisfied:
-                    return self._record(state, t0, Record(**head, warm_start=warm, method="done"))
+                    return self._record(state, t0, Record(**head, warm_start=warm, polish=polished, method="done"))
         it, tied = self._iteration(state, j, states_all, worst, escape=escape, s0=start)
         if state.warm_start is not None and self.cfg.warm_start.guard and state.restarts == state.warm_start_restarts:
             it = replace(it, guarded=True)  # until the next stall action
@@ -438,7 +457,7 @@ class Trainer:
                                               from_best=True if stalled == "best_escape" else None,
                                               restart=True if stalled == "restart" else None,
                                               reinit=state.reinits if stalled == "reinit" else None,
-                                              warm_start=warm, tied=tied,
+                                              warm_start=warm, polish=polished, tied=tied,
                                               method=update.method, **notes))
 
     def _warm_start_satisfies(self, state: State, j: int, rho: float) -> tuple[bool, torch.Tensor | None]:

@@ -170,6 +170,8 @@ class Training(_Model):
     warm_start: str = ""  # JSON of the warm start's summary ("" for none)
     warm_start_restarts: Annotated[int, Field(ge=-1)] = -1  # stall actions when it ran (-1: none)
     warm_start_attempt: Annotated[int, Field(ge=-1)] = -1   # `reinits` when it ran (-1: none)
+    polished_best: NotNaN = -math.inf  # the best robustness the latest polish started from
+    polishes: NonNegative = 0
     done: bool
     elapsed_s: Annotated[Finite, Field(ge=0)]
     rng: Annotated[str, AfterValidator(_rng_text)]

@@ -4,7 +4,8 @@ per iteration.
 The events are those a history record (train.history.Record) marks: a stall (`escape`: the
 soft smooth phase, or an unguarded one, from the best iterate if the current one is worse
 (`from_best`); `restart`: back to the best iterate; `reinit`: fresh
-random weights, a fresh attempt; `warm_start`: the warm start, at each attempt's first stall) and a vanished
+random weights, a fresh attempt; `warm_start`: the warm start, at each attempt's first stall;
+`polish`: the best iterate polished, at a later one) and a vanished
 critical gradient (`zero_gradient`: theta_c climbed the best reachable critical predicate,
 `reachable`, or none had a gradient and the soft smooth phase ran, `soft_b`).  A stall happens at
 most once per stall window; a vanished gradient may recur every iteration, so after its line the
@@ -32,7 +33,7 @@ class Events:
         """The lines for `record` (usually none); `best` is the best robustness so far, if known."""
         j = record.iteration
         out = []
-        if record.escape or record.restart or record.reinit or record.warm_start is not None:
+        if record.escape or record.restart or record.reinit or record.warm_start is not None or record.polish is not None:
             out.append(f"iteration {j}: {self._stall(best)} -> {self._stall_action(record, best)}")
         if record.zero_gradient:
             kind = "reachable" if record.reachable else "vanished"
@@ -54,6 +55,12 @@ class Events:
         if record.warm_start is not None:
             return (f"warm start (plan, imitate, climb), Algorithm 1 goes on from robustness "
                     f"{record.warm_start:.6g}")
+        if record.polish is not None and record.method == "done":
+            return (f"polish of the best iterate (plan from its own actions, imitate, climb): its weights "
+                    f"satisfy the spec, robustness {record.polish:.6g}; training stops")
+        if record.polish is not None:
+            return (f"polish of the best iterate (plan from its own actions, imitate, climb), Algorithm 1 "
+                    f"goes on from robustness {record.polish:.6g}")
         if record.restart:
             return "back to the best iterate with fresh Adam moments (stall restart)"
         if record.reinit:

@@ -22,6 +22,7 @@ class Record:
     reinit: int | None = None      # stall: fresh random initial weights (the how-many-th)
     warm_start: float | None = None  # stall: the warm start ran; the robustness it handed over (method
                                      # "done": those weights satisfy, the run ends with them)
+    polish: float | None = None    # stall: the best iterate was polished; the robustness handed over (as warm_start)
     tied: int | None = None        # tie mode: training states tied with the worst
     rho_critical: float | None = None   # rho of the critical candidate theta_c
     rho_waypoint: float | None = None   # rho of the waypoint candidate theta_w

@@ -64,6 +64,7 @@ def _summary(out: Path, task: Task, trainer: Trainer, state: State, settings: Tr
         "best_robustness": state.best_robustness,
         "initial_robustness": state.initial_robustness,  # at iteration 1 (after the warm start, if any)
         "warm_start": state.warm_start,
+        "polishes": state.polishes,
         "interrupted": stopped == "interrupted",
         "task": str(task.path),
         "train_samples": len(rho),
@@ -160,7 +161,8 @@ def markdown(s: dict, task: Task) -> str:
         f"- {checkpoint_line(s)}",
         f"- updates: waypoint {s['updates']['waypoint']}, critical {s['updates']['critical']}, "
         f"smooth {s['updates']['smooth']}; smooth phases refused by the guard: {s['rejected_smooth']}; "
-        f"stall restarts: {s['restarts']}; rejected non-finite steps: {s['rejected_steps']}",
+        f"stall restarts: {s['restarts']} (polishes of the best iterate: {s.get('polishes', 0)}); "
+        f"rejected non-finite steps: {s['rejected_steps']}",
         f"- initial robustness: {s['initial_robustness']:.6g}" if s["initial_robustness"] is not None else "",
         warm_start_line(s["warm_start"]) if s.get("warm_start") else "",
         "", "## Settings", "", "| key | value |", "|---|---|",

@@ -12,6 +12,7 @@ to it), so `--resume` is exact.
 from __future__ import annotations
 
 import copy
+import functools
 import json
 import signal
 import threading
@@ -202,21 +203,23 @@ def _warm_starter(run: Run, on_event, deadline: float | None):
     training time); the trainer calls it (`when = "stall"`) or `train` does (`"start"`)."""
     from torch.nn.utils import vector_to_parameters
 
-    from .warmstart import plan_engine, warm_seed, warm_start
+    from .warmstart import plan_engine, polish, warm_seed, warm_start
     settings = run.settings
     plans: list[Engine] = []  # built on first use: a run that never stalls never compiles it
 
-    def start(state: State, inside_step: bool = True) -> float:
+    def start(state: State, inside_step: bool = True, polishing: bool = False) -> float:
         ctrl = copy.deepcopy(run.controller)
-        vector_to_parameters(state.theta.detach().to(next(ctrl.parameters()).device), ctrl.parameters())
+        theta = state.best_theta if polishing and state.best_theta is not None else state.theta
+        vector_to_parameters(theta.detach().to(next(ctrl.parameters()).device), ctrl.parameters())
         if not plans:
             plans.append(plan_engine(run.task, DTYPE, run.request.device, run.request.engine))
-        result = warm_start(run.task, ctrl, run.trainer.S0, settings.warm_start, settings.b,
-                            warm_seed(settings.seed, state.iteration), run.engine, plans[0], say=on_event,
-                            deadline=deadline, validation=run.trainer.V)
+        result = (polish if polishing else warm_start)(
+            run.task, ctrl, run.trainer.S0, settings.warm_start, settings.b, warm_seed(settings.seed, state.iteration),
+            run.engine, plans[0], say=on_event, deadline=deadline, validation=run.trainer.V)
         state.theta = result.theta.to(state.theta.device, state.theta.dtype)
         state.moments = Moments.zeros_like(state.theta)
-        state.warm_start = {"iteration": state.iteration, **result.to_dict()}
+        if not polishing:  # report.json's warm_start: the attempt's warm start, not its polishes
+            state.warm_start = {"iteration": state.iteration, **result.to_dict()}
         if not inside_step:  # the trainer's step times itself, the warm start in it included
             state.elapsed_s += result.seconds
         return result.robustness
@@ -251,6 +254,8 @@ def train(request: TrainRequest, *, on_start=None, on_record=None, on_event=None
         starter(run.state, inside_step=False)
     elif mode == "stall":
         run.trainer.warm_starter = starter
+        if run.settings.warm_start.polish:
+            run.trainer.polisher = functools.partial(starter, polishing=True)
     ckpt_path = request.out / "controller.pt"
     history = History(request.out, request.resume)
     try:

@@ -74,6 +74,11 @@ COLLAPSE = 1e-3  # ... restarts a state's search when its spread falls below thi
 TEACH_SEED = 15485863  # teach: its rollouts' noise is drawn with the warm start's seed + this
 IMITATE_CHECK = 500  # teach: steps between closed-loop scores of the fit (the best scored is kept)
 GAIN = 0.1  # ... progresses while some state's best rises by this x the objective's margin
+# polish: steps between closed-loop scores of the fit.  The fit's closed loop is chaotic in its
+# steps near a sharp optimum (zoo patrol_500 seed 100's best iterate, -0.053: its plan's fit
+# scored -0.099 after 1000 steps, 0.027 after 5000, -0.086 after 20000; scored every 50 steps,
+# 0.0075 after 200 and 0.155 after 700), so it is scored often and the best scored is kept
+POLISH_CHECK = 50
 
 
 def warm_seed(seed: int, iteration: int) -> int:
@@ -573,11 +578,11 @@ def taught(p: _Problem, planned: torch.Tensor, actions: torch.Tensor,
 
 
 def imitate(p: _Problem, ctrl: MLPController, X: torch.Tensor, U: torch.Tensor, steps: int | None = None,
-            start: float | None = None) -> dict:
+            start: float | None = None, every: int = IMITATE_CHECK) -> dict:
     """Step 2: fit `ctrl` (in place) to the actions U [B, K, m] at the states X [B, K, n] and
     their times, `steps` Adam steps (default `imitate_steps`), and score the closed loop.  With
     `start` (the closed-loop robustness of `ctrl`'s weights, as the teach step goes on from a
-    fit), every IMITATE_CHECK steps and at the end the closed loop is scored, the fit stops once
+    fit), every `every` steps and at the end the closed loop is scored, the fit stops once
     it satisfies, and `ctrl` keeps the best-scored weights, those it started with included."""
     t = time.perf_counter()
     n = p.cfg.imitate_steps if steps is None else steps
@@ -592,7 +597,7 @@ def imitate(p: _Problem, ctrl: MLPController, X: torch.Tensor, U: torch.Tensor, 
         loss.backward()
         opt.step()
         done = i
-        if best is not None and (i % IMITATE_CHECK == 0 or i == n):
+        if best is not None and (i % every == 0 or i == n):
             theta = parameters_to_vector(ctrl.parameters()).detach()
             rho = p.score(theta)
             if rho > best[0]:
@@ -775,14 +780,31 @@ def _fit_plans(p: _Problem, ctrl: MLPController, theta0: torch.Tensor, sequences
     return stages
 
 
-def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b: float, seed: int,
-               closed: Engine, plans: Engine, say: Callable[[str], None] | None = None,
-               deadline: float | None = None, validation: torch.Tensor | None = None) -> WarmStartResult:
-    """Run the four steps from `controller`'s weights (left unchanged); `settings` is
-    `[train.warm_start]`, `b` the task's LB4TL sharpness, `closed` an engine of the controller,
-    `plans` one of an open-loop controller (`plan_engine`); past `deadline` (time.time()) each
-    step stops where it is (the time limit of the run)."""
-    t_start = time.perf_counter()
+@dataclass
+class _Session:
+    """One warm start's (or polish's) problem, its weights and its bests: `best` of everything,
+    the weights it started from included, `own` of the fits and climbs alone."""
+
+    p: _Problem
+    ctrl: MLPController
+    theta0: torch.Tensor
+    rho0: float
+    best: _Best
+    own: _Best
+    say: Callable[[str], None] | None
+
+    def keep(self, theta: torch.Tensor, rho: float) -> None:
+        for b in (self.best, self.own):
+            if rho > b.rho:
+                b.rho, b.theta = rho, theta.detach().clone()
+
+    def tell(self, line: str) -> None:
+        if self.say is not None:
+            self.say(line)
+
+
+def _session(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b: float, seed: int,
+             closed: Engine, plans: Engine, say, deadline: float | None, validation) -> _Session:
     P0 = S0
     if settings.plan_draws > 0 and len(S0) > 1:  # a box (several training states)
         extra = task.sample_initial(settings.plan_draws, seed * 100003 + PLAN_DRAWS_SEED, S0.dtype)
@@ -793,18 +815,19 @@ def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b:
         raise TypeError("the warm start fits MLP controllers")
     theta0 = parameters_to_vector(ctrl.parameters()).detach().clone()
     rho0 = p.score(theta0)
-    best = _Best(rho0, theta0)         # of everything, the weights it started from included
-    own = _Best(-math.inf, theta0)     # of the imitation and the climb alone
+    return _Session(p, ctrl, theta0, rho0, _Best(rho0, theta0), _Best(-math.inf, theta0), say)
 
-    def keep(theta: torch.Tensor, rho: float) -> None:
-        for b in (best, own):
-            if rho > b.rho:
-                b.rho, b.theta = rho, theta.detach().clone()
 
-    def tell(line: str) -> None:
-        if say is not None:
-            say(line)
-
+def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b: float, seed: int,
+               closed: Engine, plans: Engine, say: Callable[[str], None] | None = None,
+               deadline: float | None = None, validation: torch.Tensor | None = None) -> WarmStartResult:
+    """Run the four steps from `controller`'s weights (left unchanged); `settings` is
+    `[train.warm_start]`, `b` the task's LB4TL sharpness, `closed` an engine of the controller,
+    `plans` one of an open-loop controller (`plan_engine`); past `deadline` (time.time()) each
+    step stops where it is (the time limit of the run)."""
+    t_start = time.perf_counter()
+    w = _session(task, controller, S0, settings, b, seed, closed, plans, say, deadline, validation)
+    p, ctrl, theta0, rho0, best, keep, tell = w.p, w.ctrl, w.theta0, w.rho0, w.best, w.keep, w.tell
     stages: dict = {}
     gen = torch.Generator().manual_seed(seed)
     sequences, planned, actions, stages["plan"] = plan(p, gen, search=False)
@@ -825,12 +848,52 @@ def warm_start(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b:
                 stages["sampled"] = _fit_plans(p, ctrl, theta0, sequences, planned, actions, searched["then"], best,
                                                keep, tell, "warm start, the sampled plans: ")
     plan_rho = stages["search"]["then"] if "sampled" in stages else stages["plan"]["robustness"]
-    chosen, trusted = hand_over(best, own, plan_rho, rho0, settings.trust_plan)
+    chosen, trusted = hand_over(best, w.own, plan_rho, rho0, settings.trust_plan)
     which = "the warm start's own best weights (the plans beat the weights before)" if trusted else "the best weights"
     tell(f"warm start: Algorithm 1 goes on from {which}, robustness {chosen.rho:.4g} (the weights before "
          f"the warm start: {rho0:.4g})")
     return WarmStartResult(chosen.theta.clone(), chosen.rho, rho0, stages, time.perf_counter() - t_start,
                            trusted)
+
+
+def polish(task, controller: torch.nn.Module, S0: torch.Tensor, settings, b: float, seed: int,
+           closed: Engine, plans: Engine, say: Callable[[str], None] | None = None,
+           deadline: float | None = None, validation: torch.Tensor | None = None) -> WarmStartResult:
+    """Two of the warm start's steps again, from `controller`'s own behaviour (the trainer's best
+    iterate, at a stall after the attempt's warm start; arguments as `warm_start`'s):
+
+    1. `plan` from its closed-loop actions from each plan state, sharp (the task's b) at
+       `refine_lr`, as they are near;
+    2. where the plans beat them, `imitate` from its weights, the closed loop scored every
+       POLISH_CHECK steps, the best scored kept (its weights included), stopped once it satisfies.
+
+    Why: after its warm start, an attempt climbs to a sharp optimum of the closed loop and parks
+    there, while a free action sequence near the controller's own is easy to improve, and a fit
+    near the controller's weights stays near its behaviour (zoo patrol_500 seed 100's best
+    iterate, -0.053: its actions planned to 0.22 in 230 steps, 1.6 s; the scored fit satisfied,
+    0.0075, after 200 steps).  Without the warm start's calm, climbs and teacher: on
+    multi_dubins10 (seed 102's best, -0.022) they took 97 of the polish's 107 s and gained nothing."""
+    t_start = time.perf_counter()
+    w = _session(task, controller, S0, settings, b, seed, closed, plans, say, deadline, validation)
+    p = w.p
+    states, actions = closed.simulate(w.theta0, p.P0)
+    p.b0, p.margin = p.b, p.cfg.margin_fraction * predicate_spread(p.cs, task.states, states)
+    own_rho = p.robustness(states)
+    t = time.perf_counter()
+    rho, _, (planned, acts), steps = _plan_at(p, actions.reshape(len(p.P0), -1), p.b, p.margin, lr=p.cfg.refine_lr)
+    stages: dict = {"plan": {"steps": steps, "robustness": rho, "from": own_rho,
+                             "seconds": round(time.perf_counter() - t, 3)}}
+    w.tell(f"polish: plan from the best iterate's own actions ({own_rho:.4g}) reached robustness {rho:.4g} "
+           f"in {steps} steps")
+    if rho > own_rho and not p.late():
+        _load(w.ctrl, w.theta0)
+        stages["imitate"] = imitate(p, w.ctrl, planned[:, :p.K], acts, start=w.rho0, every=POLISH_CHECK)
+        w.keep(parameters_to_vector(w.ctrl.parameters()).detach(), stages["imitate"]["robustness"])
+        w.tell(f"polish: imitate (the best iterate's weights fitted to the plans, scored every {POLISH_CHECK} "
+               f"steps) gives robustness {stages['imitate']['robustness']:.4g} in closed loop")
+    w.tell(f"polish: Algorithm 1 goes on from the best weights, robustness {w.best.rho:.4g} (the best "
+           f"iterate: {w.rho0:.4g})")
+    return WarmStartResult(w.best.theta.clone(), w.best.rho, w.rho0, stages, time.perf_counter() - t_start)
 
 
 def plan_engine(task: Task, dtype, device, name: str) -> Engine:
