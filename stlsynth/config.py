@@ -370,13 +370,14 @@ class WarmStart(_Frozen):
     # "both": fit from each, go on from the fit whose closed loop is more robust (zoo selection
     # seeds 0-7: 101/136 runs against "current"'s 95/136; pendulum_swingup 6/8 against 0/8)
     imitate_from: Literal["current", "fresh", "both"] = "both"
-    # at a stall of an attempt whose warm start ran, when the run's best iterate has risen (by
-    # `[train.stall] min_progress`) since the last polish: polish it (train/warmstart.py
-    # `polish`): plan from its own closed-loop actions, fit from its weights (scored often);
-    # Algorithm 1 goes on from the best of those (never worse than the best iterate), in place of
-    # the stall's escape or restart.  Zoo patrol_500 selection seeds 0-7 (300 s protocol): 6/8,
-    # median 137 s, against 4/8, 299 s (docs/results.md, "The polish")
-    polish: bool = True
+    # true: at a stall of an attempt whose warm start ran, when the attempt's best iterate has
+    # risen (by `[train.stall] min_progress`) since its last polish, polish it (train/warmstart.py
+    # `polish`: plan from its own closed-loop actions, fit from its weights, scored often);
+    # Algorithm 1 goes on from the best of those (never worse), in place of the stall's escape or
+    # restart.  Off by default: zoo patrol_500 selection seeds 0-7 (300 s protocol) 6/8 against
+    # 4/8, but its report seeds 5/8 against 6/8 and two_doors report seeds 103 and 105 0/2
+    # against 2/2 (docs/results.md, "The polish")
+    polish: bool = False
 
 
 class StopRule(_Frozen):

@@ -422,6 +422,29 @@ def test_a_stall_after_the_warm_start_polishes_the_best_iterate_once_per_signifi
     assert last.polish == 0.5 and last.method == "done" and st.done and st.robustness == 0.5
 
 
+def test_a_fresh_attempt_polishes_its_own_best_iterate_not_the_runs():
+    """The polish is per attempt, like the warm start: after a fresh draw, the attempt's first
+    stall after its own warm start polishes the attempt's peak, though the run's best (an
+    earlier attempt's, polished there) is higher."""
+    def rho(s0, th):
+        return -2.0 if float(th[0]) == 5.0 else -1.0  # the fresh draw is worse than the first weights
+    cfg = TrainConfig(N1=5, N2=2, M=2, N=3, epsilon=1e-6, stall={"iterations": 2, "reinit": 2})
+    t = Trainer(SimpleNamespace(steps=K), FakeEngine({1: [0.0, 0.0], 3: [0.0, 0.0], 4: [0.0, 0.0]}),
+                FakeObjectives(rho), cfg, torch.zeros(1, 1, dtype=F64),
+                initializer=lambda k: torch.tensor([5.0, 0.0], dtype=F64))
+    t.warm_starter = lambda state: (setattr(state, "warm_start", {"robustness": -1.0}), -1.0)[1]
+    seen = []
+    t.polisher = lambda state: (seen.append((state.iteration, state.attempt_peak, state.best_robustness,
+                                             float(state.attempt_peak_theta[0]))), state.attempt_peak)[1]
+    st = fresh()
+    records = [t.step(st) for _ in range(12)]
+    marks = [(r.iteration, "warm" if r.warm_start is not None else "polish" if r.polish is not None else
+              "reinit" if r.reinit else "escape") for r in records if r.warm_start is not None or r.polish is not None
+             or r.reinit or r.escape]
+    assert marks == [(3, "warm"), (5, "polish"), (7, "reinit"), (10, "warm"), (12, "polish")], marks
+    assert seen == [(5, -1.0, -1.0, 0.0), (12, -2.0, -1.0, 5.0)]
+
+
 # ----------------------------------------------------------------------- no silent fixed points
 
 def test_an_unchanged_robustness_is_progress_for_the_paper_only():

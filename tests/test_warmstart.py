@@ -319,6 +319,7 @@ def test_once_per_run_at_the_first_stall_then_the_usual_stall_action(tmp_path):
         assert marks[1:] == (["polish"] if on == "true" else []) + ["escape"] * (len(marks) - 1 - (on == "true"))
         assert r.stderr.count("warm start: plan") == 1
         assert r.stderr.count("polish: plan from the best iterate's own actions") == (on == "true")
+        assert r.stderr.count("-> polish of the best iterate (plan from its own actions, imitate)") == (on == "true")
         assert _report(out)["polishes"] == (on == "true")
 
 

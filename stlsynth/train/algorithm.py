@@ -104,7 +104,9 @@ class State:
     warm_start: dict | None = None           # what the warm start did (train/warmstart.py), if it ran
     warm_start_restarts: int = -1            # stall actions taken when it ran (its guard holds until the next)
     warm_start_attempt: int = -1             # `reinits` when the trainer ran it at a stall: once per attempt
-    polished_best: float = -math.inf         # best_robustness when the latest polish ran (warm_start.polish)
+    attempt_peak: float = -math.inf          # this attempt's highest robustness (any rise) ...
+    attempt_peak_theta: torch.Tensor | None = None  # ... and its weights: what a polish starts from
+    polished_best: float = -math.inf         # attempt_peak when this attempt's latest polish ran (warm_start.polish)
     polishes: int = 0                        # polishes run
     done: bool = False                       # the target was reached
     elapsed_s: float = 0.0
@@ -137,6 +139,8 @@ class State:
         if self.attempt_best == -math.inf or rho > self.attempt_best + max(
                 PROGRESS_DELTA, min_progress * abs(self.attempt_best)):
             self.attempt_best, self.attempt_best_iteration, self.stall_streak = rho, j, 0
+        if rho > self.attempt_peak:
+            self.attempt_peak, self.attempt_peak_theta = rho, self.theta.clone()
         if rho > self.best_robustness or self.best_theta is None:
             self.best_robustness, self.best_theta, self.best_iteration = rho, self.theta.clone(), j
 
@@ -144,6 +148,7 @@ class State:
         """An independent copy (tensors, counters and the RNG)."""
         return replace(self, theta=self.theta.clone(), moments=Moments(self.moments.m.clone(), self.moments.v.clone()),
                        best_theta=None if self.best_theta is None else self.best_theta.clone(),
+                       attempt_peak_theta=None if self.attempt_peak_theta is None else self.attempt_peak_theta.clone(),
                        updates=dict(self.updates), rng=copy.deepcopy(self.rng))
 
     def stuck(self) -> bool:
@@ -156,17 +161,18 @@ class State:
         return self.warm_start_attempt != self.reinits
 
     def polish_due(self, min_progress: float = 0.0) -> bool:
-        """Whether a stall polishes the best iterate: this attempt had its warm start, and the
-        best has risen since the latest polish ran as significantly as progress (a polish that
-        did not beat it is not repeated until the best moves)."""
-        if self.warm_start_due():
+        """Whether a stall polishes this attempt's best iterate: the attempt had its warm start,
+        and its peak has risen since its latest polish as significantly as progress (a polish
+        that did not beat it is not repeated until the peak moves).  The attempt's, not the run's:
+        a fresh attempt is an independent try, and the run's best was polished in its own."""
+        if self.warm_start_due() or self.attempt_peak_theta is None:
             return False
-        return self.polished_best == -math.inf or self.best_robustness > self.polished_best + max(
+        return self.polished_best == -math.inf or self.attempt_peak > self.polished_best + max(
             PROGRESS_DELTA, min_progress * abs(self.polished_best))
 
     def is_finite(self) -> bool:
         """Whether every tensor is finite (a checkpoint may hold no NaN or infinity)."""
-        ts = [self.theta, self.moments.m, self.moments.v, self.best_theta]
+        ts = [self.theta, self.moments.m, self.moments.v, self.best_theta, self.attempt_peak_theta]
         return all(bool(torch.isfinite(t).all()) for t in ts if t is not None)
 
     def to_dict(self) -> dict:
@@ -187,6 +193,8 @@ class State:
             "warm_start": jsonout.dumps(self.warm_start) if self.warm_start is not None else "",
             "warm_start_restarts": self.warm_start_restarts, "warm_start_attempt": self.warm_start_attempt,
             "polished_best": float(self.polished_best), "polishes": self.polishes,
+            "attempt_peak": float(self.attempt_peak),
+            "attempt_peak_theta": None if self.attempt_peak_theta is None else cpu(self.attempt_peak_theta),
             "elapsed_s": self.elapsed_s, "rng": json.dumps(self.rng.bit_generator.state),
         }
 
@@ -214,6 +222,9 @@ class State:
                    warm_start_restarts=int(t.get("warm_start_restarts", -1)),
                    warm_start_attempt=int(t.get("warm_start_attempt", 0 if t.get("warm_start") else -1)),
                    polished_best=float(t.get("polished_best", -math.inf)), polishes=int(t.get("polishes", 0)),
+                   attempt_peak=float(t.get("attempt_peak", -math.inf)),
+                   attempt_peak_theta=(None if t.get("attempt_peak_theta") is None
+                                       else t["attempt_peak_theta"].to(device, dtype)),
                    warm_start=jsonout.restore(json.loads(t["warm_start"])) if t.get("warm_start") else None)
 
 
@@ -315,7 +326,7 @@ class Trainer:
         self.initializer = initializer          # k -> the k-th fresh initial theta (stall.reinit)
         # state -> robustness: the warm start from state.theta, once, at the first stall (set by run.py)
         self.warm_starter: Callable[[State], float] | None = None
-        # state -> robustness: the polish of state.best_theta, at a later stall (set by run.py)
+        # state -> robustness: the polish of state.attempt_peak_theta, at a later stall (set by run.py)
         self.polisher: Callable[[State], float] | None = None
         self.ties = TieMode.of(settings.ties)
         self.guard = Guard.of(settings.guard)
@@ -417,7 +428,7 @@ class Trainer:
             state.warm_start_attempt = state.reinits
         elif stalled in ("escape", "best_escape", "restart") and self.polisher is not None and state.polish_due(
                 cfg.stall.min_progress):
-            state.polished_best, state.polishes = state.best_robustness, state.polishes + 1
+            state.polished_best, state.polishes = state.attempt_peak, state.polishes + 1
             stalled, polished = "polish", self.polisher(state)  # in place of the escape or restart
         if stalled == "reinit":
             assert self.initializer is not None  # StallPolicy reinitialises only with one
@@ -428,7 +439,8 @@ class Trainer:
             # best (else every draw met a stall 200 iterations in, before it could climb: zoo
             # two_doors seed 103, eleven draws in 5000 iterations, none past -2), and its first
             # stall warm-starts it as the first stall did the initial weights
-            state.stall_anchor = state.attempt_best = -math.inf
+            state.stall_anchor = state.attempt_best = state.attempt_peak = state.polished_best = -math.inf
+            state.attempt_peak_theta = None
             state.attempt_start = j + 1
         escape = stalled in ("escape", "best_escape")
         if stalled in ("restart", "reinit", "warm_start", "polish", "best_escape"):

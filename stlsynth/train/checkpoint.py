@@ -170,7 +170,9 @@ class Training(_Model):
     warm_start: str = ""  # JSON of the warm start's summary ("" for none)
     warm_start_restarts: Annotated[int, Field(ge=-1)] = -1  # stall actions when it ran (-1: none)
     warm_start_attempt: Annotated[int, Field(ge=-1)] = -1   # `reinits` when it ran (-1: none)
-    polished_best: NotNaN = -math.inf  # the best robustness the latest polish started from
+    attempt_peak: NotNaN = -math.inf
+    attempt_peak_theta: Vector | None = None
+    polished_best: NotNaN = -math.inf  # the attempt's peak when its latest polish ran
     polishes: NonNegative = 0
     done: bool
     elapsed_s: Annotated[Finite, Field(ge=0)]
@@ -205,7 +207,8 @@ class Checkpoint(_Model):
         if self.training is not None:
             t = self.training
             vectors.update({f"training.{k}": getattr(t, k) for k in
-                            ("theta_current", "adam_m", "adam_v", "best_theta", "smooth_m", "smooth_v")
+                            ("theta_current", "adam_m", "adam_v", "best_theta", "smooth_m", "smooth_v",
+                             "attempt_peak_theta")
                             if getattr(t, k) is not None})
         for key, v in vectors.items():
             if v.numel() != n:

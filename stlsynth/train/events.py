@@ -56,10 +56,10 @@ class Events:
             return (f"warm start (plan, imitate, climb), Algorithm 1 goes on from robustness "
                     f"{record.warm_start:.6g}")
         if record.polish is not None and record.method == "done":
-            return (f"polish of the best iterate (plan from its own actions, imitate, climb): its weights "
+            return (f"polish of the best iterate (plan from its own actions, imitate): its weights "
                     f"satisfy the spec, robustness {record.polish:.6g}; training stops")
         if record.polish is not None:
-            return (f"polish of the best iterate (plan from its own actions, imitate, climb), Algorithm 1 "
+            return (f"polish of the best iterate (plan from its own actions, imitate), Algorithm 1 "
                     f"goes on from robustness {record.polish:.6g}")
         if record.restart:
             return "back to the best iterate with fresh Adam moments (stall restart)"

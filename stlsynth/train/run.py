@@ -209,7 +209,7 @@ def _warm_starter(run: Run, on_event, deadline: float | None):
 
     def start(state: State, inside_step: bool = True, polishing: bool = False) -> float:
         ctrl = copy.deepcopy(run.controller)
-        theta = state.best_theta if polishing and state.best_theta is not None else state.theta
+        theta = state.attempt_peak_theta if polishing and state.attempt_peak_theta is not None else state.theta
         vector_to_parameters(theta.detach().to(next(ctrl.parameters()).device), ctrl.parameters())
         if not plans:
             plans.append(plan_engine(run.task, DTYPE, run.request.device, run.request.engine))
