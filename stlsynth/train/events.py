@@ -49,18 +49,12 @@ class Events:
 
     @staticmethod
     def _stall_action(record, best: float | None) -> str:
-        if record.warm_start is not None and record.method == "done":
-            return (f"warm start (plan, imitate, climb): its weights satisfy the spec, robustness "
-                    f"{record.warm_start:.6g}; training stops")
-        if record.warm_start is not None:
-            return (f"warm start (plan, imitate, climb), Algorithm 1 goes on from robustness "
-                    f"{record.warm_start:.6g}")
-        if record.polish is not None and record.method == "done":
-            return (f"polish of the best iterate (plan from its own actions, imitate): its weights "
-                    f"satisfy the spec, robustness {record.polish:.6g}; training stops")
-        if record.polish is not None:
-            return (f"polish of the best iterate (plan from its own actions, imitate), Algorithm 1 "
-                    f"goes on from robustness {record.polish:.6g}")
+        for what, handed in (("warm start (plan, imitate, climb)", record.warm_start),
+                             ("polish of the best iterate (plan from its own actions, imitate)", record.polish)):
+            if handed is not None and record.method == "done":
+                return f"{what}: its weights satisfy the spec, robustness {handed:.6g}; training stops"
+            if handed is not None:
+                return f"{what}, Algorithm 1 goes on from robustness {handed:.6g}"
         if record.restart:
             return "back to the best iterate with fresh Adam moments (stall restart)"
         if record.reinit:
