@@ -375,8 +375,9 @@ class WarmStart(_Frozen):
     # `polish`: plan from its own closed-loop actions, fit from its weights, scored often);
     # Algorithm 1 goes on from the best of those (never worse), in place of the stall's escape or
     # restart.  Off by default: zoo patrol_500 selection seeds 0-7 (300 s protocol) 6/8 against
-    # 4/8, but its report seeds 5/8 against 6/8 and two_doors report seeds 103 and 105 0/2
-    # against 2/2 (docs/results.md, "The polish")
+    # 4/8, but its report seeds 5/8 against 6/8, two_doors report seeds 103 and 105 0/2
+    # against 2/2, and multi_dubins10 seed 100 575 s against 254 s, its polishes up to 95 s each
+    # (docs/results.md, "The polish")
     polish: bool = False
 
 
