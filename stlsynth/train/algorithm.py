@@ -78,6 +78,13 @@ AFTER_WARM_START = Guard(0.0)
 
 # ------------------------------------------------------------------------------ the run's state
 
+def rises(rho: float, ref: float, min_progress: float) -> bool:
+    """Whether `rho` is a significant rise above `ref` (-inf: anything is): by more than
+    PROGRESS_DELTA and than the fraction `min_progress` of |ref| (progress, an attempt's new
+    best, a polish's due)."""
+    return ref == -math.inf or rho > ref + max(PROGRESS_DELTA, min_progress * abs(ref))
+
+
 @dataclass
 class State:
     """Everything a resumed run needs: parameters, moments, counters, the RNG."""
@@ -125,7 +132,7 @@ class State:
         if self.stall_anchor == -math.inf:  # a fresh attempt (stall.reinit): its first iterate
             progress = True
         elif min_progress > 0:
-            progress = rho > self.stall_anchor + max(PROGRESS_DELTA, min_progress * abs(self.stall_anchor))
+            progress = rises(rho, self.stall_anchor, min_progress)
         else:
             progress = rho > self.best_robustness + PROGRESS_DELTA
         if progress or self.best_theta is None:
@@ -136,8 +143,7 @@ class State:
         # a new best of the attempt (which resets the streak and the age of `stuck`) is as
         # significant as progress: else a creep of 1e-6 now and then kept a parked attempt alive
         # (zoo patrol_500 seed 2: 74 such bests from -3.509 to -3.502 over 3600 iterations)
-        if self.attempt_best == -math.inf or rho > self.attempt_best + max(
-                PROGRESS_DELTA, min_progress * abs(self.attempt_best)):
+        if rises(rho, self.attempt_best, min_progress):
             self.attempt_best, self.attempt_best_iteration, self.stall_streak = rho, j, 0
         if rho > self.attempt_peak:
             self.attempt_peak, self.attempt_peak_theta = rho, self.theta.clone()
@@ -167,8 +173,7 @@ class State:
         a fresh attempt is an independent try, and the run's best was polished in its own."""
         if self.warm_start_due() or self.attempt_peak_theta is None:
             return False
-        return self.polished_best == -math.inf or self.attempt_peak > self.polished_best + max(
-            PROGRESS_DELTA, min_progress * abs(self.polished_best))
+        return rises(self.attempt_peak, self.polished_best, min_progress)
 
     def is_finite(self) -> bool:
         """Whether every tensor is finite (a checkpoint may hold no NaN or infinity)."""
